@@ -1,0 +1,46 @@
+"""The plant interface the controllers see (ros2_control's split).
+
+A controller loop only ever calls :meth:`Plant.read`, :meth:`Plant.write` and
+:meth:`Plant.wait_until`. The MuJoCo plant (:mod:`smajoint_mj.sim_plant`) and the
+serial plant (:mod:`hardware.serial_plant`) are two implementations of it.
+
+Units are SI: seconds, radians. Duties are fractions in [0, 1].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One sensor reading: the plant's clock and the measured joint angle."""
+
+    time_s: float
+    theta_rad: float
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What a controller may touch.
+
+    - ``read()`` returns the latest measured sample (through the sensor model on a
+      simulated plant, through the ADC on the real board).
+    - ``write(duty_left, duty_right, fan)`` commands both MOSFET duties and the fan;
+      the duties are clipped to [0, 1] by the plant.
+    - ``wait_until(t)`` lets plant time reach ``t`` seconds: the simulation steps
+      its physics, a hardware plant waits for real time to pass.
+    - ``telemetry()`` returns the extra signals the plant can see (wire temperature,
+      phase fraction, frame counters ...), for logging only; controllers must not use it.
+    - ``close()`` leaves both duties at zero; it is safe to call twice.
+    """
+
+    def read(self) -> Sample: ...
+
+    def write(self, duty_left: float, duty_right: float, fan: bool) -> None: ...
+
+    def wait_until(self, t: float) -> None: ...
+
+    def telemetry(self) -> dict[str, float]: ...
+
+    def close(self) -> None: ...
