@@ -1,0 +1,244 @@
+"""The ``smajoint`` command line: the paper's experiments, headless.
+
+    smajoint open-loop | step | sine --freq HZ | design-sweep | paper | params
+
+Every experiment writes a folder (``--out``, default a new one under ``runs/``)
+with a CSV, ``summary.json`` and a PNG figure, and prints a summary table.
+A user's mistake gives one line on stderr and exit status 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from .params import JointParams, ParamError, PRESETS, source_table
+
+EXPERIMENTS = ("open-loop", "step", "sine")
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for; printed as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not argparse's usage dump
+        raise UserError(message)
+
+
+def _positive(name: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got '{text}'") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be a positive number, got '{text}'")
+        return v
+    return parse
+
+
+def _parse_set(items: list[str]) -> dict[str, object]:
+    import tomllib
+
+    out: dict[str, object] = {}
+    for item in items:
+        if "=" not in item:
+            raise UserError(f"--set expects section.key=value, got '{item}'")
+        key, text = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word: a string
+        out[key.strip()] = value
+    return out
+
+
+def load_params(args) -> JointParams:
+    params = PRESETS[args.preset] if getattr(args, "preset", None) else JointParams()
+    if getattr(args, "params", None):
+        params = JointParams.from_toml(args.params, base=params)
+    if getattr(args, "set", None):
+        params = params.with_overrides(_parse_set(args.set), origin="--set")
+    return params
+
+
+def add_common(p: argparse.ArgumentParser, duration: bool = True) -> None:
+    p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--params", type=Path, help="TOML file overriding any parameters")
+    p.add_argument("--preset", choices=sorted(PRESETS), help="named parameter set (default: table2)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one parameter, e.g. --set wire.length_mm=100 (repeatable)")
+    if duration:
+        p.add_argument("--duration", type=_positive("--duration"), help="simulated seconds")
+    p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="smajoint", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = sub.add_parser("open-loop", help="Fig. 8: left wires at 4.5 V for 2 s, 15 s in all")
+    add_common(p)
+    p = sub.add_parser("step", help="Fig. 9: the step staircase 0 -> 30 -> -30 -> 0 deg")
+    add_common(p)
+    p = sub.add_parser("sine", help="Fig. 10-11: 30 deg sinusoid tracking")
+    add_common(p)
+    p.add_argument("--freq", type=_positive("--freq"), default=0.05, help="frequency in Hz (default 0.05)")
+    p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
+    add_common(p, duration=False)
+    p = sub.add_parser("paper", help="all four experiments and the comparison with the paper")
+    add_common(p, duration=False)
+    p = sub.add_parser("params", help="print every parameter with its value and source")
+    p.add_argument("--params", type=Path)
+    p.add_argument("--preset", choices=sorted(PRESETS))
+    p.add_argument("--set", action="append", default=[])
+    try:
+        from hardware.cli import register
+    except ImportError:
+        register = None
+    if register is not None:
+        register(sub)
+    return parser
+
+
+# --- running ---------------------------------------------------------------------------
+def _progress_bar(total: int, label: str):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=label, unit="tick", leave=False, disable=None, mininterval=0.5,
+               file=sys.stderr)
+    return bar
+
+
+def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None):
+    """One experiment on a fresh simulated joint, with a progress bar."""
+    from .experiments import n_ticks, run_experiment
+    from .sim_plant import SimPlant
+
+    total = n_ticks(name, params, duration, freq)
+    bar = _progress_bar(total, label or name)
+    try:
+        return run_experiment(name, SimPlant(params), params, duration=duration, freq=freq,
+                              progress=lambda k: bar.update(1))
+    finally:
+        bar.close()
+
+
+def _out_dir(args, name: str) -> Path:
+    from .output import new_run_dir
+
+    return args.out if args.out is not None else new_run_dir(name)
+
+
+def print_metrics(run, file=sys.stdout) -> None:
+    from .experiments import PAPER_VALUES
+
+    paper = PAPER_VALUES.get(run.paper_key, {})
+    print(f"{run.paper_key}:", file=file)
+    print(f"  {'metric':32s} {'ours':>10s} {'paper':>10s}", file=file)
+    for k, v in run.metrics.items():
+        p = f"{paper[k][0]:10.3g}" if k in paper else f"{'':10s}"
+        print(f"  {k:32s} {v:10.3f} {p}", file=file)
+
+
+def print_paper_table(runs, file=sys.stdout) -> None:
+    from .experiments import PAPER_VALUES
+
+    header = f"{'experiment':14s} {'metric':28s} {'ours':>9s} {'paper':>9s}  source"
+    print(header, file=file)
+    print("-" * len(header), file=file)
+    for run in runs:
+        for key, (value, source) in PAPER_VALUES.get(run.paper_key, {}).items():
+            ours = run.metrics.get(key, math.nan)
+            print(f"{run.paper_key:14s} {key:28s} {ours:9.2f} {value:9.2f}  {source.split(':')[0]}", file=file)
+
+
+def _finish(run, out: Path, params, args) -> int:
+    from .output import write_run
+
+    write_run(run, out, params, figure=not args.no_figure)
+    print_metrics(run)
+    print(f"wrote {out}/")
+    if run.recording.error:
+        print(f"smajoint: error: run stopped early: {run.recording.error}", file=sys.stderr)
+        return 1
+    if run.recording.interrupted:
+        print("smajoint: interrupted; the data up to the interruption was written", file=sys.stderr)
+        return 130
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    params = load_params(args)
+    freq = getattr(args, "freq", None)
+    run = run_simulated(args.command, params, duration=args.duration, freq=freq)
+    return _finish(run, _out_dir(args, args.command if freq is None else f"sine-{freq:g}hz"), params, args)
+
+
+def cmd_design_sweep(args) -> int:
+    from .experiments import design_sweep
+
+    params = load_params(args)
+    run = design_sweep(params)
+    return _finish(run, _out_dir(args, "design-sweep"), params, args)
+
+
+def cmd_paper(args) -> int:
+    from .experiments import design_sweep
+    from .output import write_run
+
+    params = load_params(args)
+    out = _out_dir(args, "paper")
+    t0 = time.perf_counter()
+    plan = [("open-loop", None), ("step", None), ("sine", 0.05), ("sine", 0.1)]
+    runs = []
+    for name, freq in plan:
+        label = name if freq is None else f"sine {freq:g} Hz"
+        run = run_simulated(name, params, freq=freq, label=label)
+        folder = out / (name if freq is None else f"sine-{freq:g}hz")
+        write_run(run, folder, params, figure=not args.no_figure)
+        runs.append(run)
+        if run.recording.interrupted:
+            print(f"smajoint: interrupted during {label}; data so far is in {folder}/", file=sys.stderr)
+            return 130
+    sweep = design_sweep(params)
+    write_run(sweep, out / "design-sweep", params, figure=not args.no_figure)
+    runs.append(sweep)
+    wall = time.perf_counter() - t0
+    print_paper_table(runs)
+    print(f"\nwall time {wall:.1f} s; wrote {out}/")
+    return 0
+
+
+def cmd_params(args) -> int:
+    params = load_params(args)
+    for key, value, source in source_table(params):
+        print(f"{key:42s} {value!s:>14s}  {source}")
+    return 0
+
+
+COMMANDS = {"open-loop": cmd_experiment, "step": cmd_experiment, "sine": cmd_experiment,
+            "design-sweep": cmd_design_sweep, "paper": cmd_paper, "params": cmd_params}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        handler = getattr(args, "handler", None) or COMMANDS[args.command]
+        return handler(args)
+    except (UserError, ParamError) as err:
+        print(f"smajoint: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # e.g. an output folder that cannot be written
+        where = f" '{err.filename}'" if err.filename else ""
+        print(f"smajoint: error: {err.strerror or err}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("smajoint: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

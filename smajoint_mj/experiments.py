@@ -1,0 +1,196 @@
+"""The paper's experiments (Section 4), each runnable on any plant.
+
+=============  =========  ====================================================
+name           figure     what runs
+=============  =========  ====================================================
+open-loop      Fig. 8     left side at 4.5 V (full duty) for 2 s, 15 s in all
+step           Fig. 9     staircase 0 -> 30 -> -30 -> 0 deg, 10 deg every 5 s
+sine           Fig. 10-11 30 deg sinusoid, any frequency (paper: 0.05, 0.1 Hz)
+design-sweep   Fig. 3     rotation vs wire length and radius difference, 2 %
+=============  =========  ====================================================
+
+All runs have the fan on, as in Section 4 (4.2 does not say; 4.3 and 4.4 do).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from controllers import AntagonisticPI, OpenLoopPulse
+
+from .loop import Recording, run_loop
+from .metrics import open_loop_metrics, step_metrics, tracking_metrics
+from .params import JointParams
+from .plant import Plant
+
+STEP_PERIOD_S = 5.0  # Section 4.3: a step every 5 s
+STEP_LEVELS_DEG = (10, 20, 30, 20, 10, 0, -10, -20, -30, -20, -10, 0)  # Section 4.3
+STEP_PHASES = {"increase_1": range(0, 3), "decrease": range(3, 9), "increase_2": range(9, 12)}
+SINE_AMPLITUDE_DEG = 30.0  # Section 4.4
+OPEN_LOOP_ON_S = 2.0  # Section 4.2
+OPEN_LOOP_DURATION_S = 15.0  # Section 4.2
+
+# What the paper reports, for the comparison table (value, where it is stated).
+PAPER_VALUES: dict[str, dict[str, tuple[float, str]]] = {
+    "open-loop": {
+        "peak_angle_deg": (30.0, "Section 4.2, Fig. 8: 'rapidly increased to approximately 30 deg'"),
+        "final_angle_deg": (0.0, "Section 4.2, Fig. 8: 'decreased to approximately 0 deg'"),
+    },
+    "step": {
+        "rmse_deg": (2.84, "Section 4.3"),
+        "response_time_mean_s": (0.77, "Section 4.3"),
+        "response_time_increase_1_s": (0.37, "Section 4.3, first phase"),
+        "response_time_decrease_s": (0.95, "Section 4.3, second phase"),
+        "response_time_increase_2_s": (0.78, "Section 4.3, third phase"),
+    },
+    "sine-0.05": {
+        "rmse_deg": (0.77, "Section 4.4, Fig. 10"),
+        "peak_abs_error_deg": (2.56, "Section 4.4, Fig. 10"),
+    },
+    "sine-0.1": {
+        "rmse_deg": (0.93, "Section 4.4, Fig. 11"),
+        "peak_abs_error_deg": (2.77, "Section 4.4, Fig. 11"),
+    },
+    "design-sweep": {
+        "angle_l80_dr2_deg": (90.0, "Section 2, Fig. 3: ~90 deg for l = 80 mm, r1 - r2 = 2 mm"),
+    },
+}
+
+
+def staircase(t: float) -> float:
+    """Fig. 9's reference in degrees: 10 deg steps every 5 s, 0 -> 30 -> -30 -> 0."""
+    k = min(int(t // STEP_PERIOD_S), len(STEP_LEVELS_DEG) - 1)
+    return float(STEP_LEVELS_DEG[k])
+
+
+def sinusoid(freq_hz: float, amplitude_deg: float = SINE_AMPLITUDE_DEG) -> Callable[[float], float]:
+    return lambda t: amplitude_deg * math.sin(2.0 * math.pi * freq_hz * t)
+
+
+@dataclass
+class RunResult:
+    """What one experiment produced: the recording, its metrics, and how it was run."""
+
+    name: str
+    recording: Recording
+    metrics: dict[str, float]
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def paper_key(self) -> str:
+        if self.name == "sine":
+            return f"sine-{self.meta['freq_hz']:g}"
+        return self.name
+
+
+def default_duration(name: str, freq_hz: float | None = None) -> float:
+    if name == "open-loop":
+        return OPEN_LOOP_DURATION_S
+    if name == "step":
+        return STEP_PERIOD_S * len(STEP_LEVELS_DEG)
+    if name == "sine":
+        return 2.0 / freq_hz  # two periods
+    raise ValueError(f"unknown experiment '{name}'")
+
+
+def make_controller(name: str):
+    if name == "open-loop":
+        return OpenLoopPulse(on_time_s=OPEN_LOOP_ON_S, side="left")
+    if name == "step":
+        return AntagonisticPI.preset("step")
+    if name == "sine":
+        return AntagonisticPI.preset("tracking")
+    raise ValueError(f"unknown experiment '{name}'")
+
+
+def make_reference(name: str, freq_hz: float | None = None) -> Callable[[float], float]:
+    if name == "open-loop":
+        return lambda t: 0.0
+    if name == "step":
+        return staircase
+    if name == "sine":
+        return sinusoid(freq_hz)
+    raise ValueError(f"unknown experiment '{name}'")
+
+
+def run_experiment(
+    name: str,
+    plant: Plant,
+    params: JointParams,
+    duration: float | None = None,
+    freq: float | None = None,
+    controller=None,
+    progress: Callable[[int], None] | None = None,
+) -> RunResult:
+    """Run one of the closed- or open-loop experiments on ``plant`` and compute its metrics."""
+    if name == "sine" and freq is None:
+        freq = 0.05
+    duration = duration if duration is not None else default_duration(name, freq)
+    controller = controller if controller is not None else make_controller(name)
+    rec = run_loop(plant, controller, make_reference(name, freq), duration, params.control.period_s,
+                   fan=True, progress=progress)
+    meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,
+            "interrupted": rec.interrupted, "error": rec.error}
+    if freq is not None:
+        meta["freq_hz"] = freq
+    return RunResult(name, rec, compute_metrics(name, rec), meta)
+
+
+def compute_metrics(name: str, rec: Recording) -> dict[str, float]:
+    if len(rec) == 0:
+        return {}
+    t, theta = rec["time_s"], rec["theta_deg"]
+    if name == "open-loop":
+        return open_loop_metrics(t, theta, OPEN_LOOP_ON_S)
+    if name == "step":
+        return step_metrics(t, theta, rec["theta_ref_deg"], STEP_PERIOD_S, STEP_PHASES)
+    return tracking_metrics(t, theta, rec["theta_ref_deg"])
+
+
+def n_ticks(name: str, params: JointParams, duration: float | None, freq: float | None) -> int:
+    if name == "sine" and freq is None:
+        freq = 0.05
+    d = duration if duration is not None else default_duration(name, freq)
+    return int(math.floor(d / params.control.period_s + 1e-9)) + 1
+
+
+# --- Fig. 3: the design sweep ---------------------------------------------------------
+SWEEP_LENGTHS_MM = tuple(range(50, 121, 10))  # Section 2: 50-120 mm in 10 mm steps
+SWEEP_DR_MM = tuple(np.round(np.linspace(1.0, 5.0, 41), 3))  # Section 2: 1-5 mm, continuous
+
+
+def design_sweep(params: JointParams, lengths_mm=SWEEP_LENGTHS_MM, dr_mm=SWEEP_DR_MM,
+                 strain: float | None = None) -> RunResult:
+    """Rotation for a full stroke of ``strain`` (default eps_L = 2 %), Eq. 12 and the MJCF model.
+
+    Eq. 12 gives theta = 2 l eps / (r1 - r2). The MJCF model's own transmission
+    (which differs from (r1 - r2)/2 because the strands converge on the bearing) is
+    measured for every radius difference, keeping r1 and moving r2.
+    """
+    from .model import load_model, transmission_m_per_rad
+
+    strain = params.wire.max_recoverable_strain if strain is None else strain
+    rows: dict[str, list[float]] = {k: [] for k in ("length_mm", "dr_mm", "angle_eq12_deg", "angle_model_deg",
+                                                     "transmission_mm_per_rad")}
+    ratio = {}
+    for dr in dr_mm:
+        variant = params.with_overrides({"joint": {"r2_mm": params.joint.r1_mm - float(dr)}})
+        ratio[dr] = transmission_m_per_rad(load_model(variant, scene=False))
+    for length in lengths_mm:
+        for dr in dr_mm:
+            stroke = length * 1e-3 * strain
+            rows["length_mm"].append(length)
+            rows["dr_mm"].append(dr)
+            rows["angle_eq12_deg"].append(math.degrees(2 * stroke / (dr * 1e-3)))
+            rows["angle_model_deg"].append(math.degrees(stroke / ratio[dr]))
+            rows["transmission_mm_per_rad"].append(ratio[dr] * 1e3)
+    rec = Recording({k: np.asarray(v, float) for k, v in rows.items()})
+    sel = (rec["length_mm"] == 80) & np.isclose(rec["dr_mm"], 2.0)
+    metrics = {}
+    if sel.any():
+        metrics["angle_l80_dr2_deg"] = float(rec["angle_model_deg"][sel][0])
+        metrics["angle_l80_dr2_eq12_deg"] = float(rec["angle_eq12_deg"][sel][0])
+    return RunResult("design-sweep", rec, metrics, {"experiment": "design-sweep", "strain": strain})

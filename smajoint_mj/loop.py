@@ -1,0 +1,91 @@
+"""One loop runner for every plant: read, control, write, at the control period.
+
+The runner owns the clock only through ``plant.wait_until``: a simulated plant
+steps its physics to that time, a hardware plant waits for real time. Every tick
+is recorded (the physics and control code return data; writers consume it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .plant import Plant
+
+
+class Controller(Protocol):
+    def update(self, theta_ref_deg: float, theta_deg: float, dt: float) -> tuple[float, float]: ...
+
+    def terms(self) -> dict[str, float]: ...
+
+
+@dataclass
+class Recording:
+    """Columns of equal length, one row per control tick; ``interrupted`` if the run was cut short."""
+
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    interrupted: bool = False
+    error: str = ""
+
+    def __len__(self) -> int:
+        return len(self.columns.get("time_s", ()))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def run_loop(
+    plant: Plant,
+    controller: Controller,
+    reference: Callable[[float], float],
+    duration_s: float,
+    period_s: float,
+    fan: bool = True,
+    progress: Callable[[int], None] | None = None,
+) -> Recording:
+    """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
+
+    A Ctrl-C or an error in the plant ends the run early: what was recorded so far is
+    returned (``interrupted`` / ``error`` set) so that it can still be written out.
+    """
+    n_ticks = int(math.floor(duration_s / period_s + 1e-9)) + 1
+    rows: dict[str, list[float]] = {}
+
+    def put(name: str, value: float) -> None:
+        rows.setdefault(name, []).append(value)
+
+    rec = Recording()
+    try:
+        for k in range(n_ticks):
+            t = k * period_s
+            plant.wait_until(t)
+            sample = plant.read()
+            theta_deg = math.degrees(sample.theta_rad)
+            ref = reference(t)
+            duty_left, duty_right = controller.update(ref, theta_deg, period_s)
+            plant.write(duty_left, duty_right, fan)
+            put("time_s", t)
+            put("plant_time_s", sample.time_s)
+            put("theta_deg", theta_deg)
+            put("theta_ref_deg", ref)
+            put("error_deg", ref - theta_deg)
+            put("duty_left", duty_left)
+            put("duty_right", duty_right)
+            put("fan", float(fan))
+            for name, value in controller.terms().items():
+                put(name, value)
+            for name, value in plant.telemetry().items():
+                put(name, value)
+            if progress is not None:
+                progress(k)
+    except KeyboardInterrupt:
+        rec.interrupted = True
+    except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
+        rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
+    finally:
+        plant.close()
+    n = min((len(v) for v in rows.values()), default=0)  # a tick cut mid-way is dropped whole
+    rec.columns = {name: np.asarray(values[:n], dtype=float) for name, values in rows.items()}
+    return rec

@@ -1,0 +1,74 @@
+"""Writers at the edge: a run folder with a CSV, summary.json and the paper's figure panels."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from .experiments import PAPER_VALUES, RunResult
+
+# Column order and units for the CSV header; anything else a plant reports follows.
+FIRST_COLUMNS = (
+    "time_s", "theta_deg", "theta_ref_deg", "error_deg", "duty_left", "duty_right",
+    "temp_left_c", "temp_right_c", "xi_left", "xi_right", "stress_left_mpa", "stress_right_mpa",
+    "strain_left", "strain_right",
+)
+
+
+def new_run_dir(name: str, root: str | Path = "runs") -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(root) / f"{stamp}-{name}"
+    path, i = base, 1
+    while path.exists():
+        i += 1
+        path = Path(f"{base}-{i}")
+    return path
+
+
+def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
+    names = [c for c in FIRST_COLUMNS if c in columns] + [c for c in columns if c not in FIRST_COLUMNS]
+    n = len(columns[names[0]]) if names else 0
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        data = np.column_stack([columns[c] for c in names]) if n else np.empty((0, len(names)))
+        for row in data:
+            w.writerow([f"{v:.9g}" for v in row])
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def write_summary(run: RunResult, path: Path, extra: dict | None = None) -> None:
+    paper = PAPER_VALUES.get(run.paper_key, {})
+    summary = {
+        "experiment": run.name,
+        "meta": run.meta,
+        "metrics": {k: _clean(v) for k, v in run.metrics.items()},
+        "paper": {k: {"value": v, "source": s} for k, (v, s) in paper.items()},
+        **(extra or {}),
+    }
+    path.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def write_run(run: RunResult, out_dir: Path, params=None, figure: bool = True) -> Path:
+    """Write ``run`` into ``out_dir`` (created); return the folder."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(run.recording.columns, out_dir / f"{run.name}.csv")
+    extra = {"params": params.to_dict()} if params is not None else None
+    write_summary(run, out_dir / "summary.json", extra)
+    if figure and len(run.recording):
+        from .figures import plot_run
+
+        plot_run(run, out_dir / f"{run.name}.png")
+    return out_dir

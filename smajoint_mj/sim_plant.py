@@ -1,0 +1,45 @@
+"""The MuJoCo plant: a :class:`~smajoint_mj.joint.SimJoint` seen through the paper's sensor and drive.
+
+The controller reads the angle through the encoder and ADC model
+(:class:`~smajoint_mj.sensor.Encoder`) and writes duties that are quantised like
+the UNO's 8-bit ``analogWrite``. Time only moves when the loop calls ``wait_until``.
+"""
+from __future__ import annotations
+
+import math
+
+from .joint import SimJoint
+from .params import JointParams
+from .plant import Sample
+from .sensor import Encoder
+
+
+class SimPlant:
+    def __init__(self, params: JointParams | None = None, joint: SimJoint | None = None) -> None:
+        self.params = params or JointParams()
+        self.joint = joint or SimJoint(self.params)
+        self.encoder = Encoder(self.params.sensor)
+        self.levels = self.params.drive.pwm_levels
+        self.fan = True
+
+    def read(self) -> Sample:
+        return Sample(self.joint.time_s, self.encoder.measure(self.joint.theta_rad))
+
+    def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
+        q = self.levels  # analogWrite(round(duty * 255))
+        self.fan = bool(fan)
+        self.joint.set_drive(round(min(max(duty_left, 0.0), 1.0) * q) / q,
+                             round(min(max(duty_right, 0.0), 1.0) * q) / q, self.fan)
+
+    def wait_until(self, t: float) -> None:
+        self.joint.advance_to(t)
+
+    def telemetry(self) -> dict[str, float]:
+        out = self.joint.telemetry()
+        out["theta_true_deg"] = math.degrees(self.joint.theta_rad)
+        qpos = self.joint.data.qpos
+        out["qpos_hinge_rad"], out["qpos_pulley_1_m"], out["qpos_pulley_2_m"] = (float(v) for v in qpos[:3])
+        return out
+
+    def close(self) -> None:
+        self.joint.set_drive(0.0, 0.0, self.fan)

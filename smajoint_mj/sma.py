@@ -1,0 +1,258 @@
+"""The SMA wire model (Section 3.1), over numpy arrays of bundles.
+
+One *bundle* is one side of one joint: ``n`` identical wires in mechanical
+parallel (Table 2: n = 2). Every array here has one entry per bundle, so the
+two sides of one joint, or both sides of a thousand joint variants, advance
+with the same numpy calls. All values are SI: K, Pa, m, s, W.
+
+The model, per physics step of length ``dt`` (called exactly once per step,
+with the strain from the step's fresh tendon length):
+
+1. **Joule heating with convection** (Eq. 9)::
+
+       m c_p dT/dt = P - h(T) S (T - T_0),    h = h0 + h2 T^2   (T in deg C in h)
+
+   integrated exactly over the step for h frozen at the step's start (an
+   exponential step: exact for constant h, stable for any dt).
+
+2. **Liang-Rogers phase kinetics** (Eq. 7-8) in the stress-shifted (reduced)
+   temperatures ``T_A = T - sigma / C_A`` and ``T_M = T - sigma / C_M``. The
+   printed b_A, b_M lost their signs; b_A = -a_A / C_A and b_M = -a_M / C_M are
+   the only choice for which the paper's own windows hold (xi = xi_M at
+   T = A_s + sigma/C_A and 0 at A_f + sigma/C_A; xi = xi_A at M_s + sigma/C_M and
+   1 at M_f + sigma/C_M): tension raises the transformation temperatures.
+   With f_A = (1 + cos(pi clip((T_A - A_s)/(A_f - A_s)))) / 2 and
+   g_M = (1 - cos(pi clip((T_M - M_f)/(M_s - M_f)))) / 2::
+
+       heating (T_A rising):  xi = min(xi, xi_M f_A(T_A))             (Eq. 8)
+       cooling (T_M falling): xi = max(xi, 1 - (1 - xi_A) g_M(T_M))   (Eq. 7)
+
+   **Reversal bookkeeping**: xi_M and xi_A are the fractions where the current
+   transformation started. At a reversal they are re-anchored so that the new
+   branch passes through the present point (xi_M = xi / f_A(T_A), 1 - xi_A =
+   (1 - xi) / g_M(T_M)); outside the window this is the textbook
+   xi_M = xi (xi_A = xi), inside it keeps xi continuous, where the textbook
+   anchor would jump. With min/max, heating never raises xi and cooling never
+   lowers it, so minor loops stay inside the major loop and xi stays in [0, 1].
+
+3. **Rate-form constitutive law** (Eq. 1-5), with E(xi) = (1 - xi) E_A + xi E_M::
+
+       d sigma = E(xi) (d eps - eps_L d xi)
+
+   E is taken at the step's mean xi (exact for the d xi term, as E is linear
+   in xi). The integral is kept as a "virtual" stress s; the wire's stress is
+   max(s, 0): a slack wire carries no compression, and because s keeps
+   integrating while slack, the wire takes load again at the same length at
+   which it went slack.
+
+The paper neglects the thermoelastic term (Theta = 0) and latent heat; so do we.
+
+The step is one numba-compiled loop over bundles (numba turns the ~40 small numpy
+calls per step, which cost ~50 us for two bundles, into one call of ~1 us); without
+numba the same function runs as plain Python.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import ZERO_C_K, SiParams
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency; plain Python still works
+    def njit(*args, **kwargs):
+        return args[0] if args and callable(args[0]) else (lambda f: f)
+
+HEATING, IDLE, COOLING = 1.0, 0.0, -1.0
+_TINY = 1e-12
+
+# The per-bundle constants, one row each of WireConstants.array.
+CONST_FIELDS = (
+    "E_A", "E_M", "eps_L", "n_wires", "area", "length", "As", "Af", "Ms", "Mf", "C_A", "C_M",
+    "heat_capacity",  # m c_p of one wire, J/K
+    "resistance",  # one wire, ohm
+    "surface",  # one wire, m^2
+    "series",  # 1: the bundle's wires are electrically in series; 0: in parallel
+    "h0_forced", "h2_forced", "h0_natural", "h2_natural", "T_ambient", "supply_voltage",
+    "pwm_power",  # 1: P = duty V^2 / R; 0: Eq. 19's P = (duty V)^2 / R
+)
+# The per-bundle state, one row each of WireState.array.
+STATE_FIELDS = (
+    "temp", "xi",
+    "stress",  # the virtual stress s; the wire carries max(s, 0)
+    "strain",
+    "xi_M",  # heating branch anchor (Eq. 8)
+    "one_minus_xi_A",  # cooling branch anchor (Eq. 7), kept as 1 - xi_A
+    "mode",  # HEATING, COOLING or IDLE (no direction yet)
+    "reduced_A", "reduced_M",  # T - sigma/C_A and T - sigma/C_M at the last step
+)
+_C = {name: i for i, name in enumerate(CONST_FIELDS)}
+_S = {name: i for i, name in enumerate(STATE_FIELDS)}
+
+
+class _Rows:
+    """Named row views into a 2-D array (rows = fields, columns = bundles)."""
+
+    _fields: tuple[str, ...] = ()
+
+    def __init__(self, array: np.ndarray) -> None:
+        object.__setattr__(self, "array", array)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            return self.array[self._index[name]]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name: str, value) -> None:
+        self.array[self._index[name]] = value
+
+    @property
+    def n(self) -> int:
+        return self.array.shape[1]
+
+
+class WireConstants(_Rows):
+    _index = _C
+
+    @classmethod
+    def from_si(cls, sis: list[SiParams]) -> "WireConstants":
+        """One bundle per entry of ``sis``."""
+        a = np.empty((len(CONST_FIELDS), len(sis)))
+        for j, s in enumerate(sis):
+            values = dict(
+                E_A=s.E_A, E_M=s.E_M, eps_L=s.eps_L, n_wires=s.n_wires, area=s.area, length=s.length,
+                As=s.As, Af=s.Af, Ms=s.Ms, Mf=s.Mf, C_A=s.C_A, C_M=s.C_M, heat_capacity=s.mass * s.cp,
+                resistance=s.resistance, surface=s.surface, series=float(s.series),
+                h0_forced=s.h0_forced, h2_forced=s.h2_forced, h0_natural=s.h0_natural,
+                h2_natural=s.h2_natural, T_ambient=s.T_ambient, supply_voltage=s.supply_voltage,
+                pwm_power=float(s.pwm_power),
+            )
+            for name, v in values.items():
+                a[_C[name], j] = v
+        return cls(a)
+
+    def wire_power(self, duty) -> np.ndarray:
+        """Joule power in ONE wire of each bundle for a MOSFET duty (Eq. 9, 19)."""
+        return np.array([_wire_power(self.array, i, float(d)) for i, d in enumerate(np.broadcast_to(duty, (self.n,)))])
+
+
+class WireState(_Rows):
+    _index = _S
+
+    @classmethod
+    def initial(cls, c: WireConstants, prestress, strain, xi: float = 1.0) -> "WireState":
+        """Bundles at ambient temperature, pre-stressed, in phase ``xi`` (1 = martensite)."""
+        n = c.n
+        a = np.zeros((len(STATE_FIELDS), n))
+        s = cls(a)
+        s.temp = c.T_ambient
+        s.xi = xi
+        s.stress = np.broadcast_to(np.asarray(prestress, float), (n,))
+        s.strain = np.broadcast_to(np.asarray(strain, float), (n,))
+        s.xi_M = xi
+        s.one_minus_xi_A = 1.0 - xi
+        s.mode = IDLE
+        sigma = np.maximum(s.stress, 0.0)
+        s.reduced_A = s.temp - sigma / c.C_A
+        s.reduced_M = s.temp - sigma / c.C_M
+        return s
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """The stress the wires carry (no compression), Pa."""
+        return np.maximum(self.stress, 0.0)
+
+    def copy(self) -> "WireState":
+        return WireState(self.array.copy())
+
+
+# --- the model's pieces (scalar functions, compiled) --------------------------------------
+@njit(cache=True)
+def convection_coefficient(temp_k, h0, h2):
+    """h = h0 + h2 T^2 (Eq. 9), T in degrees Celsius as Table 2's h2 = 0.001 implies."""
+    t_c = temp_k - ZERO_C_K
+    return h0 + h2 * t_c * t_c
+
+
+@njit(cache=True)
+def austenite_curve(reduced_temp, As, Af):
+    """f_A: 1 below A_s, 0 above A_f, the cosine of Eq. 8 between."""
+    x = min(max((reduced_temp - As) / (Af - As), 0.0), 1.0)
+    return 0.5 * (1.0 + math.cos(math.pi * x))
+
+
+@njit(cache=True)
+def martensite_curve(reduced_temp, Mf, Ms):
+    """g_M: 0 below M_f, 1 above M_s, the cosine of Eq. 7 between."""
+    x = min(max((reduced_temp - Mf) / (Ms - Mf), 0.0), 1.0)
+    return 0.5 * (1.0 - math.cos(math.pi * x))
+
+
+@njit(cache=True)
+def _wire_power(c, i, duty):
+    d = min(max(duty, 0.0), 1.0)
+    # n wires in series share the supply voltage; in parallel each gets all of it.
+    v = c[21, i] / (c[3, i] if c[15, i] > 0.5 else 1.0)
+    full = v * v / c[13, i]
+    return d * full if c[22, i] > 0.5 else d * d * full
+
+
+@njit(cache=True)
+def heat_step(temp, power, h0, h2, dt, t_amb, surface, heat_capacity):
+    """T after dt with power P in one wire, h frozen at the start (exact for constant h)."""
+    hs = convection_coefficient(temp, h0, h2) * surface  # W/K
+    if hs <= _TINY:
+        return temp + dt * power / heat_capacity
+    t_inf = t_amb + power / hs
+    return t_inf + (temp - t_inf) * math.exp(-dt * hs / heat_capacity)
+
+
+@njit(cache=True)
+def _step(s, c, dt, strain_new, duty, fan, tension):
+    for i in range(s.shape[1]):
+        E_A, E_M, eps_L = c[0, i], c[1, i], c[2, i]
+        As, Af, Ms, Mf, C_A, C_M = c[6, i], c[7, i], c[8, i], c[9, i], c[10, i], c[11, i]
+        temp, xi, stress = s[0, i], s[1, i], s[2, i]
+        # 1. Joule heating with convection (Eq. 9); the fan switches forced/natural h.
+        if fan[i] > 0.5:
+            h0, h2 = c[16, i], c[17, i]
+        else:
+            h0, h2 = c[18, i], c[19, i]
+        temp_new = heat_step(temp, _wire_power(c, i, duty[i]), h0, h2, dt, c[20, i], c[14, i], c[12, i])
+        # 2. Liang-Rogers kinetics in the stress-shifted temperatures (Eq. 7-8).
+        sigma = max(stress, 0.0)
+        red_a = temp_new - sigma / C_A
+        red_m = temp_new - sigma / C_M
+        mode = s[6, i]
+        xi_new = xi
+        if red_a > s[7, i]:  # heating: xi may only fall
+            if mode != HEATING:  # reversal: the new branch passes through the last point
+                s[4, i] = xi / max(austenite_curve(s[7, i], As, Af), _TINY)
+                mode = HEATING
+            xi_new = min(xi, s[4, i] * austenite_curve(red_a, As, Af))
+        elif red_m < s[8, i]:  # cooling: xi may only rise
+            if mode != COOLING:
+                s[5, i] = (1.0 - xi) / max(martensite_curve(s[8, i], Mf, Ms), _TINY)
+                mode = COOLING
+            xi_new = max(xi, 1.0 - s[5, i] * martensite_curve(red_m, Mf, Ms))
+        xi_new = min(max(xi_new, 0.0), 1.0)
+        # 3. Rate-form constitutive law (Eq. 4), E(xi) (Eq. 2) at the step's mean xi.
+        e_mid = E_A + 0.5 * (xi + xi_new) * (E_M - E_A)
+        stress += e_mid * ((strain_new[i] - s[3, i]) - eps_L * (xi_new - xi))
+        s[0, i], s[1, i], s[2, i], s[3, i] = temp_new, xi_new, stress, strain_new[i]
+        s[6, i], s[7, i], s[8, i] = mode, red_a, red_m
+        tension[i] = c[3, i] * c[4, i] * max(stress, 0.0)  # Eq. 6, n wires
+
+
+def wire_step(s: WireState, c: WireConstants, dt: float, strain_new, duty, fan, out=None) -> np.ndarray:
+    """Advance every bundle by one step of ``dt``; return each bundle's tension n A max(s, 0), N.
+
+    ``strain_new``, ``duty`` and ``fan`` are arrays with one entry per bundle (fan: 1.0 on).
+    """
+    out = np.empty(s.n) if out is None else out
+    _step(s.array, c.array, dt, np.asarray(strain_new, float), np.asarray(duty, float),
+          np.asarray(fan, float), out)
+    return out
