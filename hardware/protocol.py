@@ -127,20 +127,20 @@ class ParserStats:
 class FrameParser:
     """Streaming decoder: ``feed(bytes)`` returns the complete, CRC-checked frames.
 
-    Bytes before the first delimiter after a (re)start may be the tail of a frame we only
-    half saw; ``resync()`` marks that point, and that partial block is discarded and
-    counted as garbage rather than reported as a CRC error.
+    A block that is not a whole valid frame (garbage, a frame cut by a reconnect, a bit
+    error) is thrown away and counted by kind; the next delimiter starts afresh.
     """
 
     stats: ParserStats = field(default_factory=ParserStats)
     _buf: bytearray = field(default_factory=bytearray)
     _overflow: bool = False
-    _discard_first: bool = False
 
     def resync(self) -> None:
+        """Forget a partly received block (the port was reopened)."""
+        if self._buf:
+            self.stats.garbage_bytes += len(self._buf)
         self._buf.clear()
         self._overflow = False
-        self._discard_first = True
 
     def feed(self, data: bytes) -> list[Frame]:
         frames: list[Frame] = []
@@ -155,10 +155,6 @@ class FrameParser:
             block, overflow = bytes(self._buf), self._overflow
             self._buf.clear()
             self._overflow = False
-            if self._discard_first:
-                self._discard_first = False
-                self.stats.garbage_bytes += len(block)
-                continue
             if not block and not overflow:
                 continue  # an empty block is a line flush, not an error
             frame = self._decode(block, overflow)

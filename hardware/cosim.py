@@ -1,0 +1,72 @@
+"""Lockstep co-simulation: the emulated firmware and the MuJoCo joint share one clock.
+
+Each 1 ms step: the joint's angle goes through the encoder model into the emulated
+ADC (``Encoder.volts``), the chip runs 1 ms, the PWM duties it left on D9/D10 and
+the fan pin drive the simulated SMA wires for the same 1 ms, and the serial plant
+reads whatever the firmware sent. Nothing depends on the wall clock, so runs are
+reproducible byte for byte.
+"""
+from __future__ import annotations
+
+import math
+
+from smajoint_mj.joint import SimJoint
+from smajoint_mj.params import JointParams
+from smajoint_mj.sensor import Encoder
+
+from .clocks import Link
+from .emulator import Emulator
+
+STEP_MS = 1
+ADC_CHANNEL = 0  # A0
+
+
+class CoSimClock:
+    def __init__(self, emulator: Emulator, params: JointParams | None = None, joint: SimJoint | None = None,
+                 dtr_reset: bool = True) -> None:
+        self.emu = emulator
+        self.params = params or JointParams()
+        self.joint = joint if joint is not None else SimJoint(self.params)
+        # The ADC sees the true voltage (simavr quantises it); no encoder noise by default.
+        self.encoder = Encoder(self.params.sensor)
+        self.dtr_reset = dtr_reset  # the UNO resets when its port is opened
+        self.t_ms = 0
+        self.pwm = (0, 0)
+        self.fan = False
+        self.steps = 0
+
+    def now(self) -> float:
+        return self.t_ms * 1e-3
+
+    def step(self, link: Link) -> None:
+        volts = self.encoder.volts(self.joint.theta_rad)
+        self.emu.set_adc_mv(ADC_CHANNEL, volts * 1000.0)
+        r = self.emu.step(STEP_MS, host_tx_total=link.tx_bytes)
+        o = r.outputs
+        self.pwm, self.fan = (o.pwm_left, o.pwm_right), o.fan
+        self.joint.advance(STEP_MS * 1e-3, o.pwm_left / 255.0, o.pwm_right / 255.0, o.fan)
+        self.t_ms += STEP_MS
+        self.steps += 1
+        link.pump(min_rx_total=r.tx_total)
+
+    def advance(self, until_s: float, link: Link) -> None:
+        # Whole milliseconds: until_s is rounded up so that "at least until" holds.
+        target = math.ceil(until_s * 1000.0 - 1e-6)
+        while self.t_ms < target:
+            self.step(link)
+
+    def port_opened(self, link: Link) -> None:
+        if self.dtr_reset:
+            self.emu.reset()
+        # Opening a port flushes its input: bytes the harness wrote before are gone, and
+        # the host's own earlier bytes have all reached the harness. Re-base both counters.
+        r = self.emu.step(0)
+        link.tx_bytes = r.rx_total
+        link.rx_bytes = r.tx_total
+
+    def telemetry(self) -> dict[str, float]:
+        out = self.joint.telemetry()
+        out["theta_true_deg"] = math.degrees(self.joint.theta_rad)
+        out["pwm_left_pin"] = float(self.pwm[0])
+        out["pwm_right_pin"] = float(self.pwm[1])
+        return out
