@@ -19,6 +19,18 @@ from .emulator import Emulator
 
 STEP_MS = 1
 ADC_CHANNEL = 0  # A0
+VREF_MV = 5000
+
+
+def adc_mv_for_counts(counts: int) -> int:
+    """The millivolts that make simavr's ADC read ``counts``.
+
+    simavr 1.6 converts floor(mV * 1023 / Vref) where the ATmega328P gives
+    floor(V * 1024 / Vref) (checked over 0-5 V in tests/test_hw_emulation.py). The
+    co-simulation injects the smallest voltage of the wanted count's bin, so the emulated
+    ADC has the real chip's transfer function and the encoder model's counts.
+    """
+    return -(-counts * VREF_MV // 1023)  # ceil
 
 
 class CoSimClock:
@@ -27,7 +39,7 @@ class CoSimClock:
         self.emu = emulator
         self.params = params or JointParams()
         self.joint = joint if joint is not None else SimJoint(self.params)
-        # The ADC sees the true voltage (simavr quantises it); no encoder noise by default.
+        # The encoder model gives the voltage (and its noise, if configured).
         self.encoder = Encoder(self.params.sensor)
         self.dtr_reset = dtr_reset  # the UNO resets when its port is opened
         self.t_ms = 0
@@ -39,8 +51,8 @@ class CoSimClock:
         return self.t_ms * 1e-3
 
     def step(self, link: Link) -> None:
-        volts = self.encoder.volts(self.joint.theta_rad)
-        self.emu.set_adc_mv(ADC_CHANNEL, volts * 1000.0)
+        counts = self.encoder.counts(self.encoder.volts(self.joint.theta_rad))
+        self.emu.set_adc_mv(ADC_CHANNEL, adc_mv_for_counts(counts))
         r = self.emu.step(STEP_MS, host_tx_total=link.tx_bytes)
         o = r.outputs
         self.pwm, self.fan = (o.pwm_left, o.pwm_right), o.fan
