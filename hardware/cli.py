@@ -1,0 +1,302 @@
+"""The hardware subcommands of ``smajoint`` (registered by smajoint_mj.cli through ``register``).
+
+    smajoint hil (--emulate | --port DEV) {open-loop,step,sine} [--freq HZ] [--onboard] ...
+    smajoint firmware build | flash --port DEV
+    smajoint calibrate --port DEV [--out calibration.json]
+    smajoint jog (--port DEV | --emulate) --side left --duty 0.3 --seconds 0.5
+
+A user's mistake gives one line on stderr and exit status 2, never a traceback.
+Every way out of a run (end, error, Ctrl-C, SIGTERM, lost port) leaves both duties at zero.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+EXPERIMENTS = ("open-loop", "step", "sine")
+JOG_MAX_SECONDS = 2.0
+JOG_MAX_DUTY = 1.0
+
+
+def _fail(message: str, code: int = 2):
+    print(f"smajoint: error: {message}", file=sys.stderr, flush=True)
+    raise SystemExit(code)
+
+
+def _number(name: str, lo: float = 0.0, hi: float = math.inf, inclusive_lo: bool = False):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got '{text}'") from None
+        ok = math.isfinite(v) and (v >= lo if inclusive_lo else v > lo) and v <= hi
+        if not ok:
+            raise argparse.ArgumentTypeError(f"{name} must be in {'[' if inclusive_lo else '('}{lo:g}, {hi:g}], got '{text}'")
+        return v
+    return parse
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM / SIGHUP end a run like Ctrl-C: through the finally blocks that zero the duties."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, handler)
+
+
+def _add_link(p: argparse.ArgumentParser, emulate: bool = True) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--port", help="serial device or pyserial URL of the UNO, e.g. /dev/ttyACM0")
+    if emulate:
+        g.add_argument("--emulate", action="store_true",
+                       help="run the compiled firmware in simavr, in lockstep with the simulated joint")
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (firmware: 115200)")
+    p.add_argument("--calibration", type=Path, help="encoder calibration JSON (default: the encoder model's)")
+
+
+def register(subparsers) -> None:
+    from smajoint_mj.cli import add_common
+
+    p = subparsers.add_parser("hil", help="an experiment on the board (or the emulated board)")
+    p.add_argument("experiment", choices=EXPERIMENTS)
+    _add_link(p)
+    add_common(p)
+    p.add_argument("--freq", type=_number("--freq"), help="sine frequency in Hz (default 0.05)")
+    p.add_argument("--onboard", action="store_true",
+                   help="the firmware runs the PI loop; the PC sends set-points and logs")
+    p.add_argument("--watchdog-ms", type=int, default=250, help="firmware command watchdog (20..1000 ms)")
+    p.add_argument("--max-full-power-s", type=_number("--max-full-power-s", hi=3.0),
+                   help="continuous full power per side before the firmware trips it (default 1 s; "
+                        "open-loop: 2.2 s)")
+    p.set_defaults(handler=cmd_hil)
+
+    p = subparsers.add_parser("firmware", help="build or flash the UNO firmware")
+    fsub = p.add_subparsers(dest="firmware_command", required=True, parser_class=type(p))
+    b = fsub.add_parser("build", help="compile with avr-gcc and the Arduino core; print the size")
+    b.add_argument("--clean", action="store_true", help="rebuild from scratch")
+    b.set_defaults(handler=cmd_firmware_build)
+    f = fsub.add_parser("flash", help="upload with avrdude (the UNO's bootloader)")
+    f.add_argument("--port", required=True, help="serial device of the UNO, e.g. /dev/ttyACM0")
+    f.set_defaults(handler=cmd_firmware_flash)
+
+    p = subparsers.add_parser("calibrate", help="measure the encoder calibration at two known angles")
+    _add_link(p, emulate=False)
+    p.add_argument("--out", type=Path, default=Path("calibration.json"), help="where to write it")
+    p.add_argument("--angle-a-deg", type=float, default=0.0, help="first reference angle (default 0)")
+    p.add_argument("--angle-b-deg", type=float, default=30.0, help="second reference angle (default 30)")
+    p.add_argument("--samples", type=int, default=50, help="samples averaged per position")
+    p.set_defaults(handler=cmd_calibrate)
+
+    p = subparsers.add_parser("jog", help="one short, limited pulse on one side")
+    _add_link(p)
+    p.add_argument("--side", choices=("left", "right"), required=True)
+    p.add_argument("--duty", type=_number("--duty", hi=JOG_MAX_DUTY), required=True, help="0 < duty <= 1")
+    p.add_argument("--seconds", type=_number("--seconds", hi=JOG_MAX_SECONDS), required=True,
+                   help=f"pulse length, at most {JOG_MAX_SECONDS:g} s")
+    p.add_argument("--fan", action=argparse.BooleanOptionalAction, default=True)
+    p.set_defaults(handler=cmd_jog)
+
+
+# ---- helpers ----------------------------------------------------------------------------------
+def _calibration(args):
+    from .calibration import Calibration, CalibrationError
+
+    if getattr(args, "calibration", None) is None:
+        return None
+    try:
+        return Calibration.load(args.calibration)
+    except CalibrationError as err:
+        _fail(str(err))
+
+
+def _open(args, params, **kwargs):
+    """The plant context, with every expected failure turned into one line."""
+    import serial
+
+    from .emulator import EmulatorError
+    from .hil import open_serial_plant
+    from .serial_plant import ProtocolError
+
+    ctx = open_serial_plant(emulate=getattr(args, "emulate", False), port=args.port, params=params,
+                            calibration=_calibration(args), baud=args.baud, **kwargs)
+    try:
+        return ctx, ctx.__enter__()
+    except (serial.SerialException, ProtocolError, EmulatorError, ValueError) as err:
+        _fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
+
+
+def _link_line(plant) -> str:
+    s = plant.stats
+    return (f"link: {s.samples} samples, {s.samples_lost} lost, {s.samples_repeated} repeated, "
+            f"{plant.parser.stats.rejected} corrupt, {s.late} late, {s.stale_frames} stale, "
+            f"{s.device_errors} rejected by the board, {s.reconnects} reconnects, "
+            f"{s.watchdog_trips} watchdog trips, {s.full_power_trips} full-power trips")
+
+
+# ---- commands ---------------------------------------------------------------------------------
+def cmd_hil(args) -> int:
+    from smajoint_mj.cli import load_params, print_metrics
+    from smajoint_mj.output import new_run_dir, write_run
+
+    from . import protocol as P
+    from .hil import pi_gains, run_hil, safety_for, write_samples
+
+    if args.freq is not None and args.experiment != "sine":
+        _fail("--freq only applies to the sine experiment")
+    if not 20 <= args.watchdog_ms <= 1000:
+        _fail(f"--watchdog-ms must be in 20..1000, got {args.watchdog_ms}")
+    params = load_params(args)
+    freq = args.freq if args.freq is not None else (0.05 if args.experiment == "sine" else None)
+    safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
+    safety = safety_for(args.experiment, safety)
+    if args.max_full_power_s is not None:
+        import dataclasses
+        safety = dataclasses.replace(safety, max_full_ms=round(args.max_full_power_s * 1000))
+    try:
+        onboard_pi = pi_gains(args.experiment) if args.onboard else None
+    except ValueError as err:
+        _fail(str(err))
+    name = args.experiment if freq is None else f"sine-{freq:g}hz"
+    out = args.out if args.out is not None else new_run_dir(f"hil-{name}")
+    _terminate_as_interrupt()
+    ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
+    try:
+        where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
+        print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
+        run = run_hil(args.experiment, plant, params, duration=args.duration, freq=freq, onboard=args.onboard)
+    finally:
+        ctx.__exit__(None, None, None)
+    write_run(run, out, params, figure=not args.no_figure)
+    write_samples(plant, out / "samples.csv")
+    print_metrics(run)
+    print(_link_line(plant))
+    print(f"wrote {out}/", flush=True)
+    if run.recording.error:
+        print(f"smajoint: error: run stopped early: {run.recording.error}", file=sys.stderr)
+        return 1
+    if run.recording.interrupted:
+        print("smajoint: interrupted; the data up to the interruption was written", file=sys.stderr)
+        return 130
+    return 0
+
+
+def cmd_firmware_build(args) -> int:
+    from .emulator import FIRMWARE_DIR, EmulatorError, make
+
+    if shutil.which("avr-gcc") is None:
+        _fail("avr-gcc not found: apt-get install gcc-avr avr-libc binutils-avr arduino-core-avr")
+    try:
+        if args.clean:
+            make(FIRMWARE_DIR, "clean")
+        make(FIRMWARE_DIR)
+        size = make(FIRMWARE_DIR, "size")
+    except EmulatorError as err:
+        _fail(str(err))
+    print(size.strip())
+    print(f"built {FIRMWARE_DIR / 'build' / 'smajoint_fw.hex'}")
+    return 0
+
+
+def cmd_firmware_flash(args) -> int:
+    from .emulator import FIRMWARE_DIR, EmulatorError, make
+
+    if shutil.which("avrdude") is None:
+        _fail("avrdude not found: apt-get install avrdude")
+    if not Path(args.port).exists():
+        _fail(f"{args.port}: no such device (is the UNO plugged in? try ls /dev/ttyACM*)")
+    try:
+        make(FIRMWARE_DIR)
+    except EmulatorError as err:
+        _fail(str(err))
+    hexfile = FIRMWARE_DIR / "build" / "smajoint_fw.hex"
+    cmd = ["avrdude", "-p", "atmega328p", "-c", "arduino", "-P", args.port, "-b", "115200", "-D",
+           "-U", f"flash:w:{hexfile}:i"]
+    print(" ".join(cmd), flush=True)
+    proc = subprocess.run(cmd)
+    if proc.returncode != 0:
+        _fail(f"avrdude failed (exit {proc.returncode}); check the port and that nothing else holds it", 1)
+    return 0
+
+
+def _mean_counts(plant, n: int) -> float:
+    start = len(plant.samples)
+    t = 0.0
+    while len(plant.samples) - start < n:
+        t = plant.clock.now() - plant.t0 + plant.period_s
+        plant.write(0.0, 0.0, False)  # keeps the watchdog fed, duties zero
+        plant.wait_until(t)
+    counts = [r.counts for r in plant.samples[start:start + n]]
+    return sum(counts) / len(counts)
+
+
+def cmd_calibrate(args) -> int:
+    from smajoint_mj.params import JointParams
+
+    from .calibration import Calibration, CalibrationError
+
+    if args.samples < 1:
+        _fail("--samples must be at least 1")
+    _terminate_as_interrupt()
+    ctx, plant = _open(args, JointParams())
+    try:
+        readings = []
+        for angle in (args.angle_a_deg, args.angle_b_deg):
+            input(f"Set the joint to {angle:g} deg and press Enter (Ctrl-C to abort) ")
+            readings.append(_mean_counts(plant, args.samples))
+            print(f"  {readings[-1]:.2f} counts", flush=True)
+    except (KeyboardInterrupt, EOFError):
+        _fail("calibration aborted; nothing written", 130)
+    finally:
+        ctx.__exit__(None, None, None)
+    try:
+        cal = Calibration.from_two_points(readings[0], args.angle_a_deg, readings[1], args.angle_b_deg)
+    except CalibrationError as err:
+        _fail(str(err))
+    cal.save(args.out)
+    print(f"offset {cal.offset_counts:.2f} counts, {cal.counts_per_deg:.4f} counts/deg, "
+          f"direction {cal.direction:+d}; wrote {args.out}")
+    return 0
+
+
+def cmd_jog(args) -> int:
+    from smajoint_mj.params import JointParams
+
+    from . import protocol as P
+
+    params = JointParams()
+    # The pulse is short by construction; the firmware budget is set just above it as a backstop.
+    budget_ms = min(1000, round(args.seconds * 1000) + 100)
+    safety = P.SafetyConfig(max_full_ms=budget_ms)
+    _terminate_as_interrupt()
+    ctx, plant = _open(args, params, safety=safety)
+    period = params.control.period_s
+    left = args.duty if args.side == "left" else 0.0
+    right = args.duty if args.side == "right" else 0.0
+    theta = []
+    interrupted = False
+    try:
+        theta.append(math.degrees(plant.read().theta_rad))
+        n = round(args.seconds / period)
+        for k in range(n):
+            plant.write(left, right, args.fan)
+            plant.wait_until((k + 1) * period)
+            theta.append(math.degrees(plant.read().theta_rad))
+        plant.write(0.0, 0.0, args.fan)
+        for k in range(n, n + 50):  # watch it for 0.5 s after the pulse
+            plant.wait_until((k + 1) * period)
+            theta.append(math.degrees(plant.read().theta_rad))
+            plant.write(0.0, 0.0, args.fan)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        ctx.__exit__(None, None, None)
+    print(f"jog {args.side} at duty {args.duty:g} for {args.seconds:g} s: theta {theta[0]:.1f} deg -> "
+          f"max {max(theta):.1f} / min {min(theta):.1f} deg, {theta[-1]:.1f} deg 0.5 s after")
+    print(_link_line(plant))
+    return 130 if interrupted else 0
