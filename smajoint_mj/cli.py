@@ -74,6 +74,29 @@ def add_common(p: argparse.ArgumentParser, duration: bool = True) -> None:
     if duration:
         p.add_argument("--duration", type=_positive("--duration"), help="simulated seconds")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
+    add_viewer(p)
+
+
+def add_viewer(p: argparse.ArgumentParser) -> None:
+    """rerun flags; without them nothing of rerun is imported."""
+    g = p.add_argument_group("visual logging (rerun)")
+    g.add_argument("--rrd", type=Path, metavar="FILE", help="write a rerun recording (headless)")
+    g.add_argument("--spawn", action="store_true", help="open a rerun viewer and stream the run live")
+    g.add_argument("--connect", metavar="ADDR", help="stream to a running rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    g.add_argument("--video", action="store_true", help="also log rendered camera frames (MuJoCo offscreen, headless)")
+
+
+def make_sink(args, params, name: str, rrd: Path | None = None, hardware: bool = False):
+    """A rerun sink if any rerun flag was given, else None (and rerun is never imported)."""
+    rrd = rrd if rrd is not None else getattr(args, "rrd", None)
+    if not (rrd or getattr(args, "spawn", False) or getattr(args, "connect", None)):
+        if getattr(args, "video", False):
+            raise UserError("--video needs --rrd, --spawn or --connect")
+        return None
+    from .rerun_log import RerunSink
+
+    return RerunSink(params, name=name, rrd=rrd, spawn=args.spawn, connect=args.connect,
+                     video=args.video, hardware=hardware)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,18 +135,33 @@ def _progress_bar(total: int, label: str):
     return bar
 
 
-def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None):
-    """One experiment on a fresh simulated joint, with a progress bar."""
+def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
+                      sink=None):
+    """One experiment on ``plant`` with a progress bar and, if given, a rerun sink."""
     from .experiments import n_ticks, run_experiment
-    from .sim_plant import SimPlant
 
     total = n_ticks(name, params, duration, freq)
     bar = _progress_bar(total, label or name)
+
+    def on_tick(k: int, row: dict) -> None:
+        bar.update(1)
+        if sink is not None:
+            sink.on_tick(k, row)
+
     try:
-        return run_experiment(name, SimPlant(params), params, duration=duration, freq=freq,
-                              progress=lambda k: bar.update(1))
+        run = run_experiment(name, plant, params, duration=duration, freq=freq, on_tick=on_tick)
     finally:
         bar.close()
+    if sink is not None:
+        sink.finish(run)
+    return run
+
+
+def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None):
+    """One experiment on a fresh simulated joint."""
+    from .sim_plant import SimPlant
+
+    return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink)
 
 
 def _out_dir(args, name: str) -> Path:
@@ -173,7 +211,8 @@ def _finish(run, out: Path, params, args) -> int:
 def cmd_experiment(args) -> int:
     params = load_params(args)
     freq = getattr(args, "freq", None)
-    run = run_simulated(args.command, params, duration=args.duration, freq=freq)
+    sink = make_sink(args, params, args.command if freq is None else f"sine-{freq:g}hz")
+    run = run_simulated(args.command, params, duration=args.duration, freq=freq, sink=sink)
     return _finish(run, _out_dir(args, args.command if freq is None else f"sine-{freq:g}hz"), params, args)
 
 
@@ -196,8 +235,10 @@ def cmd_paper(args) -> int:
     runs = []
     for name, freq in plan:
         label = name if freq is None else f"sine {freq:g} Hz"
-        run = run_simulated(name, params, freq=freq, label=label)
         folder = out / (name if freq is None else f"sine-{freq:g}hz")
+        # --rrd NAME writes NAME into each experiment's folder.
+        sink = make_sink(args, params, folder.name, rrd=folder / args.rrd.name if args.rrd else None)
+        run = run_simulated(name, params, freq=freq, label=label, sink=sink)
         write_run(run, folder, params, figure=not args.no_figure)
         runs.append(run)
         if run.recording.interrupted:

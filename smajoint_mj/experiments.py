@@ -123,7 +123,7 @@ def run_experiment(
     duration: float | None = None,
     freq: float | None = None,
     controller=None,
-    progress: Callable[[int], None] | None = None,
+    on_tick: Callable[[int, dict], None] | None = None,
 ) -> RunResult:
     """Run one of the closed- or open-loop experiments on ``plant`` and compute its metrics."""
     if name == "sine" and freq is None:
@@ -131,7 +131,7 @@ def run_experiment(
     duration = duration if duration is not None else default_duration(name, freq)
     controller = controller if controller is not None else make_controller(name)
     rec = run_loop(plant, controller, make_reference(name, freq), duration, params.control.period_s,
-                   fan=True, progress=progress)
+                   fan=True, on_tick=on_tick)
     meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,
             "interrupted": rec.interrupted, "error": rec.error}
     if freq is not None:

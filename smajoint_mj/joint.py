@@ -20,6 +20,41 @@ from .params import JointParams, ZERO_C_K
 from .sma import WireConstants, WireState, wire_step
 
 
+class SmaTendons:
+    """SMA bundles on named tendons of any model: strain from tendon length, tension into motors.
+
+    Call :meth:`update` between ``mj_step1`` and ``mj_step2``, once per physics step.
+    Each tendon's length at construction is the wire length ``l`` at strain ``eps_0``.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, tendons, actuators, sis) -> None:
+        self.model, self.data = model, data
+        self.tendon_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, t) for t in tendons])
+        self.actuator_ids = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators])
+        if (self.tendon_ids < 0).any() or (self.actuator_ids < 0).any():
+            raise ValueError(f"model lacks one of the tendons {tendons} or actuators {actuators}")
+        self.constants = WireConstants.from_si(sis)
+        self.length0 = np.array([s.length for s in sis])
+        self.strain0 = np.array([s.initial_strain for s in sis])
+        mujoco.mj_forward(model, data)
+        self.tendon_length0 = data.ten_length[self.tendon_ids].copy()
+        self.state = WireState.initial(self.constants, np.array([s.prestress for s in sis]), self.strain0)
+        self.duty = np.zeros(len(sis))
+        self.fan = np.ones(len(sis))  # 1.0 = fan on
+        self.tension = self.constants.n_wires * self.constants.area * self.state.sigma
+        data.ctrl[self.actuator_ids] = self.tension
+
+    def strain(self) -> np.ndarray:
+        """SMA strain from the current tendon lengths: eps_0 + (L - L_0) / l (Eq. 10, 12)."""
+        return self.strain0 + (self.data.ten_length[self.tendon_ids] - self.tendon_length0) / self.length0
+
+    def update(self) -> None:
+        wire_step(self.state, self.constants, self.model.opt.timestep, self.strain(), self.duty, self.fan,
+                  out=self.tension)
+        self.data.ctrl[self.actuator_ids] = self.tension
+
+
 class SimJoint:
     """One joint: ``advance(duration, duty_left, duty_right, fan)`` steps the physics with duties held."""
 
@@ -30,40 +65,28 @@ class SimJoint:
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.dt = m.opt.timestep
-        self.hinge_qpos = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "pulley_hinge")]
-        self.hinge_dof = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "pulley_hinge")]
-        self.sma_tendons = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"sma_{s}") for s in SIDES])
-        self.sma_actuators = np.array(
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"sma_{s}") for s in SIDES]
-        )
-        self.wire = WireConstants.from_si([si, si])
-        self.length0 = si.length  # SMA wire length at theta = 0 (Table 1)
-        self.strain0 = si.initial_strain
-        mujoco.mj_forward(m, self.data)
-        self.tendon_length0 = self.data.ten_length[self.sma_tendons].copy()
-        self.state = WireState.initial(self.wire, si.prestress, self.strain0)
-        self.duty = np.zeros(2)
+        hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "pulley_hinge")
+        self.hinge_qpos, self.hinge_dof = m.jnt_qposadr[hinge], m.jnt_dofadr[hinge]
+        self.wires = SmaTendons(m, self.data, [f"sma_{s}" for s in SIDES], [f"sma_{s}" for s in SIDES], [si, si])
         self.fan = True
-        self._fan = np.ones(2)  # per bundle, 1.0 = fan on
-        self.data.ctrl[self.sma_actuators] = self.wire.n_wires * self.wire.area * self.state.sigma
-        self.tension = self.data.ctrl[self.sma_actuators].copy()
 
-    # --- stepping -------------------------------------------------------------------
-    def strain(self) -> np.ndarray:
-        """SMA strain from the current tendon lengths: eps_0 + (L - L_0) / l (Eq. 10, 12)."""
-        return self.strain0 + (self.data.ten_length[self.sma_tendons] - self.tendon_length0) / self.length0
+    @property
+    def state(self) -> WireState:
+        return self.wires.state
+
+    @property
+    def tension(self) -> np.ndarray:
+        return self.wires.tension
 
     def step(self) -> None:
-        m, d = self.model, self.data
-        mujoco.mj_step1(m, d)
-        wire_step(self.state, self.wire, self.dt, self.strain(), self.duty, self._fan, out=self.tension)
-        d.ctrl[self.sma_actuators] = self.tension
-        mujoco.mj_step2(m, d)
+        mujoco.mj_step1(self.model, self.data)
+        self.wires.update()
+        mujoco.mj_step2(self.model, self.data)
 
     def set_drive(self, duty_left: float, duty_right: float, fan: bool) -> None:
-        self.duty = np.clip(np.array([duty_left, duty_right], dtype=float), 0.0, 1.0)
+        self.wires.duty[:] = np.clip([duty_left, duty_right], 0.0, 1.0)
         self.fan = bool(fan)
-        self._fan[:] = float(self.fan)
+        self.wires.fan[:] = float(self.fan)
 
     def advance(self, duration_s: float, duty_left: float, duty_right: float, fan: bool = True) -> None:
         """Step the physics for ``duration_s`` (rounded to whole steps) with the duties held."""

@@ -43,19 +43,16 @@ def run_loop(
     duration_s: float,
     period_s: float,
     fan: bool = True,
-    progress: Callable[[int], None] | None = None,
+    on_tick: Callable[[int, dict[str, float]], None] | None = None,
 ) -> Recording:
     """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
 
-    A Ctrl-C or an error in the plant ends the run early: what was recorded so far is
+    ``on_tick(k, row)`` is called after every tick with that tick's values (a progress
+    bar, a live viewer). A Ctrl-C or an error in the plant ends the run early: what was recorded so far is
     returned (``interrupted`` / ``error`` set) so that it can still be written out.
     """
     n_ticks = int(math.floor(duration_s / period_s + 1e-9)) + 1
     rows: dict[str, list[float]] = {}
-
-    def put(name: str, value: float) -> None:
-        rows.setdefault(name, []).append(value)
-
     rec = Recording()
     try:
         for k in range(n_ticks):
@@ -66,20 +63,16 @@ def run_loop(
             ref = reference(t)
             duty_left, duty_right = controller.update(ref, theta_deg, period_s)
             plant.write(duty_left, duty_right, fan)
-            put("time_s", t)
-            put("plant_time_s", sample.time_s)
-            put("theta_deg", theta_deg)
-            put("theta_ref_deg", ref)
-            put("error_deg", ref - theta_deg)
-            put("duty_left", duty_left)
-            put("duty_right", duty_right)
-            put("fan", float(fan))
-            for name, value in controller.terms().items():
-                put(name, value)
-            for name, value in plant.telemetry().items():
-                put(name, value)
-            if progress is not None:
-                progress(k)
+            row = {
+                "time_s": t, "plant_time_s": sample.time_s, "theta_deg": theta_deg,
+                "theta_ref_deg": ref, "error_deg": ref - theta_deg,
+                "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan),
+                **controller.terms(), **plant.telemetry(),
+            }
+            for name, value in row.items():
+                rows.setdefault(name, []).append(value)
+            if on_tick is not None:
+                on_tick(k, row)
     except KeyboardInterrupt:
         rec.interrupted = True
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died

@@ -40,7 +40,12 @@ with the strain from the step's fresh tendon length):
        d sigma = E(xi) (d eps - eps_L d xi)
 
    E is taken at the step's mean xi (exact for the d xi term, as E is linear
-   in xi). The integral is kept as a "virtual" stress s; the wire's stress is
+   in xi). Steps 2 and 3 are solved together: the new xi is the one that lies on
+   its branch at the stress it itself produces (a scalar root, bisection). An
+   explicit update (xi from the old stress) overshoots and ratchets, because the
+   stress one step of transformation releases, E eps_L d xi, shifts the window by
+   ~9x that step's temperature rise; on a light free wire it recovered 6 % more
+   than eps_L at dt = 0.2 ms. The integral is kept as a "virtual" stress s; the wire's stress is
    max(s, 0): a slack wire carries no compression, and because s keeps
    integrating while slack, the wire takes load again at the same length at
    which it went slack.
@@ -211,6 +216,63 @@ def heat_step(temp, power, h0, h2, dt, t_amb, surface, heat_capacity):
 
 
 @njit(cache=True)
+def _stress_after(xi_new, xi, stress, d_eps, E_A, E_M, eps_L):
+    """Eq. 4 over one step with E (Eq. 2) at the step's mean xi (exact for the d xi term)."""
+    e_mid = E_A + 0.5 * (xi + xi_new) * (E_M - E_A)
+    return stress + e_mid * (d_eps - eps_L * (xi_new - xi))
+
+
+_BISECT_TOL = 1e-12
+
+
+@njit(cache=True)
+def _solve_heating(xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
+    """xi_new = min(xi, xi_M f_A(T - sigma(xi_new)/C_A)), sigma(xi_new) from Eq. 4.
+
+    Solving this, instead of using the step's old stress, keeps a blocked wire on its
+    branch: an explicit update overshoots (the stress it releases shifts A_s by
+    E eps_L dxi / C_A, ~9x the temperature step) and ratchets. The right side falls as
+    xi_new rises (more martensite, less stress, higher reduced temperature), so the root
+    is unique; bisection on [0, xi].
+    """
+    sig = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    if xi <= xi_M * austenite_curve(temp - sig / C_A, As, Af):
+        return xi  # no transformation in this step
+    sig = max(_stress_after(0.0, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    if austenite_curve(temp - sig / C_A, As, Af) <= 0.0:
+        return 0.0  # past A_f even at full austenite: done
+    lo, hi = 0.0, xi
+    while hi - lo > _BISECT_TOL:
+        mid = 0.5 * (lo + hi)
+        sig = max(_stress_after(mid, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+        if mid - xi_M * austenite_curve(temp - sig / C_A, As, Af) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True)
+def _solve_cooling(xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms):
+    """xi_new = max(xi, 1 - (1 - xi_A) g_M(T - sigma(xi_new)/C_M)); bisection on [xi, 1]."""
+    sig = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    if xi >= 1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms):
+        return xi
+    sig = max(_stress_after(1.0, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    if martensite_curve(temp - sig / C_M, Mf, Ms) <= 0.0:
+        return 1.0  # below M_f even at full martensite: done
+    lo, hi = xi, 1.0
+    while hi - lo > _BISECT_TOL:
+        mid = 0.5 * (lo + hi)
+        sig = max(_stress_after(mid, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+        if mid - (1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms)) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True)
 def _step(s, c, dt, strain_new, duty, fan, tension):
     for i in range(s.shape[1]):
         E_A, E_M, eps_L = c[0, i], c[1, i], c[2, i]
@@ -222,26 +284,27 @@ def _step(s, c, dt, strain_new, duty, fan, tension):
         else:
             h0, h2 = c[18, i], c[19, i]
         temp_new = heat_step(temp, _wire_power(c, i, duty[i]), h0, h2, dt, c[20, i], c[14, i], c[12, i])
-        # 2. Liang-Rogers kinetics in the stress-shifted temperatures (Eq. 7-8).
-        sigma = max(stress, 0.0)
-        red_a = temp_new - sigma / C_A
-        red_m = temp_new - sigma / C_M
+        # 2. Liang-Rogers kinetics in the stress-shifted temperatures (Eq. 7-8), solved
+        #    implicitly with 3.: xi_new must sit on its branch at the stress it produces.
+        d_eps = strain_new[i] - s[3, i]
+        sigma = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)  # trial: no transformation
         mode = s[6, i]
         xi_new = xi
-        if red_a > s[7, i]:  # heating: xi may only fall
+        if temp_new - sigma / C_A > s[7, i]:  # heating: xi may only fall
             if mode != HEATING:  # reversal: the new branch passes through the last point
                 s[4, i] = xi / max(austenite_curve(s[7, i], As, Af), _TINY)
                 mode = HEATING
-            xi_new = min(xi, s[4, i] * austenite_curve(red_a, As, Af))
-        elif red_m < s[8, i]:  # cooling: xi may only rise
+            xi_new = _solve_heating(xi, s[4, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
+        elif temp_new - sigma / C_M < s[8, i]:  # cooling: xi may only rise
             if mode != COOLING:
                 s[5, i] = (1.0 - xi) / max(martensite_curve(s[8, i], Mf, Ms), _TINY)
                 mode = COOLING
-            xi_new = max(xi, 1.0 - s[5, i] * martensite_curve(red_m, Mf, Ms))
-        xi_new = min(max(xi_new, 0.0), 1.0)
+            xi_new = _solve_cooling(xi, s[5, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
         # 3. Rate-form constitutive law (Eq. 4), E(xi) (Eq. 2) at the step's mean xi.
-        e_mid = E_A + 0.5 * (xi + xi_new) * (E_M - E_A)
-        stress += e_mid * ((strain_new[i] - s[3, i]) - eps_L * (xi_new - xi))
+        stress = _stress_after(xi_new, xi, stress, d_eps, E_A, E_M, eps_L)
+        sigma = max(stress, 0.0)
+        red_a = temp_new - sigma / C_A
+        red_m = temp_new - sigma / C_M
         s[0, i], s[1, i], s[2, i], s[3, i] = temp_new, xi_new, stress, strain_new[i]
         s[6, i], s[7, i], s[8, i] = mode, red_a, red_m
         tension[i] = c[3, i] * c[4, i] * max(stress, 0.0)  # Eq. 6, n wires
