@@ -40,7 +40,7 @@ F_CONNECTED, F_WATCHDOG, F_TRIP_LEFT, F_TRIP_RIGHT = 1, 2, 4, 8
 F_ONBOARD, F_FAN, F_OVERRUN, F_CLAMPED = 16, 32, 64, 128
 
 STATUS_FIELDS = (
-    "rx_frames", "crc_errors", "cobs_errors", "oversize", "bad_session",
+    "rx_frames", "crc_errors", "cobs_errors", "oversize", "too_short", "bad_session",
     "wdt_trips", "fp_trips", "tick_overruns", "errors_sent",
 )
 
@@ -267,7 +267,7 @@ def pi_config_payload(kp: float, ki: float, kc: float, offset_counts: float, cou
 
 
 def parse_status(payload: bytes) -> dict[str, int]:
-    return dict(zip(STATUS_FIELDS, struct.unpack("<9H", payload)))
+    return dict(zip(STATUS_FIELDS, struct.unpack("<10H", payload)))
 
 
 def seq_delta(new: int, old: int) -> int:

@@ -133,6 +133,7 @@ class SerialPlant:
         self.parser = P.FrameParser()
         self.tx_bytes = 0
         self.rx_bytes = 0
+        self.last_tx_s = 0.0  # clock time of the last frame sent
         self.session = 0
         self.hello: P.HelloAck | None = None
         self.applied_safety: P.SafetyConfig | None = None
@@ -243,6 +244,7 @@ class SerialPlant:
         seq = self._next_seq()
         frame = P.encode(type_, self.session if session is None else session, seq, payload)
         self._write(frame)
+        self.last_tx_s = self.clock.now()
         return seq
 
     def _on_frame(self, f: P.Frame) -> None:

@@ -63,7 +63,7 @@ struct Config {
 static const Config DEFAULT_CONFIG = {250, {255, 255}, 242, 1000, 2000};
 
 struct Counters {
-  uint16_t rx_frames, crc_errors, cobs_errors, oversize, bad_session;
+  uint16_t rx_frames, crc_errors, cobs_errors, oversize, too_short, bad_session;
   uint16_t wdt_trips, fp_trips, tick_overruns, errors_sent;
 };
 
@@ -289,7 +289,7 @@ static void start_session(uint8_t sess, uint16_t seq) {
 static void handle_frame(uint8_t *buf, uint8_t n) {
   int len = cobs_decode(buf, n);
   if (len < 0) { cnt.cobs_errors++; report_error(E_BAD_COBS, session, NO_SEQ); return; }
-  if (len < HEADER + 2) { report_error(E_TOO_SHORT, session, NO_SEQ); return; }
+  if (len < HEADER + 2) { cnt.too_short++; report_error(E_TOO_SHORT, session, NO_SEQ); return; }
   uint16_t c = crc16(buf, len - 2);
   if (c != get16(buf + len - 2)) { cnt.crc_errors++; report_error(E_BAD_CRC, session, NO_SEQ); return; }
   uint8_t type = buf[0], sess = buf[1];
@@ -355,10 +355,10 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
       break;
     }
     case T_STATUS_REQ: {
-      uint8_t q[18];
+      uint8_t q[20];
       const uint16_t *v = (const uint16_t *)&cnt;
-      for (uint8_t i = 0; i < 9; i++) put16(q + 2 * i, v[i]);
-      send_frame(T_STATUS, session, seq, q, 18);
+      for (uint8_t i = 0; i < 10; i++) put16(q + 2 * i, v[i]);
+      send_frame(T_STATUS, session, seq, q, 20);
       break;
     }
     case T_BYE: {
