@@ -170,7 +170,8 @@ def _out_dir(args, name: str) -> Path:
     return args.out if args.out is not None else new_run_dir(name)
 
 
-def print_metrics(run, file=sys.stdout) -> None:
+def print_metrics(run, file=None) -> None:
+    file = file or sys.stdout
     from .experiments import PAPER_VALUES
 
     paper = PAPER_VALUES.get(run.paper_key, {})
@@ -181,7 +182,8 @@ def print_metrics(run, file=sys.stdout) -> None:
         print(f"  {k:32s} {v:10.3f} {p}", file=file)
 
 
-def print_paper_table(runs, file=sys.stdout) -> None:
+def print_paper_table(runs, file=None) -> None:
+    file = file or sys.stdout
     from .experiments import PAPER_VALUES
 
     header = f"{'experiment':14s} {'metric':28s} {'ours':>9s} {'paper':>9s}  source"
