@@ -18,13 +18,20 @@ RESPONSE_FRACTION = 0.9
 MIN_RESPONSE_DEG = 1.0  # a step that moves the joint less than this has no response time
 
 
+COLD_START_S = 2.0  # the wires first have to heat from ambient to A_s
+
+
 def tracking_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray) -> dict[str, float]:
     err = ref - theta
-    return {
+    out = {
         "rmse_deg": float(np.sqrt(np.mean(err**2))),
         "peak_abs_error_deg": float(np.max(np.abs(err))),
         "mean_error_deg": float(np.mean(err)),
     }
+    warm = t >= COLD_START_S
+    if warm.any():
+        out["peak_abs_error_after_start_deg"] = float(np.max(np.abs(err[warm])))
+    return out
 
 
 def response_times(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int) -> list[float]:

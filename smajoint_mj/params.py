@@ -364,4 +364,15 @@ def source_table(p: JointParams | None = None) -> list[tuple[str, Any, str]]:
 
 # Named parameter sets. "table2" is the paper taken literally; every other set says
 # what it changes and why, beside it, never instead of it.
-PRESETS: dict[str, JointParams] = {"table2": JointParams()}
+PRESETS: dict[str, JointParams] = {
+    "table2": JointParams(),
+    "fig8": JointParams(wire=WireParams(max_recoverable_strain=0.0098)),
+}
+PRESET_NOTES: dict[str, str] = {
+    "table2": "Table 1-2 taken literally (the default)",
+    "fig8": (
+        "eps_L = 0.0098 instead of Table 2's 0.02, fitted so that the open-loop peak is Fig. 8's "
+        "~30 deg (the settled angle is linear in eps_L: 0.02 * 30 / 61.0). With it the joint can "
+        "no longer reach the +-30 deg of Fig. 10-11: Table 2 cannot match Fig. 8 and Fig. 10-11 at once"
+    ),
+}

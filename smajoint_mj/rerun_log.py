@@ -114,16 +114,18 @@ def series_style(column: str, i: int = 0) -> tuple[str, tuple[int, int, int]]:
     return column, LINK_COLOURS[i % len(LINK_COLOURS)]
 
 
-def make_blueprint(measured_only: bool, video: bool, camera: str = "front") -> rrb.Blueprint:
+def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
+                   time_panel: rrb.TimePanel | None = None) -> rrb.Blueprint:
     """The 3D view beside the plots; the plots in the panels of the paper's Figs. 8-11."""
     scene = rrb.Spatial3DView(
         origin="world", name="joint (MJCF model)", background=(250, 250, 252), line_grid=False,
-        eye_controls=rrb.EyeControls3D(position=(0.13, -0.30, 0.17), look_target=(0.0, 0.0, 0.10),
+        eye_controls=rrb.EyeControls3D(position=(0.10, -0.19, 0.15), look_target=(0.0, 0.0, 0.10),
                                        eye_up=(0.0, 0.0, 1.0)),
     )
     left = [scene]
     if video:
-        left.append(rrb.Spatial2DView(origin=f"camera/{camera}", name=f"MuJoCo camera '{camera}'"))
+        left.append(rrb.Spatial2DView(origin=f"camera/{camera}", name="MuJoCo offscreen render" if camera == "mujoco"
+                                      else f"MuJoCo camera '{camera}'"))
     left.append(rrb.TextDocumentView(origin="info", name="run"))
     shares = [6, 3, 1] if video else [8, 1]
     plots = [
@@ -151,7 +153,7 @@ def make_blueprint(measured_only: bool, video: bool, camera: str = "front") -> r
         ))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left, row_shares=shares), rrb.Vertical(*plots), column_shares=[5, 6]),
-        rrb.TimePanel(timeline=TIMELINE),
+        time_panel or rrb.TimePanel(timeline=TIMELINE),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,
@@ -180,19 +182,34 @@ def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Ren
 
 
 class CameraFrames:
-    """Small, cheap JPEG frames of a model camera: shadows, reflections and multisampling off."""
+    """Small, cheap JPEG frames from MuJoCo's offscreen renderer: shadows, reflections, multisampling off.
 
-    def __init__(self, model: mujoco.MjModel, size=VIDEO_SIZE, camera: str | int = 0, quality: int = 80):
+    ``camera`` is a model camera's name, or None for a free camera framing the joint from the
+    front-left (the hinge axis is y: looking along it shows the pulley turn). The SMA tendons
+    are coloured by temperature as in the 3D view.
+    """
+
+    FREE_CAMERA = {"lookat": (0.0, 0.0, 0.105), "distance": 0.25, "azimuth": 115.0, "elevation": -12.0}
+
+    def __init__(self, model: mujoco.MjModel, size=VIDEO_SIZE, camera: str | None = None, quality: int = 80):
         self.model = model
         model.vis.quality.offsamples = 0
         self.width, self.height = size
         self.data = mujoco.MjData(model)
-        self.camera = camera if model.ncam else -1
-        self.name = model.camera(camera).name if model.ncam else "free"
+        if camera is not None:
+            self.camera: int | mujoco.MjvCamera = model.camera(camera).id
+            self.name = camera
+        else:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = self.FREE_CAMERA["lookat"]
+            cam.distance = self.FREE_CAMERA["distance"]
+            cam.azimuth, cam.elevation = self.FREE_CAMERA["azimuth"], self.FREE_CAMERA["elevation"]
+            self.camera, self.name = cam, "mujoco"
         self.quality = quality
         self._renderer: mujoco.Renderer | None = None
 
-    def jpeg(self, qpos: np.ndarray) -> bytes:
+    def jpeg(self, qpos: np.ndarray, tendon_rgba: dict[int, np.ndarray] | None = None) -> bytes:
         from PIL import Image
 
         if self._renderer is None:
@@ -200,6 +217,8 @@ class CameraFrames:
             flags = self._renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        for t, rgba in (tendon_rgba or {}).items():
+            self.model.tendon_rgba[t] = rgba
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
@@ -260,7 +279,7 @@ class RerunSink:
 
     @property
     def _camera_name(self) -> str:
-        return self.camera.name if self.camera is not None else "front"
+        return self.camera.name if self.camera is not None else "mujoco"
 
     # --- the run, live ------------------------------------------------------------------
     def on_tick(self, k: int, row: dict) -> None:
@@ -347,11 +366,13 @@ class RerunSink:
         if self.camera is not None:
             vsel = np.flatnonzero(valid & (ks % self.video_stride == 0))
             if len(vsel):
+                colours = self._sma_colours(cols, vsel, measured_only)
                 blobs = []
-                for i in vsel:
+                for j, i in enumerate(vsel):
                     k = int(ks[i])
                     if k not in self._jpeg_cache:
-                        self._jpeg_cache[k] = self.camera.jpeg(qpos[i])
+                        rgba = {t: c[j] / 255.0 for t, (c, _) in colours.items()}
+                        self._jpeg_cache[k] = self.camera.jpeg(qpos[i], rgba)
                     blobs.append(self._jpeg_cache[k])
                 rec.send_columns(f"camera/{self.camera.name}", indexes=[rr.TimeColumn(TIMELINE, duration=t[vsel])],
                                  columns=rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
@@ -373,7 +394,7 @@ class RerunSink:
         for b in sc.moving_bodies:
             rec.send_columns(sc.body_paths[b], indexes=index, columns=rr.Transform3D.columns(
                 translation=fr["translation"][:, b], quaternion=fr["quaternion"][:, b]))
-        si = self.params
+        colours = self._sma_colours(cols, sel, measured_only)
         for tid, path in sc.tendon_paths.items():
             per_frame = fr["strips"][tid]
             counts = [len(s) for s in per_frame]
@@ -381,16 +402,27 @@ class RerunSink:
             if not flat:
                 continue
             fields: dict = {"strips": flat}
+            if tid in colours:
+                rgba, labels = colours[tid]
+                fields["colors"] = np.repeat(rgba, counts, axis=0)
+                fields["labels"] = np.repeat(labels, counts).tolist()
+            rec.send_columns(path, indexes=index, columns=rr.LineStrips3D.columns(**fields).partition(counts))
+
+    def _sma_colours(self, cols: dict, sel: np.ndarray, measured_only: bool) -> dict:
+        """SMA tendon id -> (RGBA uint8 (n, 4), labels) from each bundle's temperature, rows ``sel``."""
+        out = {}
+        if measured_only:
+            return out
+        p = self.params
+        for tid in self.scene.tendon_paths:
             name = self.model.tendon(tid).name
             side = name[4:] if name.startswith("sma_") else None
-            temp_col = f"temp_{side}_c"
-            if side and not measured_only and temp_col in cols:
-                temp = cols[temp_col][sel]
-                colours = temperature_colours(temp, si.thermal.ambient_c, si.wire.austenite_start_c,
-                                              si.wire.austenite_finish_c)
-                fields["colors"] = np.repeat(colours, counts, axis=0)
-                fields["labels"] = np.repeat([f"{side} {v:.0f} °C" for v in temp], counts).tolist()
-            rec.send_columns(path, indexes=index, columns=rr.LineStrips3D.columns(**fields).partition(counts))
+            if side and f"temp_{side}_c" in cols:
+                temp = cols[f"temp_{side}_c"][sel]
+                rgba = temperature_colours(temp, p.thermal.ambient_c, p.wire.austenite_start_c,
+                                           p.wire.austenite_finish_c)
+                out[tid] = (rgba, [f"{side} {v:.0f} °C" for v in temp])
+        return out
 
     def _info_text(self, run, measured_only: bool, n: int) -> str:
         meta = getattr(run, "meta", {}) or {}
