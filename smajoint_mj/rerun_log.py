@@ -57,7 +57,7 @@ LIVE_BATCH = 10  # ticks per live column batch (0.1 s of run time)
 QPOS_COLUMNS = {"qpos_hinge_rad": "pulley_hinge", "qpos_pulley_1_m": "pulley_1_slide",
                 "qpos_pulley_2_m": "pulley_2_slide"}
 
-RED, BLUE, GREEN, GREY = (214, 39, 40), (31, 119, 180), (44, 160, 44), (40, 40, 40)
+RED, BLUE, GREEN, GREY = (214, 39, 40), (31, 119, 180), (44, 160, 44), (215, 215, 215)
 LIGHT_RED, LIGHT_BLUE, PURPLE = (240, 140, 140), (140, 180, 230), (148, 103, 189)
 
 # (entity, column, legend name, colour), grouped as the paper's figure panels.
@@ -122,12 +122,14 @@ def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
         eye_controls=rrb.EyeControls3D(position=(0.10, -0.19, 0.15), look_target=(0.0, 0.0, 0.10),
                                        eye_up=(0.0, 0.0, 1.0)),
     )
-    left = [scene]
+    info = rrb.TextDocumentView(origin="info", name="about this run")
     if video:
-        left.append(rrb.Spatial2DView(origin=f"camera/{camera}", name="MuJoCo offscreen render" if camera == "mujoco"
-                                      else f"MuJoCo camera '{camera}'"))
-    left.append(rrb.TextDocumentView(origin="info", name="run"))
-    shares = [6, 3, 1] if video else [8, 1]
+        render = rrb.Spatial2DView(origin=f"camera/{camera}", name="MuJoCo offscreen render" if camera == "mujoco"
+                                   else f"MuJoCo camera '{camera}'")
+        left = [scene, rrb.Tabs(render, info)]
+        shares = [3, 2]
+    else:
+        left, shares = [scene, info], [4, 1]
     plots = [
         rrb.TimeSeriesView(origin="plots/angle", name="(a) actual and desired angle (deg)"),
         rrb.TimeSeriesView(origin="plots/error", name="(b) error (deg)"),
@@ -135,7 +137,7 @@ def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
     ]
     if measured_only:
         plots.append(rrb.Tabs(
-            rrb.TimeSeriesView(origin="plots/link", name="serial link: frame counters"),
+            rrb.TimeSeriesView(origin="plots/link", name="(d) serial link: frame counters"),
             rrb.TimeSeriesView(origin="plots/pi", name="PI terms"),
             rrb.TimeSeriesView(origin="plots/other", name="other"),
         ))
@@ -335,11 +337,12 @@ class RerunSink:
         return self.hardware or not all(c in cols for c in QPOS_COLUMNS)
 
     def _log_static(self, rec: rr.RecordingStream, measured_only: bool, live: bool = False) -> None:
-        self.scene.log_static(rec)
+        sma = {t for t in self.scene.tendon_paths if self.model.tendon(t).name.startswith("sma_")}
+        self.scene.log_static(rec, dynamic_colour=set() if measured_only else sma)
         if measured_only:
-            for t, path in self.scene.tendon_paths.items():
-                if self.model.tendon(t).name.startswith("sma_"):  # temperature not measured: grey
-                    rec.log(path, rr.LineStrips3D.from_fields(colors=[(128, 128, 128, 255)]), static=True)
+            for t in sma:  # temperature not measured: grey
+                rec.log(self.scene.tendon_paths[t], rr.LineStrips3D.from_fields(colors=[(128, 128, 128, 255)]),
+                        static=True)
         if live:
             rec.log("info/run", rr.TextDocument(f"# {self.name}\n\nrunning ..." +
                                                 ("\n\n" + HARDWARE_NOTE if measured_only else ""),

@@ -29,6 +29,8 @@ TENDONS = "world/tendons"
 ARC_STEP_RAD = math.radians(6.0)  # resampling step on wrapped arcs
 PLANE_THICKNESS = 5e-4  # a plane is drawn as a thin slab, m
 PLANE_COLOUR = (0.18, 0.25, 0.33, 1.0)  # textured planes (the checker floor) get a flat slate colour
+# Wires are drawn thicker than the model's tendon width so they can be seen (a visual choice only).
+WIRE_RADIUS_SCALE = {"sma_": 2.5, "": 1.5}
 _G = mujoco.mjtGeom
 _WRAP_CYLINDER = int(mujoco.mjtWrap.mjWRAP_CYLINDER)
 _WRAP_SPHERE = int(mujoco.mjtWrap.mjWRAP_SPHERE)
@@ -122,8 +124,13 @@ class MjcfScene:
                              albedo_factor=colour)
         return None
 
-    def log_static(self, rec: rr.RecordingStream) -> list[str]:
-        """Log every geom once (static) under its body; return the geom entity paths."""
+    def log_static(self, rec: rr.RecordingStream, dynamic_colour: set[int] = frozenset()) -> list[str]:
+        """Log every geom once (static) under its body; return the geom entity paths.
+
+        Tendons get their width and (except those in ``dynamic_colour``, coloured per frame) their
+        colour, static. Static data shadows temporal data in rerun, so a tendon coloured per
+        frame must not have a static colour.
+        """
         m = self.model
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         paths = []
@@ -134,13 +141,17 @@ class MjcfScene:
             path = f"{self.body_paths[m.geom_bodyid[g]]}/{entity_name(m.geom(g).name, f'geom_{g}')}"
             rec.log(path, arch, static=True)
             paths.append(path)
-        for t in self.spatial_tendons:  # colour and width from the model, unless a frame overrides them
-            rec.log(self.tendon_paths[t], rr.LineStrips3D.from_fields(
-                radii=[self.tendon_radius(t)], colors=[_rgba_u8(m.tendon_rgba[t])]), static=True)
+        for t in self.spatial_tendons:
+            colours = {} if t in dynamic_colour else {"colors": [_rgba_u8(m.tendon_rgba[t])]}
+            rec.log(self.tendon_paths[t], rr.LineStrips3D.from_fields(radii=[self.tendon_radius(t)], **colours),
+                    static=True)
         return paths
 
     def tendon_radius(self, t: int) -> float:
-        return float(self.model.tendon_width[t])
+        """Drawn radius: the model's tendon width, scaled (WIRE_RADIUS_SCALE) to be visible."""
+        name = self.model.tendon(t).name
+        scale = next(v for k, v in WIRE_RADIUS_SCALE.items() if name.startswith(k))
+        return float(self.model.tendon_width[t]) * scale
 
     # --- per frame -------------------------------------------------------------------
     def set_qpos(self, qpos: np.ndarray) -> None:
