@@ -122,15 +122,18 @@ class Emulator:
             raise EmulatorError(f"harness exited (code {code})")
         return line.rstrip("\n")
 
-    def _cmd(self, line: str) -> str:
+    def _send(self, line: str) -> None:
         if self._proc.poll() is not None:
             raise EmulatorError(f"harness is not running (exit code {self._proc.returncode})")
         assert self._proc.stdin is not None
         try:
             self._proc.stdin.write(line + "\n")
             self._proc.stdin.flush()
-        except BrokenPipeError:
-            raise EmulatorError("harness closed its input") from None
+        except (BrokenPipeError, ValueError):
+            raise EmulatorError(f"harness exited (code {self._proc.poll()})") from None
+
+    def _cmd(self, line: str) -> str:
+        self._send(line)
         reply = self._readline()
         if reply.startswith("err"):
             raise EmulatorError(f"harness: {reply[4:]}")
@@ -145,10 +148,7 @@ class Emulator:
 
     def step(self, ms: int, host_tx_total: int | None = None) -> StepResult:
         """Run ``ms`` emulated milliseconds; with host_tx_total, first take exactly that many host bytes."""
-        assert self._proc.stdin is not None
-        cmd = f"step {int(ms)}" + ("" if host_tx_total is None else f" {int(host_tx_total)}")
-        self._proc.stdin.write(cmd + "\n")
-        self._proc.stdin.flush()
+        self._send(f"step {int(ms)}" + ("" if host_tx_total is None else f" {int(host_tx_total)}"))
         events = []
         while True:
             line = self._readline()

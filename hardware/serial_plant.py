@@ -107,6 +107,7 @@ class SerialPlant:
         connect_timeout_s: float = 3.0,
         max_reconnects: int = 3,
         window_bytes: int = 48,
+        ack_timeout_s: float = 0.03,
         late_after_s: float | None = None,
         read_margin_s: float = 0.002,
         session_seed: int | None = None,
@@ -123,6 +124,7 @@ class SerialPlant:
         self.connect_timeout_s = connect_timeout_s
         self.max_reconnects = max_reconnects
         self.window_bytes = min(window_bytes, UNO_RX_BUFFER - 8)
+        self.ack_timeout_s = ack_timeout_s  # > a sample period + the command's time on the wire
         self.late_after_s = late_after_s if late_after_s is not None else 1.5 * period_s
         self.read_margin_s = read_margin_s
         self._rng = random.Random(session_seed)
@@ -134,6 +136,8 @@ class SerialPlant:
         self.tx_bytes = 0
         self.rx_bytes = 0
         self.last_tx_s = 0.0  # clock time of the last frame sent
+        self.tx_tap: bytearray | None = None  # set to a bytearray to record every byte sent
+        self.rx_tap: bytearray | None = None  # ... and every byte received
         self.session = 0
         self.hello: P.HelloAck | None = None
         self.applied_safety: P.SafetyConfig | None = None
@@ -202,6 +206,8 @@ class SerialPlant:
                 data = self.ser.read(n) if n else b""
                 if data:
                     self.rx_bytes += len(data)
+                    if self.rx_tap is not None:
+                        self.rx_tap += data
                     self._last_rx_s = self.clock.now()
                     for frame in self.parser.feed(data):
                         self._on_frame(frame)
@@ -221,6 +227,8 @@ class SerialPlant:
         try:
             self.ser.write(data)
             self.tx_bytes += len(data)
+            if self.tx_tap is not None:
+                self.tx_tap += data
         except (serial.SerialException, OSError) as err:
             self._mark_lost(err)
 
@@ -303,8 +311,16 @@ class SerialPlant:
 
     # ---- pacing --------------------------------------------------------------------------------
     def _acked(self, ack_seq: int) -> None:
+        """A sample says which host frame the board processed last (it processes in order)."""
         while self._inflight and P.seq_delta(ack_seq, self._inflight[0].seq) >= 0:
             self._inflight.popleft()
+        # Older commands still unacknowledged by a fresh sample were lost on the way in
+        # (garbage merged with them, a bit error): free their room in the window now, or
+        # one lost command would stall every later one and let the watchdog trip.
+        now = self.clock.now()
+        while self._inflight and now - self._inflight[0].sent_s > self.ack_timeout_s:
+            self._inflight.popleft()
+            self.stats.commands_unacked += 1
         self._send_waiting()
 
     def _expire_inflight(self) -> None:
