@@ -15,6 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from . import fast
 from .model import SIDES, load_model
 from .params import JointParams, ZERO_C_K
 from .sma import WireConstants, WireState, wire_step
@@ -43,6 +44,7 @@ class SmaTendons:
         self.duty = np.zeros(len(sis))
         self.fan = np.ones(len(sis))  # 1.0 = fan on
         self.tension = self.constants.n_wires * self.constants.area * self.state.sigma
+        self.strain_buffer = np.empty(len(sis))
         data.ctrl[self.actuator_ids] = self.tension
 
     def strain(self) -> np.ndarray:
@@ -69,6 +71,7 @@ class SimJoint:
         self.hinge_qpos, self.hinge_dof = m.jnt_qposadr[hinge], m.jnt_dofadr[hinge]
         self.wires = SmaTendons(m, self.data, [f"sma_{s}" for s in SIDES], [f"sma_{s}" for s in SIDES], [si, si])
         self.fan = True
+        self.compiled = self.params.sim.stepping == "compiled" and fast.AVAILABLE
 
     @property
     def state(self) -> WireState:
@@ -88,17 +91,22 @@ class SimJoint:
         self.fan = bool(fan)
         self.wires.fan[:] = float(self.fan)
 
+    def run(self, n_steps: int) -> None:
+        """``n_steps`` physics steps with the drive held: compiled, or one Python call per step."""
+        if self.compiled:
+            fast.run_steps(self.wires, n_steps)
+        else:
+            for _ in range(max(0, n_steps)):
+                self.step()
+
     def advance(self, duration_s: float, duty_left: float, duty_right: float, fan: bool = True) -> None:
         """Step the physics for ``duration_s`` (rounded to whole steps) with the duties held."""
         self.set_drive(duty_left, duty_right, fan)
-        for _ in range(max(0, round(duration_s / self.dt))):
-            self.step()
+        self.run(round(duration_s / self.dt))
 
     def advance_to(self, t: float) -> None:
         """Step with the current drive until the clock reaches ``t`` (to within half a step)."""
-        n = round((t - self.data.time) / self.dt)
-        for _ in range(max(0, n)):
-            self.step()
+        self.run(round((t - self.data.time) / self.dt))
 
     # --- readings --------------------------------------------------------------------
     @property

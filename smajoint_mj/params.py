@@ -136,6 +136,12 @@ class SimParams:
 
     timestep_s: float = _p(2e-4, "model choice: 0.2 ms resolves the ~70 Hz wire mode", ">0")
     integrator: str = _p("implicitfast", "model choice", choices=("implicitfast", "implicit", "Euler"))
+    stepping: str = _p(
+        "compiled",
+        "model choice: 'compiled' runs many steps per call (numba + MuJoCo's C API), 'python' one "
+        "Python call per step; both give the same trajectory",
+        choices=("compiled", "python"),
+    )
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ What is logged (one timeline, ``sim_time``, a duration in seconds from the start
   frame counters (any ``frames_*`` column and the like); anything else under ``plots/other``.
 - ``camera/<name>``: with ``video=True``, JPEG frames from MuJoCo's offscreen renderer
   (headless: EGL, or OSMesa as a fallback), every ``video_stride``-th tick.
-- ``info/run``: a text document: what was run, its metrics, and for hardware runs what is
+- ``info/run``: a text document: what was run, its metrics, and for runs without joint coordinates what is
   not measured (only the joint angle is; the scene shows the pulley rotated by it).
 
 The physics and control code never import this module; the CLI imports it only when a rerun
@@ -31,6 +31,7 @@ import os
 import re
 import sys
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 # Headless rendering: choose EGL before MuJoCo is first imported, unless the user chose.
@@ -85,16 +86,22 @@ SERIES: tuple[tuple[str, str, str, tuple[int, int, int]], ...] = (
 )
 _KNOWN = {c for _, c, _, _ in SERIES}
 NOT_PLOTTED = {"time_s", *QPOS_COLUMNS}
-# Link-quality counters of hardware / emulated runs (names from hardware/serial_plant.py).
-LINK_PATTERN = re.compile(r"^frames?_|lost|corrupt|late|crc|resync|dropped|rejected|timeout", re.I)
-LINK_COLOURS = [RED, (255, 127, 14), PURPLE, (140, 86, 75), (227, 119, 194), (127, 127, 127)]
+# Link counters of hardware / emulated runs (hardware/serial_plant.py: LinkStats and frames_corrupt):
+# what went wrong, and the traffic totals (plotted apart: they are orders of magnitude larger).
+LINK_ERRORS = re.compile(r"lost|corrupt|late|repeated|stale|error|unacked|timeout|trip|reconnect|crc|dropped", re.I)
+LINK_TRAFFIC = re.compile(r"^(frames|samples|commands_sent|commands_coalesced)$")
+LINK_COLOURS = [RED, (255, 127, 14), PURPLE, (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
+EXTRA_SERIES = {"duty_left_applied": ("plots/duty/left_applied", "duty left, applied by the board", LIGHT_RED),
+                "duty_right_applied": ("plots/duty/right_applied", "duty right, applied by the board", LIGHT_BLUE)}
 
-HARDWARE_NOTE = (
-    "**Hardware / emulated run: only the joint angle is measured.** The 3D scene shows the fixed "
-    "pulley rotated by the measured angle θ; the movable pulleys, the force wires and the SMA "
-    "bundles are drawn at their rest positions and the SMA colour (temperature) is *not measured* "
-    "(drawn grey). Wire temperature, martensite fraction and stress exist only for simulated runs."
+ANGLE_ONLY_NOTE = (
+    "**Only the joint angle is measured in this run.** The 3D scene shows the fixed pulley rotated "
+    "by the measured angle θ; the movable pulleys, the force wires and the SMA bundles are drawn at "
+    "their rest positions: they are *not measured*."
 )
+NO_TEMPERATURE_NOTE = "The SMA bundles are grey: their temperature is not measured."
+EMULATED_TEMPERATURE_NOTE = ("The SMA colours and the wire plots come from the simulated joint behind the "
+                             "emulated board, not from a measurement.")
 
 
 def series_path(column: str) -> str:
@@ -102,21 +109,32 @@ def series_path(column: str) -> str:
     for path, col, _, _ in SERIES:
         if col == column:
             return path
-    if LINK_PATTERN.search(column):
-        return f"plots/link/{column}"
-    return f"plots/other/{re.sub(r'[^A-Za-z0-9_.-]', '_', column)}"
+    if column in EXTRA_SERIES:
+        return EXTRA_SERIES[column][0]
+    safe = re.sub(r"[^A-Za-z0-9_.-]", "_", column)
+    if LINK_TRAFFIC.search(column):
+        return f"plots/link/traffic/{safe}"
+    if LINK_ERRORS.search(column):
+        return f"plots/link/errors/{safe}"
+    return f"plots/other/{safe}"
 
 
 def series_style(column: str, i: int = 0) -> tuple[str, tuple[int, int, int]]:
     for _, col, name, colour in SERIES:
         if col == column:
             return name, colour
+    if column in EXTRA_SERIES:
+        return EXTRA_SERIES[column][1:]
     return column, LINK_COLOURS[i % len(LINK_COLOURS)]
 
 
-def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
+def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: bool = False,
                    time_panel: rrb.TimePanel | None = None) -> rrb.Blueprint:
-    """The 3D view beside the plots; the plots in the panels of the paper's Figs. 8-11."""
+    """The 3D view beside the plots; the plots in the panels of the paper's Figs. 8-11.
+
+    ``wire_state``: the run has wire temperature etc. (simulated or emulated); ``link``: it has
+    the serial link's counters (hardware or emulated).
+    """
     scene = rrb.Spatial3DView(
         origin="world", name="joint (MJCF model)", background=(250, 250, 252), line_grid=False,
         eye_controls=rrb.EyeControls3D(position=(0.10, -0.19, 0.15), look_target=(0.0, 0.0, 0.10),
@@ -126,8 +144,7 @@ def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
     if video:
         render = rrb.Spatial2DView(origin=f"camera/{camera}", name="MuJoCo offscreen render" if camera == "mujoco"
                                    else f"MuJoCo camera '{camera}'")
-        left = [scene, rrb.Tabs(render, info)]
-        shares = [3, 2]
+        left, shares = [scene, rrb.Tabs(render, info)], [3, 2]
     else:
         left, shares = [scene, info], [4, 1]
     plots = [
@@ -135,30 +152,30 @@ def make_blueprint(measured_only: bool, video: bool, camera: str = "mujoco",
         rrb.TimeSeriesView(origin="plots/error", name="(b) error (deg)"),
         rrb.TimeSeriesView(origin="plots/duty", name="(c) duty cycles"),
     ]
-    if measured_only:
-        plots.append(rrb.Tabs(
-            rrb.TimeSeriesView(origin="plots/link", name="(d) serial link: frame counters"),
-            rrb.TimeSeriesView(origin="plots/pi", name="PI terms"),
-            rrb.TimeSeriesView(origin="plots/other", name="other"),
-        ))
-    else:
+    link_views = [
+        rrb.TimeSeriesView(origin="plots/link/errors", name="serial link: lost / corrupt / late frames"),
+        rrb.TimeSeriesView(origin="plots/link/traffic", name="serial link: traffic"),
+    ]
+    if wire_state:
         plots.append(rrb.Horizontal(
             rrb.TimeSeriesView(origin="plots/wire/temperature", name="(d) wire temperature (°C)"),
             rrb.TimeSeriesView(origin="plots/wire/martensite", name="martensite fraction ξ"),
             rrb.TimeSeriesView(origin="plots/wire/stress", name="stress (MPa)"),
         ))
-        plots.append(rrb.Tabs(
-            rrb.TimeSeriesView(origin="plots/pi", name="PI terms"),
-            rrb.TimeSeriesView(origin="plots/wire/strain", name="strain"),
-            rrb.TimeSeriesView(origin="plots/wire/tension", name="tension (N)"),
-            rrb.TimeSeriesView(origin="plots/other", name="other"),
-        ))
+    elif link:
+        plots.append(link_views.pop(0))
+    tabs = [rrb.TimeSeriesView(origin="plots/pi", name="PI terms")]
+    tabs += link_views if link else []
+    if wire_state:
+        tabs += [rrb.TimeSeriesView(origin="plots/wire/strain", name="strain"),
+                 rrb.TimeSeriesView(origin="plots/wire/tension", name="tension (N)")]
+    tabs.append(rrb.TimeSeriesView(origin="plots/other", name="other"))
+    plots.append(rrb.Tabs(*tabs))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left, row_shares=shares), rrb.Vertical(*plots), column_shares=[5, 6]),
         time_panel or rrb.TimePanel(timeline=TIMELINE),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        collapse_panels=False,
     )
 
 
@@ -237,6 +254,24 @@ class CameraFrames:
             self._renderer = None
 
 
+@dataclass(frozen=True)
+class Mode:
+    """What a run's columns allow to show."""
+
+    kinematic: bool  # the joint coordinates were recorded: replay the whole scene
+    wire_state: bool  # wire temperatures exist (simulated, or the simulated joint behind an emulated board)
+    link: bool  # serial link counters exist (hardware or emulated)
+    hardware: bool
+
+    @classmethod
+    def of(cls, columns, hardware: bool) -> "Mode":
+        cols = set(columns)
+        return cls(kinematic=all(c in cols for c in QPOS_COLUMNS),
+                   wire_state=any(c.startswith("temp_") for c in cols),
+                   link=hardware or any(series_path(c).startswith("plots/link/") for c in cols),
+                   hardware=hardware)
+
+
 class RerunSink:
     """Sends one run to rerun: live while it runs (``spawn``/``connect``), and/or to an ``.rrd`` file."""
 
@@ -254,11 +289,13 @@ class RerunSink:
         self.model = load_model(self.params)  # the scene (floor, cameras) with this parameter set
         self.scene = MjcfScene(self.model)
         self.camera = CameraFrames(load_model(self.params), video_size) if self.video else None
-        self._qpos_adr = {col: int(self.model.jnt_qposadr[self.model.joint(j).id]) for col, j in QPOS_COLUMNS.items()}
+        m = self.model
+        self._qpos_adr = {col: int(m.jnt_qposadr[m.joint(j).id]) for col, j in QPOS_COLUMNS.items()}
+        self._sma = {t: m.tendon(t).name[4:] for t in self.scene.tendon_paths if m.tendon(t).name.startswith("sma_")}
         self._jpeg_cache: dict[int, bytes] = {}  # tick -> frame, rendered once for live and file
         self._buf: list[tuple[int, dict]] = []
         self._live_styled: set[str] = set()
-        self._live_mode: bool | None = None  # measured_only, decided on the first tick
+        self._live_mode: Mode | None = None  # decided on the first batch
         self.live: rr.RecordingStream | None = None
         if self.spawn or self.connect:
             self.live = self._open_live()
@@ -270,13 +307,13 @@ class RerunSink:
         return rec
 
     def _open_live(self) -> rr.RecordingStream:
+        """The live stream; its blueprint is a guess from the flags until the first batch shows the columns."""
         rec = self._new_stream()
-        bp = make_blueprint(self.hardware, self.video, self._camera_name)
+        bp = make_blueprint(not self.hardware, self.video, self._camera_name, link=self.hardware)
         if self.connect:
             rec.connect_grpc(self.connect, default_blueprint=bp)
         else:
             rec.spawn(default_blueprint=bp)
-        self._log_static(rec, self.hardware, live=True)
         return rec
 
     @property
@@ -300,7 +337,11 @@ class RerunSink:
         cols = {n: np.array([row.get(n, math.nan) for _, row in self._buf], dtype=float) for n in names}
         self._buf = []
         if self._live_mode is None:
-            self._live_mode = self._measured_only(cols)
+            self._live_mode = mode = Mode.of(cols, self.hardware)
+            self.live.send_blueprint(make_blueprint(mode.wire_state, self.video, self._camera_name, mode.link))
+            self._log_static(self.live, mode)
+            self.live.log("info/run", rr.TextDocument(self._info_text(None, mode, None),
+                                                      media_type=rr.MediaType.MARKDOWN), static=True)
         new = [c for c in cols if c not in NOT_PLOTTED and c not in self._live_styled]
         if new:
             self._log_styles(self.live, new)
@@ -311,49 +352,44 @@ class RerunSink:
     def finish(self, run) -> None:
         """After the run: flush the live stream, and write the whole run (in columns) to ``rrd``."""
         cols = {k: np.asarray(v, dtype=float) for k, v in run.recording.columns.items()}
-        measured_only = self._measured_only(cols)
-        text = self._info_text(run, measured_only, len(cols.get("time_s", ())))
-        if self.live is not None:
-            self._flush_live()
-            self.live.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-            self.live.flush()
-        if self.rrd is not None:
-            self.rrd.parent.mkdir(parents=True, exist_ok=True)
-            rec = self._new_stream()
-            rec.save(self.rrd, default_blueprint=make_blueprint(measured_only, self.video, self._camera_name))
-            self._log_static(rec, measured_only)
-            rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-            n = len(cols.get("time_s", ()))
-            if n:
-                self._log_styles(rec, [c for c in cols if c not in NOT_PLOTTED])
-                self._log_run(rec, cols, np.arange(n), measured_only)
-            rec.flush()
-            rec.disconnect()
-        if self.camera is not None:
-            self.camera.close()
+        n = len(cols.get("time_s", ()))
+        mode = Mode.of(cols, self.hardware)
+        text = self._info_text(run, mode, n)
+        try:
+            if self.live is not None:
+                self._flush_live()
+                self.live.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                self.live.flush()
+            if self.rrd is not None:
+                self.rrd.parent.mkdir(parents=True, exist_ok=True)
+                rec = self._new_stream()
+                rec.save(self.rrd, default_blueprint=make_blueprint(mode.wire_state, self.video,
+                                                                    self._camera_name, mode.link))
+                self._log_static(rec, mode)
+                rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                if n:
+                    self._log_styles(rec, [c for c in cols if c not in NOT_PLOTTED])
+                    self._log_run(rec, cols, np.arange(n), mode)
+                rec.flush()
+                rec.disconnect()
+        finally:
+            if self.camera is not None:
+                self.camera.close()
 
     # --- what is logged ------------------------------------------------------------------
-    def _measured_only(self, cols: dict) -> bool:
-        return self.hardware or not all(c in cols for c in QPOS_COLUMNS)
-
-    def _log_static(self, rec: rr.RecordingStream, measured_only: bool, live: bool = False) -> None:
-        sma = {t for t in self.scene.tendon_paths if self.model.tendon(t).name.startswith("sma_")}
-        self.scene.log_static(rec, dynamic_colour=set() if measured_only else sma)
-        if measured_only:
-            for t in sma:  # temperature not measured: grey
+    def _log_static(self, rec: rr.RecordingStream, mode: Mode) -> None:
+        self.scene.log_static(rec, dynamic_colour=set(self._sma) if mode.wire_state else set())
+        if not mode.wire_state:
+            for t in self._sma:  # temperature not measured: grey
                 rec.log(self.scene.tendon_paths[t], rr.LineStrips3D.from_fields(colors=[(128, 128, 128, 255)]),
                         static=True)
-        if live:
-            rec.log("info/run", rr.TextDocument(f"# {self.name}\n\nrunning ..." +
-                                                ("\n\n" + HARDWARE_NOTE if measured_only else ""),
-                                                media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _log_styles(self, rec: rr.RecordingStream, columns) -> None:
         for i, col in enumerate(columns):
             name, colour = series_style(col, i)
             rec.log(series_path(col), rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
 
-    def _log_run(self, rec: rr.RecordingStream, cols: dict, ks: np.ndarray, measured_only: bool) -> None:
+    def _log_run(self, rec: rr.RecordingStream, cols: dict, ks: np.ndarray, mode: Mode) -> None:
         """Rows of a run (``ks`` = their tick numbers): every scalar row, 3D and camera frames decimated."""
         t = cols["time_s"]
         index = [rr.TimeColumn(TIMELINE, duration=t)]
@@ -361,43 +397,43 @@ class RerunSink:
             if col in NOT_PLOTTED:
                 continue
             rec.send_columns(series_path(col), indexes=index, columns=rr.Scalars.columns(scalars=values))
-        qpos = self._qpos(cols, measured_only)
+        qpos = self._qpos(cols, mode)
         valid = np.isfinite(qpos).all(axis=1)
         sel = np.flatnonzero(valid & (ks % self.frame_stride == 0))
         if len(sel):
-            self._log_frames(rec, t[sel], qpos[sel], cols, sel, measured_only)
+            self._log_frames(rec, t[sel], qpos[sel], cols, sel, mode)
         if self.camera is not None:
             vsel = np.flatnonzero(valid & (ks % self.video_stride == 0))
             if len(vsel):
-                colours = self._sma_colours(cols, vsel, measured_only)
+                colours = self._sma_colours(cols, vsel, mode)
                 blobs = []
                 for j, i in enumerate(vsel):
                     k = int(ks[i])
                     if k not in self._jpeg_cache:
-                        rgba = {t: c[j] / 255.0 for t, (c, _) in colours.items()}
+                        rgba = {tid: c[j] / 255.0 for tid, (c, _) in colours.items()}
                         self._jpeg_cache[k] = self.camera.jpeg(qpos[i], rgba)
                     blobs.append(self._jpeg_cache[k])
                 rec.send_columns(f"camera/{self.camera.name}", indexes=[rr.TimeColumn(TIMELINE, duration=t[vsel])],
                                  columns=rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
 
-    def _qpos(self, cols: dict, measured_only: bool) -> np.ndarray:
+    def _qpos(self, cols: dict, mode: Mode) -> np.ndarray:
         n = len(cols["time_s"])
         q = np.tile(self.model.qpos0, (n, 1))
-        if measured_only:  # only the angle is known: rotate the fixed pulley, leave the rest at rest
-            q[:, self._qpos_adr["qpos_hinge_rad"]] = np.radians(cols.get("theta_deg", np.full(n, math.nan)))
-        else:
+        if mode.kinematic:
             for col, adr in self._qpos_adr.items():
                 q[:, adr] = cols[col]
+        else:  # only the angle is known: rotate the fixed pulley, leave the rest at rest
+            q[:, self._qpos_adr["qpos_hinge_rad"]] = np.radians(cols.get("theta_deg", np.full(n, math.nan)))
         return q
 
-    def _log_frames(self, rec, t, qpos, cols, sel, measured_only) -> None:
+    def _log_frames(self, rec, t, qpos, cols, sel, mode: Mode) -> None:
         sc = self.scene
         fr = sc.frames(qpos)
         index = [rr.TimeColumn(TIMELINE, duration=t)]
         for b in sc.moving_bodies:
             rec.send_columns(sc.body_paths[b], indexes=index, columns=rr.Transform3D.columns(
                 translation=fr["translation"][:, b], quaternion=fr["quaternion"][:, b]))
-        colours = self._sma_colours(cols, sel, measured_only)
+        colours = self._sma_colours(cols, sel, mode)
         for tid, path in sc.tendon_paths.items():
             per_frame = fr["strips"][tid]
             counts = [len(s) for s in per_frame]
@@ -411,40 +447,43 @@ class RerunSink:
                 fields["labels"] = np.repeat(labels, counts).tolist()
             rec.send_columns(path, indexes=index, columns=rr.LineStrips3D.columns(**fields).partition(counts))
 
-    def _sma_colours(self, cols: dict, sel: np.ndarray, measured_only: bool) -> dict:
+    def _sma_colours(self, cols: dict, sel: np.ndarray, mode: Mode) -> dict:
         """SMA tendon id -> (RGBA uint8 (n, 4), labels) from each bundle's temperature, rows ``sel``."""
         out = {}
-        if measured_only:
+        if not mode.wire_state:
             return out
         p = self.params
-        for tid in self.scene.tendon_paths:
-            name = self.model.tendon(tid).name
-            side = name[4:] if name.startswith("sma_") else None
-            if side and f"temp_{side}_c" in cols:
-                temp = cols[f"temp_{side}_c"][sel]
-                rgba = temperature_colours(temp, p.thermal.ambient_c, p.wire.austenite_start_c,
-                                           p.wire.austenite_finish_c)
-                out[tid] = (rgba, [f"{side} {v:.0f} °C" for v in temp])
+        for tid, side in self._sma.items():
+            col = f"temp_{side}_c"
+            temp = cols[col][sel] if col in cols else np.full(len(sel), math.nan)
+            rgba = temperature_colours(temp, p.thermal.ambient_c, p.wire.austenite_start_c, p.wire.austenite_finish_c)
+            out[tid] = (rgba, [f"{side} {v:.0f} °C" for v in temp])
         return out
 
-    def _info_text(self, run, measured_only: bool, n: int) -> str:
-        meta = getattr(run, "meta", {}) or {}
+    def _info_text(self, run, mode: Mode, n: int | None) -> str:
+        meta = (getattr(run, "meta", None) or {}) if run is not None else {}
         period = float(meta.get("period_s", self.params.control.period_s))
-        lines = [f"# {self.name}", "",
-                 f"{n} control ticks at {period * 1e3:g} ms; every scalar row is logged on the "
-                 f"`{TIMELINE}` timeline. 3D frames: every {self.frame_stride}. tick "
-                 f"({period * self.frame_stride * 1e3:g} ms)."]
-        if self.video:
-            lines.append(f"Camera frames: every {self.video_stride}. tick, {self.camera.width}x{self.camera.height} JPEG "
-                         "(MuJoCo offscreen renderer).")
-        if measured_only:
-            lines += ["", HARDWARE_NOTE]
+        kind = "hardware / emulated run" if mode.hardware else ("simulated run" if mode.kinematic else "run")
+        lines = [f"# {self.name}", "", f"*{kind}*", ""]
+        lines.append(f"{n} control ticks at {period * 1e3:g} ms." if n is not None else "running ...")
+        lines.append(f"Every scalar row is logged on the `{TIMELINE}` timeline; the 3D scene every "
+                     f"{self.frame_stride}. tick ({period * self.frame_stride * 1e3:g} ms).")
+        if self.camera is not None:
+            lines.append(f"Camera frames: every {self.video_stride}. tick, {self.camera.width}x{self.camera.height} "
+                         "JPEG from MuJoCo's offscreen renderer.")
+        lines.append("")
+        if mode.kinematic:
+            lines.append("The scene replays the recorded joint coordinates through the MJCF model.")
         else:
-            lines += ["", "Simulated run: the scene replays the recorded joint coordinates; SMA bundles are "
-                      "coloured by temperature (grey-blue cold, yellow at A_s, red at A_f and above)."]
+            lines.append(ANGLE_ONLY_NOTE)
+        if mode.wire_state:
+            lines.append("SMA bundles are coloured by temperature: grey-blue cold, yellow at A_s, red at A_f "
+                         "and above." + (" " + EMULATED_TEMPERATURE_NOTE if mode.hardware else ""))
+        else:
+            lines.append(NO_TEMPERATURE_NOTE)
         if meta.get("interrupted"):
             lines += ["", f"**The run stopped early.** {meta.get('error') or 'interrupted'}"]
-        metrics = getattr(run, "metrics", {}) or {}
+        metrics = getattr(run, "metrics", None) or {}
         if metrics:
             lines += ["", "| metric | value |", "|---|---|"]
             lines += [f"| {k} | {v:.4g} |" for k, v in metrics.items()]

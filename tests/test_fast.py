@@ -1,0 +1,26 @@
+"""The compiled stepping path gives exactly the trajectory of the one-call-per-step Python path."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smajoint_mj import fast
+from smajoint_mj.joint import SimJoint
+from smajoint_mj.params import JointParams
+
+
+@pytest.mark.skipif(not fast.AVAILABLE, reason="numba or libmujoco not found")
+def test_compiled_path_is_bit_identical_to_python_path():
+    joints = {}
+    for mode in ("compiled", "python"):
+        j = SimJoint(JointParams().with_overrides({"sim": {"stepping": mode}}))
+        assert j.compiled == (mode == "compiled")
+        for duty_left, duty_right, seconds in [(1.0, 0.0, 0.6), (0.0, 0.4, 0.3), (0.2, 0.0, 0.3)]:
+            j.advance(seconds, duty_left, duty_right, fan=seconds != 0.3)
+        joints[mode] = j
+    a, b = joints["compiled"], joints["python"]
+    assert a.time_s == pytest.approx(1.2)
+    assert abs(a.theta_rad) > 0.3  # it really moved
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
+    np.testing.assert_array_equal(a.state.array, b.state.array)
