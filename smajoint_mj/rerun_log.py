@@ -183,11 +183,15 @@ def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Ren
     """mujoco.Renderer, headless: the backend MUJOCO_GL chose, else EGL, else OSMesa."""
     from mujoco.rendering.classic import gl_context
 
-    try:
-        return mujoco.Renderer(model, height, width)
-    except Exception as first:  # noqa: BLE001 - GLFW without a display raises various errors
-        errors = [f"default: {first}"]
     saved = getattr(gl_context, "GLContext", None)
+    chosen = getattr(saved, "__module__", "")
+    errors = []
+    # GLFW without a display aborts the process (not an exception): never try it headless.
+    if saved is not None and not (chosen.endswith("glfw") and not os.environ.get("DISPLAY")):
+        try:
+            return mujoco.Renderer(model, height, width)
+        except Exception as first:  # noqa: BLE001
+            errors.append(f"{chosen}: {first}")
     for backend in ("egl", "osmesa"):
         try:
             gl_context.GLContext = __import__(f"mujoco.{backend}", fromlist=["GLContext"]).GLContext
