@@ -8,6 +8,7 @@ line protocol (see hardware/harness/harness.c). ``Emulator.pty`` is the board's
 """
 from __future__ import annotations
 
+import fcntl
 import shutil
 import subprocess
 import sys
@@ -34,10 +35,16 @@ def _stale(target: Path, sources: list[Path]) -> bool:
 
 
 def make(directory: Path, target: str = "all") -> str:
-    """Run ``make`` in ``directory``; return its output, raise EmulatorError on failure."""
+    """Run ``make`` in ``directory``; return its output, raise EmulatorError on failure.
+
+    Serialised with a lock file: parallel test workers may all find the build missing.
+    """
     if shutil.which("make") is None:
-        raise EmulatorError("'make' not found: install build-essential (see hardware/README.md)")
-    proc = subprocess.run(["make", "-C", str(directory), target], capture_output=True, text=True)
+        raise EmulatorError("'make' not found: install make and gcc (see hardware/README.md)")
+    (directory / "build").mkdir(exist_ok=True)
+    with open(directory / "build" / ".make.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        proc = subprocess.run(["make", "-C", str(directory), target], capture_output=True, text=True)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or proc.stdout.strip().splitlines() or ["?"])[-1]
         raise EmulatorError(f"build in {directory} failed: {last}")
