@@ -114,7 +114,7 @@ class SerialPlant:
         log: Callable[[str], None] | None = None,
     ) -> None:
         self.port = port
-        self.calibration = calibration or Calibration()
+        self.calibration = calibration or Calibration.from_sensor()
         self.clock = clock or WallClock()
         self.baud = baud
         self.safety = safety or P.SafetyConfig()

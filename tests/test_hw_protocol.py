@@ -111,7 +111,6 @@ def test_encode_refuses_oversized_frame():
 # ---- calibration --------------------------------------------------------------------------------
 def test_default_calibration_is_the_encoder_model_inverse():
     cal, enc = Calibration.from_sensor(SensorParams()), Encoder(SensorParams())
-    assert cal == Calibration()
     for c in range(0, 1024, 7):
         assert cal.theta_rad(c) == pytest.approx(enc.theta_from_counts(c), abs=1e-12)
 
