@@ -165,81 +165,130 @@ class MjcfScene:
         """Tendon ``t``'s current path as strips (a pulley starts a new strip), arcs resampled."""
         d = self.data
         adr, num = d.ten_wrapadr[t], d.ten_wrapnum[t]
-        pts = d.wrap_xpos.reshape(-1, 3)[adr:adr + num].copy()  # a live view: copy it
-        obj = d.wrap_obj.reshape(-1)[adr:adr + num].copy()
+        pts = d.wrap_xpos.reshape(-1, 3)[adr:adr + num][None].copy()  # a live view: copy it
+        obj = tuple(int(o) for o in d.wrap_obj.reshape(-1)[adr:adr + num])
+        return [s[0] for s in self._strips(t, obj, pts, d.geom_xpos[None], d.geom_xmat[None], d.site_xpos[None])]
+
+    def _strips(self, t: int, obj: tuple, pts, geom_xpos, geom_xmat, site_xpos) -> list[np.ndarray]:
+        """Strips (each (m, k, 3)) of tendon ``t`` for m frames sharing one wrap sequence ``obj``.
+
+        ``pts`` (m, num, 3) are MuJoCo's path points; two consecutive points on the same geom are
+        the tangent points of a wrapped arc, resampled in between; -2 (a pulley) ends a strip.
+        """
         strips: list[np.ndarray] = []
         cur: list[np.ndarray] = []
-        i = 0
+        i, num = 0, len(obj)
         while i < num:
-            if obj[i] == -2:  # pulley: end this branch
-                if len(cur) >= 2:
-                    strips.append(np.array(cur))
+            if obj[i] == -2:
+                if sum(c.shape[1] for c in cur) >= 2:
+                    strips.append(np.concatenate(cur, axis=1))
                 cur = []
                 i += 1
                 continue
             if obj[i] >= 0 and i + 1 < num and obj[i + 1] == obj[i]:
-                cur.extend(self._arc(t, int(obj[i]), pts[i], pts[i + 1]))
+                g = obj[i]
+                side = self._sidesite.get((t, g), -1)
+                s = site_xpos[:, side] if side >= 0 else None
+                cur.append(self._arcs(g, pts[:, i], pts[:, i + 1], geom_xpos[:, g],
+                                      geom_xmat[:, g].reshape(-1, 3, 3), s))
                 i += 2
                 continue
-            cur.append(pts[i])
+            cur.append(pts[:, i:i + 1])
             i += 1
-        if len(cur) >= 2:
-            strips.append(np.array(cur))
+        if sum(c.shape[1] for c in cur) >= 2:
+            strips.append(np.concatenate(cur, axis=1))
         return strips
 
-    def _arc(self, t: int, g: int, p0: np.ndarray, p1: np.ndarray) -> list[np.ndarray]:
-        """Points from p0 to p1 on wrap geom ``g`` (cylinder: helix about its axis; sphere: great circle)."""
-        m, d = self.model, self.data
-        c = d.geom_xpos[g]
-        rot = d.geom_xmat[g].reshape(3, 3)
-        side = self._sidesite.get((t, g), -1)
-        s = d.site_xpos[side] - c if side >= 0 else None
-        if m.geom_type[g] == _G.mjGEOM_CYLINDER:
-            q0, q1 = rot.T @ (p0 - c), rot.T @ (p1 - c)
-            a0, a1 = math.atan2(q0[1], q0[0]), math.atan2(q1[1], q1[0])
-            short = (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
-            options = [short, short - math.copysign(2 * math.pi, short)]
-            if s is not None:  # the arc whose middle faces the side site
-                sl = rot.T @ s
-                options.sort(key=lambda da: -(math.cos(a0 + da / 2) * sl[0] + math.sin(a0 + da / 2) * sl[1]))
-            da = options[0]
-            n = max(2, int(math.ceil(abs(da) / ARC_STEP_RAD)) + 1)
-            u = np.linspace(0.0, 1.0, n)
-            r = 0.5 * (math.hypot(q0[0], q0[1]) + math.hypot(q1[0], q1[1]))
-            ang = a0 + da * u
-            local = np.column_stack([r * np.cos(ang), r * np.sin(ang), q0[2] + (q1[2] - q0[2]) * u])
-            local[0], local[-1] = q0, q1
-            return list(local @ rot.T + c)
-        # sphere: slerp on the great circle through p0 and p1
+    def _arcs(self, g: int, p0, p1, c, rot, side) -> np.ndarray:
+        """(m, k, 3) points from p0 to p1 (m, 3) around wrap geom ``g``, for m frames at once.
+
+        Cylinder: a helix about its axis, the way round whose middle faces the side site (the
+        shorter one without a side site); sphere: the great circle (the longer way if the side
+        site is behind the shorter one).
+        """
+        m = len(p0)
+        if self.model.geom_type[g] == _G.mjGEOM_CYLINDER:
+            q0 = np.einsum("mji,mj->mi", rot, p0 - c)  # into the geom frame: R^T (p - c)
+            q1 = np.einsum("mji,mj->mi", rot, p1 - c)
+            a0, a1 = np.arctan2(q0[:, 1], q0[:, 0]), np.arctan2(q1[:, 1], q1[:, 0])
+            short = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
+            da = short
+            if side is not None:
+                sl = np.einsum("mji,mj->mi", rot, side - c)
+                long = short - np.copysign(2 * np.pi, short)
+
+                def facing(d):
+                    return np.cos(a0 + d / 2) * sl[:, 0] + np.sin(a0 + d / 2) * sl[:, 1]
+
+                da = np.where(facing(long) > facing(short), long, short)
+            n = max(2, int(math.ceil(np.abs(da).max() / ARC_STEP_RAD)) + 1)
+            u = np.linspace(0.0, 1.0, n)[None, :]
+            r = 0.5 * (np.hypot(q0[:, 0], q0[:, 1]) + np.hypot(q1[:, 0], q1[:, 1]))[:, None]
+            ang = a0[:, None] + da[:, None] * u
+            local = np.stack([r * np.cos(ang), r * np.sin(ang), q0[:, 2:3] + (q1[:, 2:3] - q0[:, 2:3]) * u], axis=-1)
+            out = np.einsum("mij,mpj->mpi", rot, local) + c[:, None, :]
+            out[:, 0], out[:, -1] = p0, p1
+            return out
+        # sphere
         v0, v1 = p0 - c, p1 - c
-        r = 0.5 * (np.linalg.norm(v0) + np.linalg.norm(v1))
-        u0, u1 = v0 / np.linalg.norm(v0), v1 / np.linalg.norm(v1)
-        omega = math.acos(float(np.clip(u0 @ u1, -1.0, 1.0)))
-        if omega < 1e-9:
-            return [p0, p1]
-        n = max(2, int(math.ceil(omega / ARC_STEP_RAD)) + 1)
-        u = np.linspace(0.0, 1.0, n)[:, None]
-        pts = (np.sin((1 - u) * omega) * u0 + np.sin(u * omega) * u1) / math.sin(omega)
-        return list(r * pts + c)
+        n0, n1 = np.linalg.norm(v0, axis=1), np.linalg.norm(v1, axis=1)
+        u0, u1 = v0 / n0[:, None], v1 / n1[:, None]
+        omega = np.arccos(np.clip(np.einsum("mi,mi->m", u0, u1), -1.0, 1.0))
+        if side is not None:  # the side site behind the short arc's middle: go the long way
+            mid = u0 + u1
+            behind = np.einsum("mi,mi->m", mid, side - c) < 0
+            omega = np.where(behind, 2 * np.pi - omega, omega)
+        omega = np.maximum(omega, 1e-9)
+        n = max(2, int(math.ceil(omega.max() / ARC_STEP_RAD)) + 1)
+        # rotate u0 towards u1 in their plane: w is u1's part orthogonal to u0
+        w = u1 - np.einsum("mi,mi->m", u0, u1)[:, None] * u0
+        wn = np.linalg.norm(w, axis=1)
+        w = np.where(wn[:, None] > 1e-12, w / np.maximum(wn, 1e-12)[:, None], 0.0)
+        ang = omega[:, None] * np.linspace(0.0, 1.0, n)[None, :]
+        r = 0.5 * (n0 + n1)[:, None, None]
+        out = r * (np.cos(ang)[..., None] * u0[:, None] + np.sin(ang)[..., None] * w[:, None]) + c[:, None, :]
+        out[:, 0], out[:, -1] = p0, p1
+        return out
 
     def frames(self, qpos: np.ndarray) -> dict:
         """Per-frame columns for rows of generalized coordinates ``qpos`` (n, nq).
 
         Returns ``translation`` (n, nbody, 3), ``quaternion`` (n, nbody, 4, xyzw) for every body
-        and ``strips[t]`` (a list of n lists of strips) for every spatial tendon.
+        and ``strips[t]`` (a list of n lists of strips) for every spatial tendon. The kinematics
+        run frame by frame; the arcs are resampled for all frames with the same wrap sequence at once.
         """
         qpos = np.atleast_2d(np.asarray(qpos, dtype=float))
+        m, d = self.model, self.data
         n = len(qpos)
-        nb = self.model.nbody
-        trans = np.empty((n, nb, 3))
-        quat = np.empty((n, nb, 4))
-        strips: dict[int, list[list[np.ndarray]]] = {t: [] for t in self.spatial_tendons}
+        trans = np.empty((n, m.nbody, 3))
+        quat = np.empty((n, m.nbody, 4))
+        geom_xpos, geom_xmat = np.empty((n, m.ngeom, 3)), np.empty((n, m.ngeom, 9))
+        site_xpos = np.empty((n, m.nsite, 3))
+        nwrap = d.wrap_xpos.reshape(-1, 3).shape[0]
+        wrap_xpos = np.empty((n, nwrap, 3))
+        wrap_obj = np.empty((n, nwrap), dtype=int)
+        wrapadr = np.empty((n, m.ntendon), dtype=int)
+        wrapnum = np.empty((n, m.ntendon), dtype=int)
         for k in range(n):
             self.set_qpos(qpos[k])
-            trans[k] = self.data.xpos
-            quat[k] = self.data.xquat
-            for t in self.spatial_tendons:
-                strips[t].append(self.tendon_strips(t))
+            trans[k], quat[k] = d.xpos, d.xquat
+            geom_xpos[k], geom_xmat[k], site_xpos[k] = d.geom_xpos, d.geom_xmat, d.site_xpos
+            wrap_xpos[k], wrap_obj[k] = d.wrap_xpos.reshape(-1, 3), d.wrap_obj.reshape(-1)
+            wrapadr[k], wrapnum[k] = d.ten_wrapadr, d.ten_wrapnum
+        strips: dict[int, list] = {}
+        for t in self.spatial_tendons:
+            per_frame: list = [None] * n
+            groups: dict[tuple, list[int]] = {}
+            for k in range(n):
+                a, num = wrapadr[k, t], wrapnum[k, t]
+                groups.setdefault((a, tuple(wrap_obj[k, a:a + num])), []).append(k)
+            for (a, obj), ks in groups.items():
+                idx = np.array(ks)
+                got = self._strips(t, obj, wrap_xpos[idx, a:a + len(obj)], geom_xpos[idx], geom_xmat[idx],
+                                   site_xpos[idx])
+                for j, k in enumerate(ks):
+                    per_frame[k] = [s[j] for s in got]
+            strips[t] = per_frame
         return {"translation": trans, "quaternion": xyzw(quat), "strips": strips}
 
 

@@ -335,3 +335,74 @@ def test_video_frames_are_rendered_headless(tmp_path):
     assert np.asarray(first.convert("L")).std() > 10  # a picture, not a blank frame
     last = np.asarray(Image.open(io.BytesIO(bytes(blobs[-1][0]))).convert("L"), dtype=float)
     assert np.abs(last - np.asarray(first.convert("L"), dtype=float)).max() > 30  # the joint moved
+
+
+GENERIC_MJCF = """
+<mujoco>
+  <asset><mesh name="tet" vertex="0 0 0  0.05 0 0  0 0.05 0  0 0 0.05"/></asset>
+  <worldbody>
+    <body name="ball" pos="0 0 0.5">
+      <joint name="j" type="hinge" axis="0 1 0"/>
+      <geom name="sphere" type="sphere" size="0.1"/>
+      <geom name="capsule" type="capsule" size="0.02 0.05" pos="0.3 0 0" euler="0 90 0"/>
+      <geom name="ellipsoid" type="ellipsoid" size="0.03 0.02 0.01" pos="0 0.3 0"/>
+      <geom name="mesh" type="mesh" mesh="tet" pos="0 -0.3 0"/>
+      <site name="a" pos="-0.25 0 0.05"/>
+      <site name="b" pos="0.25 0 0.05"/>
+    </body>
+    <site name="under" pos="0 0 0.2"/>
+    <body name="drum" pos="0 1 0.5">
+      <geom name="cyl" type="cylinder" size="0.05 0.02" euler="90 0 0"/>
+      <site name="c" pos="-0.2 0 0.01"/>
+      <site name="d" pos="0.2 0 0.01"/>
+      <site name="e" pos="0 0 -0.3"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="under_sphere"><site site="a"/><geom geom="sphere" sidesite="under"/><site site="b"/></spatial>
+    <spatial name="over_drum_pulley">
+      <site site="c"/><geom geom="cyl"/><site site="d"/>
+      <pulley divisor="2"/><site site="d"/><site site="e"/>
+    </spatial>
+  </tendon>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.4, -0.7])
+def test_generic_model_wraps_spheres_and_pulleys(angle):
+    """Sphere wraps with a side site, cylinder wraps without one, pulleys: drawn length = MuJoCo's."""
+    import mujoco
+
+    from smajoint_mj.rerun_scene import MjcfScene
+
+    model = mujoco.MjModel.from_xml_string(GENERIC_MJCF)
+    scene = MjcfScene(model)
+    q = model.qpos0.copy()
+    q[0] = angle
+    scene.set_qpos(q)
+    t_sphere, t_pulley = 0, 1
+    s = scene.tendon_strips(t_sphere)
+    assert len(s) == 1 and len(s[0]) > 10
+    length = np.linalg.norm(np.diff(s[0], axis=0), axis=1).sum()
+    assert length == pytest.approx(scene.data.ten_length[t_sphere], rel=2e-3)
+    assert s[0][:, 2].min() < scene.data.xpos[1][2] - 0.09  # under the ball, where the side site is
+    strips = scene.tendon_strips(t_pulley)
+    assert len(strips) == 2  # a pulley splits the path into two branches
+    branch = [np.linalg.norm(np.diff(x, axis=0), axis=1).sum() for x in strips]
+    assert branch[0] + branch[1] / 2 == pytest.approx(scene.data.ten_length[t_pulley], rel=2e-3)
+    # and the same through the batched path used for a whole run
+    fr = scene.frames(np.array([q, q]))
+    np.testing.assert_allclose(fr["strips"][t_sphere][1][0], s[0], atol=1e-12)
+
+
+def test_generic_model_geoms_become_primitives():
+    import mujoco
+
+    from smajoint_mj.rerun_scene import MjcfScene
+
+    model = mujoco.MjModel.from_xml_string(GENERIC_MJCF)
+    scene = MjcfScene(model)
+    kinds = {model.geom(g).name: type(scene.geom_archetype(g)).__name__ for g in range(model.ngeom)}
+    assert kinds == {"sphere": "Ellipsoids3D", "capsule": "Capsules3D", "ellipsoid": "Ellipsoids3D",
+                     "mesh": "Mesh3D", "cyl": "Cylinders3D"}
