@@ -25,6 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass
 class PIController:
@@ -46,11 +48,15 @@ class PIController:
             self.kc = self.ki / self.kp if self.kp else 0.0
 
     def update(self, error: float, dt: float) -> float:
-        """Advance by ``dt`` seconds with error ``error`` (degrees); return the duty in [u_min, u_max]."""
+        """Advance by ``dt`` seconds with error ``error`` (degrees); return the duty in [u_min, u_max].
+
+        ``error`` may be an array (one entry per joint): the state then becomes arrays too.
+        """
         self.p_term = self.kp * error
         self.i_term = self.integral
         u = self.p_term + self.i_term
-        u_s = min(max(u, self.u_min), self.u_max)
+        # np.clip so that arrays of errors (many joints at once) work with the same code
+        u_s = np.clip(u, self.u_min, self.u_max) if isinstance(u, np.ndarray) else min(max(u, self.u_min), self.u_max)
         # Back-calculation: while saturated, (u_s - u) pulls the integral back.
         self.integral += dt * (self.ki * error + self.kc * (u_s - u))
         self.unsaturated, self.output = u, u_s

@@ -113,6 +113,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_common(p, duration=False)
     p = sub.add_parser("paper", help="all four experiments and the comparison with the paper")
     add_common(p, duration=False)
+    p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
+    p.add_argument("experiment", choices=EXPERIMENTS)
+    p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
+                   help="a parameter and its values (repeatable; the sweep is every combination)")
+    p.add_argument("--freq", type=_positive("--freq"), help="sine frequency in Hz (default 0.05)")
+    p.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--metric", help="metric to plot (default: peak_angle_deg or rmse_deg)")
+    p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--params", type=Path)
+    p.add_argument("--preset", choices=sorted(PRESETS))
+    p.add_argument("--set", action="append", default=[])
+    p.add_argument("--duration", type=_positive("--duration"))
     p = sub.add_parser("params", help="print every parameter with its value and source")
     p.add_argument("--params", type=Path)
     p.add_argument("--preset", choices=sorted(PRESETS))
@@ -255,6 +267,55 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    import csv
+    import json
+
+    from tqdm import tqdm
+
+    from .sweep import DEFAULT_METRIC, common_stable_timestep, make_variants, parse_axis, plot_sweep, run_sweep
+
+    if not args.vary:
+        raise UserError("sweep needs at least one --vary section.key=values")
+    if args.jobs is not None and args.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    params = load_params(args)
+    axes = [parse_axis(v) for v in args.vary]
+    settings, variants = make_variants(params, axes)
+    dt = common_stable_timestep(variants)
+    if dt is not None:
+        print(f"note: time step lowered to {dt:.4g} s, stable for every variant", file=sys.stderr)
+        variants = [v.with_overrides({"sim": {"timestep_s": dt}}) for v in variants]
+    metric = args.metric or DEFAULT_METRIC[args.experiment]
+    out = _out_dir(args, f"sweep-{args.experiment}")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
+              file=sys.stderr) as bar:
+        metrics = run_sweep(args.experiment, variants, duration=args.duration, freq=args.freq,
+                            jobs=args.jobs, progress=bar.update)
+    wall = time.perf_counter() - t0
+    if metric not in metrics[0]:
+        raise UserError(f"--metric {metric}: not a metric of {args.experiment} ({', '.join(metrics[0])})")
+    keys = [a.key for a in axes]
+    names = keys + list(metrics[0])
+    with open(out / "sweep.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for s_, m in zip(settings, metrics):
+            w.writerow([s_[k] for k in keys] + [f"{m.get(k, math.nan):.6g}" for k in metrics[0]])
+    (out / "summary.json").write_text(json.dumps({
+        "experiment": args.experiment, "vary": {a.key: a.values for a in axes}, "variants": len(variants),
+        "wall_s": wall, "metric": metric}, indent=2) + "\n")
+    plot_sweep(settings, metrics, axes, metric, out / "sweep.png", f"{args.experiment}: {metric}")
+    width = max(len(k) for k in keys) + 2
+    print("  ".join(f"{k:>{width}s}" for k in keys) + f"  {metric:>16s}")
+    for s_, m in zip(settings, metrics):
+        print("  ".join(f"{s_[k]!s:>{width}s}" for k in keys) + f"  {m.get(metric, math.nan):16.3f}")
+    print(f"{len(variants)} variants in {wall:.1f} s; wrote {out}/")
+    return 0
+
+
 def cmd_params(args) -> int:
     params = load_params(args)
     for key, value, source in source_table(params):
@@ -263,7 +324,7 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"open-loop": cmd_experiment, "step": cmd_experiment, "sine": cmd_experiment,
-            "design-sweep": cmd_design_sweep, "paper": cmd_paper, "params": cmd_params}
+            "design-sweep": cmd_design_sweep, "paper": cmd_paper, "params": cmd_params, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,13 +12,39 @@ computed from (using the previous step's lengths blows up at dt >= 1 ms).
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
 from . import fast
 from .model import SIDES, load_model
-from .params import JointParams, ZERO_C_K
+from .params import JointParams, ParamError, SiParams, ZERO_C_K
 from .sma import WireConstants, WireState, wire_step
+
+
+STABILITY_MARGIN = 1.6  # omega dt below which the explicit wire force stayed stable (measured, < 2)
+
+
+def max_stable_timestep(si: SiParams) -> float:
+    """The largest time step at which the movable pulley stays stable on its wire, s.
+
+    The 2.56 g movable pulley hangs on a bundle of stiffness K = n A E_A / l (taut,
+    austenite): a mode of omega = sqrt(K / m_1), ~7.6 krad/s for Table 2. The wire force
+    is applied from the step's start position (explicit), so the step must keep
+    omega dt below ~2; 1.6 is where every tested variant stayed stable (l = 30-120 mm,
+    r1 - r2 = 1-5 mm). Table 2 gives 0.211 ms; a 50 mm wire needs 0.167 ms.
+    """
+    stiffness = si.n_wires * si.area * si.E_A / si.length
+    return STABILITY_MARGIN * math.sqrt(si.pulley_mass / stiffness)
+
+
+def check_timestep(params: JointParams) -> None:
+    limit = max_stable_timestep(params.si())
+    if params.sim.timestep_s > limit * (1 + 1e-9):
+        raise ParamError(
+            f"'sim.timestep_s' = {params.sim.timestep_s:g} s is above the stable limit {limit:.3g} s for this "
+            f"joint (the movable pulley on a {params.wire.length_mm:g} mm wire); use a smaller time step")
 
 
 class SmaTendons:
@@ -62,6 +88,7 @@ class SimJoint:
 
     def __init__(self, params: JointParams | None = None, model: mujoco.MjModel | None = None) -> None:
         self.params = params or JointParams()
+        check_timestep(self.params)
         si = self.params.si()
         self.model = model if model is not None else load_model(self.params)
         self.data = mujoco.MjData(self.model)

@@ -114,7 +114,12 @@ class SensorParams:
     """The rotary encoder (BRT38, 0-5 V over one turn) read by the UNO's 10-bit ADC."""
 
     encoder_range_deg: float = _p(360.0, "Section 4.1: BRT38 analog output, 0-5 V over one turn", ">0")
-    encoder_zero_v: float = _p(2.5, "assumption: the encoder is mounted with theta = 0 at mid-scale", ">=0")
+    encoder_zero_v: float = _p(
+        2.50244140625,
+        "assumption: mounted with theta = 0 at mid-scale, in the middle of count 512 "
+        "(512.5 * 5 V / 1024) so that a joint at rest does not flicker between two counts",
+        ">=0",
+    )
     encoder_direction: int = _p(1, "assumption: +1 if the voltage rises with theta", choices=(1, -1))
     adc_vref_v: float = _p(5.0, "Arduino UNO: AVCC reference", ">0")
     adc_bits: int = _p(10, "Arduino UNO ADC (and Section 4.1: 10-bit encoder)", "int>=1")

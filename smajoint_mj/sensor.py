@@ -15,7 +15,10 @@ from .params import SensorParams
 
 
 class Encoder:
-    """Angle -> volts -> ADC counts -> measured angle, with optional noise."""
+    """Angle -> volts -> ADC counts -> measured angle, with optional noise.
+
+    Every method takes a float or an array of angles (many joints at once).
+    """
 
     def __init__(self, p: SensorParams | None = None) -> None:
         self.p = p or SensorParams()
@@ -26,13 +29,15 @@ class Encoder:
     def volts(self, theta_rad: float) -> float:
         """The encoder's output voltage at angle theta (wraps over one turn like the real part)."""
         v = self.p.encoder_zero_v + self.p.encoder_direction * theta_rad * self.volts_per_rad
-        v %= self.p.adc_vref_v
+        v = v % self.p.adc_vref_v
         if self.p.noise_v_rms > 0:
-            v += self._rng.normal(0.0, self.p.noise_v_rms)
+            v = v + self._rng.normal(0.0, self.p.noise_v_rms, np.shape(v) or None)
         return v
 
     def counts(self, volts: float) -> int:
         """What ``analogRead`` returns: floor(V * 2^bits / Vref), clipped to the ADC's range."""
+        if isinstance(volts, np.ndarray):
+            return np.clip(np.floor(volts * self.full_scale / self.p.adc_vref_v), 0, self.full_scale - 1)
         c = math.floor(volts * self.full_scale / self.p.adc_vref_v)
         return min(max(c, 0), self.full_scale - 1)
 
@@ -45,7 +50,8 @@ class Encoder:
         """The angle the controller sees for a true angle ``theta_rad``."""
         if not self.p.quantize:
             if self.p.noise_v_rms > 0:
-                return theta_rad + self.p.encoder_direction * self._rng.normal(0.0, self.p.noise_v_rms) / self.volts_per_rad
+                noise = self._rng.normal(0.0, self.p.noise_v_rms, np.shape(theta_rad) or None)
+                return theta_rad + self.p.encoder_direction * noise / self.volts_per_rad
             return theta_rad
         return self.theta_from_counts(self.counts(self.volts(theta_rad)))
 

@@ -1,0 +1,153 @@
+"""Many joint variants advanced together: one MuJoCo model, one compiled call per control tick.
+
+Each variant is a copy of the joint built from its own parameter set (its own radii,
+wire length, wire material) and attached into one world with ``mujoco.MjSpec``
+(prefix ``j<i>_``). The joints do not touch (contacts are off), so each moves exactly as
+it would alone, but MuJoCo's fixed per-step cost, the per-step Python cost and the
+per-tick controller cost are paid once for all of them: the SMA kernel runs over all 2N
+bundles, the PI controller and the sensor model over arrays of N.
+
+All variants share one time step and control period (they step together).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+from .experiments import RunResult, compute_metrics, make_controller, make_reference, default_duration
+from .joint import SmaTendons, check_timestep
+from .loop import Recording
+from .model import SIDES, load_spec
+from .params import ParamError, JointParams, ZERO_C_K
+from .sensor import Encoder
+
+SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
+
+
+def build_batch_model(variants: list[JointParams]) -> mujoco.MjModel:
+    world = mujoco.MjSpec()
+    first = load_spec(variants[0], scene=False)
+    world.option.timestep = first.option.timestep
+    world.option.integrator = first.option.integrator
+    world.option.gravity = first.option.gravity
+    world.option.disableflags = first.option.disableflags
+    world.compiler.autolimits = True
+    cols = max(1, math.ceil(math.sqrt(len(variants))))
+    for i, p in enumerate(variants):
+        frame = world.worldbody.add_frame(pos=[SPACING_M * (i % cols), SPACING_M * (i // cols), 0.0])
+        world.attach(load_spec(p, scene=False), prefix=f"j{i}_", frame=frame)
+    return world.compile()
+
+
+class BatchJoint:
+    """N joints: ``set_drive`` with arrays of duties, ``run(n_steps)``, ``theta_rad`` as an array."""
+
+    def __init__(self, variants: list[JointParams]) -> None:
+        if not variants:
+            raise ParamError("a batch needs at least one variant")
+        sim, period = variants[0].sim, variants[0].control.period_s
+        for p in variants[1:]:
+            if p.sim != sim or p.control.period_s != period:
+                raise ParamError("all variants of a batch must share [sim] and control.period_s")
+        for p in variants:
+            check_timestep(p)
+        self.variants = variants
+        self.n = len(variants)
+        self.model = build_batch_model(variants)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        names = [f"j{i}_sma_{side}" for i in range(self.n) for side in SIDES]
+        sis = [p.si() for p in variants for _ in SIDES]
+        self.wires = SmaTendons(m, self.data, names, names, sis)
+        self.hinge_qpos = np.array([
+            m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_pulley_hinge")]
+            for i in range(self.n)])
+        self.dt = m.opt.timestep
+        self.compiled = sim.stepping == "compiled"
+
+    def set_drive(self, duty_left, duty_right, fan) -> None:
+        duty = self.wires.duty.reshape(self.n, 2)
+        duty[:, 0] = np.clip(duty_left, 0.0, 1.0)
+        duty[:, 1] = np.clip(duty_right, 0.0, 1.0)
+        self.wires.fan[:] = np.repeat(np.broadcast_to(np.asarray(fan, float), (self.n,)), 2)
+
+    def run(self, n_steps: int) -> None:
+        from . import fast
+
+        if self.compiled and fast.AVAILABLE:
+            fast.run_steps(self.wires, n_steps)
+            return
+        for _ in range(max(0, n_steps)):
+            mujoco.mj_step1(self.model, self.data)
+            self.wires.update()
+            mujoco.mj_step2(self.model, self.data)
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        return self.data.qpos[self.hinge_qpos].copy()
+
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+
+def run_batch(name: str, variants: list[JointParams], duration: float | None = None,
+              freq: float | None = None, on_tick=None) -> list[RunResult]:
+    """Run experiment ``name`` on every variant at once; one RunResult per variant.
+
+    The same controller law and sensor model as a single run, vectorised: the PI state,
+    the ADC quantisation and the 8-bit duty are arrays over the variants.
+    """
+    if name == "sine" and freq is None:
+        freq = 0.05
+    duration = duration if duration is not None else default_duration(name, freq)
+    joint = BatchJoint(variants)
+    period = variants[0].control.period_s
+    steps_per_tick = round(period / joint.dt)
+    encoder = Encoder(variants[0].sensor)
+    levels = variants[0].drive.pwm_levels
+    controller = make_controller(name)
+    reference = make_reference(name, freq)
+    n_ticks = int(math.floor(duration / period + 1e-9)) + 1
+    n = joint.n
+    cols = {k: np.empty((n_ticks, n)) for k in (
+        "theta_deg", "duty_left", "duty_right", "temp_left_c", "temp_right_c", "xi_left", "xi_right",
+        "stress_left_mpa", "stress_right_mpa", "strain_left", "strain_right", "theta_true_deg")}
+    ref_col, time_col = np.empty(n_ticks), np.empty(n_ticks)
+    s = joint.wires.state
+    for k in range(n_ticks):
+        t = k * period
+        joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
+        theta_true = joint.theta_rad
+        theta_deg = np.degrees(encoder.measure(theta_true))
+        ref = reference(t)
+        left, right = controller.update(ref, theta_deg, period)
+        left = np.round(np.clip(np.broadcast_to(left, (n,)), 0, 1) * levels) / levels
+        right = np.round(np.clip(np.broadcast_to(right, (n,)), 0, 1) * levels) / levels
+        joint.set_drive(left, right, True)
+        time_col[k], ref_col[k] = t, ref
+        cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
+        cols["duty_left"][k], cols["duty_right"][k] = left, right
+        temp, xi, sig, eps = s.temp.reshape(n, 2), s.xi.reshape(n, 2), s.sigma.reshape(n, 2), s.strain.reshape(n, 2)
+        for j, side in enumerate(SIDES):
+            cols[f"temp_{side}_c"][k] = temp[:, j] - ZERO_C_K
+            cols[f"xi_{side}"][k] = xi[:, j]
+            cols[f"stress_{side}_mpa"][k] = sig[:, j] * 1e-6
+            cols[f"strain_{side}"][k] = eps[:, j]
+        if on_tick is not None:
+            on_tick(k)
+    joint.set_drive(0.0, 0.0, True)
+    results = []
+    for i, p in enumerate(variants):
+        c = {"time_s": time_col, "theta_ref_deg": ref_col, "error_deg": ref_col - cols["theta_deg"][:, i],
+             **{key: v[:, i].copy() for key, v in cols.items()}}
+        rec = Recording(c)
+        meta = {"experiment": name, "duration_s": duration, "period_s": period, "batch_index": i,
+                "batch_size": n}
+        if freq is not None:
+            meta["freq_hz"] = freq
+        results.append(RunResult(name, rec, compute_metrics(name, rec), meta))
+    return results
