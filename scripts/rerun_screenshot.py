@@ -72,7 +72,7 @@ def main() -> int:
     from smajoint_mj.rerun_log import APP_ID, TIMELINE, make_blueprint
 
     rbl = work / "screenshot.rbl"
-    make_blueprint(False, True, time_panel=rrb.TimePanel(timeline=TIMELINE, state="collapsed",
+    make_blueprint(True, True, time_panel=rrb.TimePanel(timeline=TIMELINE, state="collapsed",
                                                          play_state="following")).save(APP_ID, str(rbl))
     xproc = start_x(args.display, args.size)
     raw = work / "screenshot-raw.png"

@@ -444,7 +444,8 @@ class RerunSink:
             flat = [s for strips in per_frame for s in strips]
             if not flat:
                 continue
-            fields: dict = {"strips": flat}
+            # strips of one length (the usual case: one wrap sequence) take rerun's numpy fast path
+            fields: dict = {"strips": np.stack(flat) if len({len(x) for x in flat}) == 1 else flat}
             if tid in colours:
                 rgba, labels = colours[tid]
                 fields["colors"] = np.repeat(rgba, counts, axis=0)

@@ -7,11 +7,13 @@ No display and no GPU needed.
 from __future__ import annotations
 
 import csv
+import os
 import math
 import shutil
 import subprocess
 import sys
 import textwrap
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -406,3 +408,48 @@ def test_generic_model_geoms_become_primitives():
     kinds = {model.geom(g).name: type(scene.geom_archetype(g)).__name__ for g in range(model.ngeom)}
     assert kinds == {"sphere": "Ellipsoids3D", "capsule": "Capsules3D", "ellipsoid": "Ellipsoids3D",
                      "mesh": "Mesh3D", "cyl": "Cylinders3D"}
+
+
+@pytest.mark.slow
+def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
+    """--connect, for real: a headless rerun server (``rerun --save``) receives every row live."""
+    import signal
+    import socket
+
+    from smajoint_mj.cli import main
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    saved = tmp_path / "received.rrd"
+    server = subprocess.Popen([rerun_cli(), "--port", str(port), "--save", str(saved)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # wait for the gRPC port
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        out = tmp_path / "out"
+        assert main(["step", "--duration", "1", "--no-figure", "--out", str(out),
+                     "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # until the server has written everything
+            if saved.exists() and saved.stat().st_size > 0:
+                try:
+                    rows = temporal(read_rrd(saved)["plots/angle/theta"], "Scalars:scalars")[1]
+                    if len(rows) == 101:
+                        break
+                except (KeyError, OSError, ValueError):
+                    pass
+            time.sleep(0.5)
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)  # the server's own session: the wrapper and the viewer binary
+        server.wait(timeout=30)
+    ents = read_rrd(saved)
+    csv_cols = read_csv(out / "step.csv")
+    t, v = temporal(ents["plots/angle/theta"], "Scalars:scalars")
+    np.testing.assert_allclose(t, csv_cols["time_s"], atol=1e-9)
+    np.testing.assert_allclose([x[0] for x in v], csv_cols["theta_deg"], rtol=1e-8)
+    assert "world/bodies/fixed_pulley" in ents and "world/tendons/sma_left" in ents
