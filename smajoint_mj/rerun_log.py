@@ -28,8 +28,10 @@ from __future__ import annotations
 import io
 import math
 import os
+import queue
 import re
 import sys
+import threading
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -301,8 +303,15 @@ class RerunSink:
         self._live_styled: set[str] = set()
         self._live_mode: Mode | None = None  # decided on the first batch
         self.live: rr.RecordingStream | None = None
+        self.live_error: str = ""
         if self.spawn or self.connect:
             self.live = self._open_live()
+            # The live stream is fed by a worker thread so that the control loop (real time on a
+            # board) only appends rows; the worker has its own renderer (an EGL context is per thread).
+            self._live_camera = CameraFrames(load_model(self.params), video_size) if self.video else None
+            self._queue: queue.Queue = queue.Queue()
+            self._worker = threading.Thread(target=self._live_worker, name="rerun-live", daemon=True)
+            self._worker.start()
 
     # --- streams ---------------------------------------------------------------------
     def _new_stream(self) -> rr.RecordingStream:
@@ -331,15 +340,26 @@ class RerunSink:
             return
         self._buf.append((k, row))
         if len(self._buf) >= self.live_batch:
-            self._flush_live()
+            self._queue.put(self._buf)
+            self._buf = []
 
-    def _flush_live(self) -> None:
-        if not self._buf or self.live is None:
-            return
-        ks = np.array([k for k, _ in self._buf])
-        names = list(dict.fromkeys(name for _, row in self._buf for name in row))
-        cols = {n: np.array([row.get(n, math.nan) for _, row in self._buf], dtype=float) for n in names}
-        self._buf = []
+    def _live_worker(self) -> None:
+        try:
+            while (batch := self._queue.get()) is not None:
+                if not self.live_error:
+                    try:
+                        self._send_live(batch)
+                    except Exception as err:  # noqa: BLE001 - a viewer problem must not stop the run
+                        self.live_error = f"{type(err).__name__}: {err}"
+                        print(f"smajoint: warning: live rerun stream stopped: {self.live_error}", file=sys.stderr)
+        finally:
+            if self._live_camera is not None:
+                self._live_camera.close()
+
+    def _send_live(self, batch: list[tuple[int, dict]]) -> None:
+        ks = np.array([k for k, _ in batch])
+        names = list(dict.fromkeys(name for _, row in batch for name in row))
+        cols = {n: np.array([row.get(n, math.nan) for _, row in batch], dtype=float) for n in names}
         if self._live_mode is None:
             self._live_mode = mode = Mode.of(cols, self.hardware)
             self.live.send_blueprint(make_blueprint(mode.wire_state, self.video, self._camera_name, mode.link))
@@ -350,7 +370,7 @@ class RerunSink:
         if new:
             self._log_styles(self.live, new)
             self._live_styled.update(new)
-        self._log_run(self.live, cols, ks, self._live_mode)
+        self._log_run(self.live, cols, ks, self._live_mode, self._live_camera)
 
     # --- the run, afterwards -------------------------------------------------------------
     def finish(self, run) -> None:
@@ -361,7 +381,11 @@ class RerunSink:
         text = self._info_text(run, mode, n)
         try:
             if self.live is not None:
-                self._flush_live()
+                if self._buf:
+                    self._queue.put(self._buf)
+                    self._buf = []
+                self._queue.put(None)
+                self._worker.join()
                 self.live.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
                 self.live.flush()
             if self.rrd is not None:
@@ -373,7 +397,7 @@ class RerunSink:
                 rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
                 if n:
                     self._log_styles(rec, [c for c in cols if c not in NOT_PLOTTED])
-                    self._log_run(rec, cols, np.arange(n), mode)
+                    self._log_run(rec, cols, np.arange(n), mode, self.camera)
                 rec.flush()
                 rec.disconnect()
         finally:
@@ -393,7 +417,8 @@ class RerunSink:
             name, colour = series_style(col, i)
             rec.log(series_path(col), rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
 
-    def _log_run(self, rec: rr.RecordingStream, cols: dict, ks: np.ndarray, mode: Mode) -> None:
+    def _log_run(self, rec: rr.RecordingStream, cols: dict, ks: np.ndarray, mode: Mode,
+                 camera: CameraFrames | None = None) -> None:
         """Rows of a run (``ks`` = their tick numbers): every scalar row, 3D and camera frames decimated."""
         t = cols["time_s"]
         index = [rr.TimeColumn(TIMELINE, duration=t)]
@@ -406,7 +431,7 @@ class RerunSink:
         sel = np.flatnonzero(valid & (ks % self.frame_stride == 0))
         if len(sel):
             self._log_frames(rec, t[sel], qpos[sel], cols, sel, mode)
-        if self.camera is not None:
+        if camera is not None:
             vsel = np.flatnonzero(valid & (ks % self.video_stride == 0))
             if len(vsel):
                 colours = self._sma_colours(cols, vsel, mode)
@@ -415,9 +440,9 @@ class RerunSink:
                     k = int(ks[i])
                     if k not in self._jpeg_cache:
                         rgba = {tid: c[j] / 255.0 for tid, (c, _) in colours.items()}
-                        self._jpeg_cache[k] = self.camera.jpeg(qpos[i], rgba)
+                        self._jpeg_cache[k] = camera.jpeg(qpos[i], rgba)
                     blobs.append(self._jpeg_cache[k])
-                rec.send_columns(f"camera/{self.camera.name}", indexes=[rr.TimeColumn(TIMELINE, duration=t[vsel])],
+                rec.send_columns(f"camera/{camera.name}", indexes=[rr.TimeColumn(TIMELINE, duration=t[vsel])],
                                  columns=rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
 
     def _qpos(self, cols: dict, mode: Mode) -> np.ndarray:
