@@ -141,7 +141,8 @@ def _link_line(plant) -> str:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_hil(args) -> int:
-    from smajoint_mj.cli import load_params, print_metrics
+    from smajoint_mj.cli import _progress_bar, load_params, make_sink, print_metrics
+    from smajoint_mj.experiments import n_ticks
     from smajoint_mj.output import new_run_dir, write_run
 
     from . import protocol as P
@@ -165,13 +166,25 @@ def cmd_hil(args) -> int:
     name = args.experiment if freq is None else f"sine-{freq:g}hz"
     out = args.out if args.out is not None else new_run_dir(f"hil-{name}")
     _terminate_as_interrupt()
+    sink = make_sink(args, params, f"hil-{name}", hardware=True)
     ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
+    bar = _progress_bar(n_ticks(args.experiment, params, args.duration, freq), f"hil {name}")
+
+    def on_tick(k: int, row: dict) -> None:
+        bar.update(1)
+        if sink is not None:
+            sink.on_tick(k, row)
+
     try:
         where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
-        run = run_hil(args.experiment, plant, params, duration=args.duration, freq=freq, onboard=args.onboard)
+        run = run_hil(args.experiment, plant, params, duration=args.duration, freq=freq, onboard=args.onboard,
+                      on_tick=on_tick)
     finally:
+        bar.close()
         ctx.__exit__(None, None, None)
+    if sink is not None:
+        sink.finish(run)
     write_run(run, out, params, figure=not args.no_figure)
     write_samples(plant, out / "samples.csv")
     print_metrics(run)

@@ -89,6 +89,8 @@ def add_viewer(p: argparse.ArgumentParser) -> None:
 def make_sink(args, params, name: str, rrd: Path | None = None, hardware: bool = False):
     """A rerun sink if any rerun flag was given, else None (and rerun is never imported)."""
     rrd = rrd if rrd is not None else getattr(args, "rrd", None)
+    if getattr(args, "spawn", False) and getattr(args, "connect", None):
+        raise UserError("give --spawn or --connect, not both")
     if not (rrd or getattr(args, "spawn", False) or getattr(args, "connect", None)):
         if getattr(args, "video", False):
             raise UserError("--video needs --rrd, --spawn or --connect")

@@ -26,7 +26,7 @@ from .sma import WireConstants, WireState, wire_step
 STABILITY_MARGIN = 1.6  # omega dt below which the explicit wire force stayed stable (measured, < 2)
 
 
-def max_stable_timestep(si: SiParams) -> float:
+def max_stable_timestep(si: SiParams, pulley_mass_scale: float = 1.0) -> float:
     """The largest time step at which the movable pulley stays stable on its wire, s.
 
     The 2.56 g movable pulley hangs on a bundle of stiffness K = n A E_A / l (taut,
@@ -36,11 +36,11 @@ def max_stable_timestep(si: SiParams) -> float:
     r1 - r2 = 1-5 mm). Table 2 gives 0.211 ms; a 50 mm wire needs 0.167 ms.
     """
     stiffness = si.n_wires * si.area * si.E_A / si.length
-    return STABILITY_MARGIN * math.sqrt(si.pulley_mass / stiffness)
+    return STABILITY_MARGIN * math.sqrt(si.pulley_mass * pulley_mass_scale / stiffness)
 
 
 def check_timestep(params: JointParams) -> None:
-    limit = max_stable_timestep(params.si())
+    limit = max_stable_timestep(params.si(), params.sim.pulley_mass_scale)
     if params.sim.timestep_s > limit * (1 + 1e-9):
         raise ParamError(
             f"'sim.timestep_s' = {params.sim.timestep_s:g} s is above the stable limit {limit:.3g} s for this "
@@ -114,9 +114,11 @@ class SimJoint:
         mujoco.mj_step2(self.model, self.data)
 
     def set_drive(self, duty_left: float, duty_right: float, fan: bool) -> None:
-        self.wires.duty[:] = np.clip([duty_left, duty_right], 0.0, 1.0)
+        duty = self.wires.duty
+        duty[0] = min(max(duty_left, 0.0), 1.0)
+        duty[1] = min(max(duty_right, 0.0), 1.0)
         self.fan = bool(fan)
-        self.wires.fan[:] = float(self.fan)
+        self.wires.fan[:] = 1.0 if self.fan else 0.0
 
     def run(self, n_steps: int) -> None:
         """``n_steps`` physics steps with the drive held: compiled, or one Python call per step."""
@@ -150,12 +152,12 @@ class SimJoint:
 
     def telemetry(self) -> dict[str, float]:
         """Both bundles' state, in the units of the output files."""
-        s = self.state
-        out = {}
-        for i, side in enumerate(SIDES):
-            out[f"temp_{side}_c"] = float(s.temp[i] - ZERO_C_K)
-            out[f"xi_{side}"] = float(s.xi[i])
-            out[f"stress_{side}_mpa"] = float(max(s.stress[i], 0.0) * 1e-6)
-            out[f"strain_{side}"] = float(s.strain[i])
-            out[f"tension_{side}_n"] = float(self.tension[i])
-        return out
+        temp, xi, stress, strain = self.state.array[:4].tolist()
+        tension = self.tension.tolist()
+        return {
+            "temp_left_c": temp[0] - ZERO_C_K, "temp_right_c": temp[1] - ZERO_C_K,
+            "xi_left": xi[0], "xi_right": xi[1],
+            "stress_left_mpa": max(stress[0], 0.0) * 1e-6, "stress_right_mpa": max(stress[1], 0.0) * 1e-6,
+            "strain_left": strain[0], "strain_right": strain[1],
+            "tension_left_n": tension[0], "tension_right_n": tension[1],
+        }

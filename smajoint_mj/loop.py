@@ -52,7 +52,7 @@ def run_loop(
     returned (``interrupted`` / ``error`` set) so that it can still be written out.
     """
     n_ticks = int(math.floor(duration_s / period_s + 1e-9)) + 1
-    rows: dict[str, list[float]] = {}
+    rows: list[dict[str, float]] = []
     rec = Recording()
     try:
         for k in range(n_ticks):
@@ -69,8 +69,7 @@ def run_loop(
                 "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan),
                 **controller.terms(), **plant.telemetry(),
             }
-            for name, value in row.items():
-                rows.setdefault(name, []).append(value)
+            rows.append(row)
             if on_tick is not None:
                 on_tick(k, row)
     except KeyboardInterrupt:
@@ -79,6 +78,8 @@ def run_loop(
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
     finally:
         plant.close()
-    n = min((len(v) for v in rows.values()), default=0)  # a tick cut mid-way is dropped whole
-    rec.columns = {name: np.asarray(values[:n], dtype=float) for name, values in rows.items()}
+    # A tick cut mid-way never reached rows. Keys that appear late (a plant that reports a
+    # counter only once it is non-zero) are NaN before they appear.
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    rec.columns = {name: np.array([row.get(name, np.nan) for row in rows], dtype=float) for name in names}
     return rec

@@ -53,7 +53,9 @@ def apply_params(spec: mujoco.MjSpec, params: JointParams) -> mujoco.MjSpec:
         x_pulley = sgn * (r1 - r2) / 2  # midway between the two strands
         body = spec.body(f"movable_pulley_{num}")
         body.pos = [x_pulley, (y_large + y_small) / 2, HINGE_Z - PULLEY_DROP]
-        body.mass = si.pulley_mass
+        scale = params.sim.pulley_mass_scale
+        body.mass = si.pulley_mass * scale
+        body.gravcomp = 1.0 - 1.0 / scale  # the weight stays m_1 g whatever the scaling
         spec.geom(f"bearing_{num}").size[0] = r3
         spec.geom(f"housing_{num}").pos = [0.0, 0.0, -(r3 + 0.0008)]
         spec.site(f"bearing_in_{num}").pos = [sgn * (r3 + KNOT_CLEARANCE), 0.0, 0.0]

@@ -37,8 +37,7 @@ class SimPlant:
     def telemetry(self) -> dict[str, float]:
         out = self.joint.telemetry()
         out["theta_true_deg"] = math.degrees(self.joint.theta_rad)
-        qpos = self.joint.data.qpos
-        out["qpos_hinge_rad"], out["qpos_pulley_1_m"], out["qpos_pulley_2_m"] = (float(v) for v in qpos[:3])
+        out["qpos_hinge_rad"], out["qpos_pulley_1_m"], out["qpos_pulley_2_m"] = self.joint.data.qpos[:3].tolist()
         return out
 
     def close(self) -> None:

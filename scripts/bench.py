@@ -1,0 +1,209 @@
+#!/usr/bin/env python3
+"""Speed and accuracy of the simulation, measured in one run on this machine.
+
+    python scripts/bench.py            # the table
+    python scripts/bench.py --json     # one JSON object (the keys of issue 5)
+    python scripts/bench.py --quick    # shorter runs, for a smoke test
+
+Every number is measured here, now; ratios are between numbers of this same run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the reduced-order reference model lives with the tests
+
+import mujoco  # noqa: E402
+
+from smajoint_mj.batch import run_batch  # noqa: E402
+from smajoint_mj.experiments import run_experiment  # noqa: E402
+from smajoint_mj.joint import SimJoint  # noqa: E402
+from smajoint_mj.params import JointParams  # noqa: E402
+from smajoint_mj.sim_plant import SimPlant  # noqa: E402
+from smajoint_mj.sweep import run_sweep  # noqa: E402
+
+
+def with_dt(p: JointParams, dt: float) -> JointParams:
+    return p.with_overrides({"sim": {"timestep_s": dt}})
+
+
+def exact_sensor(p: JointParams) -> JointParams:
+    """Accuracy runs measure the integrator, not the ADC: no quantisation."""
+    return p.with_overrides({"sensor": {"quantize": False}})
+
+
+def rms(a, b) -> float:
+    n = min(len(a), len(b))
+    return float(np.sqrt(np.mean((np.asarray(a[:n]) - np.asarray(b[:n])) ** 2)))
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def bare_steps_per_s(n: int) -> tuple[float, float]:
+    """mj_step on the joint model: n steps in MuJoCo's own C loop, and in a Python loop."""
+    j = SimJoint()
+    m, d = j.model, j.data
+    mujoco.mj_step(m, d, nstep=100)
+    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n))
+    c_loop = n / wall
+
+    def py_loop():
+        for _ in range(n):
+            mujoco.mj_step(m, d)
+
+    _, wall = timed(py_loop)
+    return c_loop, n / wall
+
+
+def staircase(p: JointParams, duration: float, plant=None):
+    plant = plant or SimPlant(p)
+    return timed(lambda: run_experiment("step", plant, p, duration=duration))
+
+
+def reduced_plant(p, dt, k):
+    from reduced_model import ReducedPlant
+
+    return ReducedPlant(p, dt=dt, transmission_m_per_rad=k)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
+    args = ap.parse_args()
+    log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    quick = args.quick
+    base = JointParams()
+    dt = base.sim.timestep_s
+    stair_s = 20.0 if quick else 60.0
+    r = {}
+
+    # 1. the limit: bare mj_step
+    n_bare = 20_000 if quick else 100_000
+    r["bare_steps_per_s"], r["bare_python_loop_steps_per_s"] = bare_steps_per_s(n_bare)
+    log(f"bare mj_step: {r['bare_steps_per_s']:.0f} steps/s (C loop), "
+        f"{r['bare_python_loop_steps_per_s']:.0f} (Python loop)")
+
+    # 2. the full closed loop (SMA update, sensor model, PI), compiled and per-step Python paths
+    SimJoint(base).advance(0.01, 0, 0)  # compile once, outside the timings
+    run, wall = staircase(base, stair_s)
+    steps = stair_s / dt
+    r["loop_steps_per_s"] = steps / wall
+    r["loop_ratio"] = r["loop_steps_per_s"] / r["bare_steps_per_s"]
+    r["staircase_realtime_factor"] = stair_s / wall
+    r["staircase_wall_s"] = wall
+    py = with_dt(base, dt).with_overrides({"sim": {"stepping": "python"}})
+    short = 5.0
+    _, wall_py = staircase(py, short)
+    r["python_path_loop_steps_per_s"] = short / dt / wall_py
+    log(f"closed loop: {r['loop_steps_per_s']:.0f} steps/s = {r['loop_ratio']:.2f} of bare; "
+        f"staircase {stair_s:g} s in {wall:.2f} s = {r['staircase_realtime_factor']:.0f}x real time "
+        f"(per-step Python path: {r['python_path_loop_steps_per_s']:.0f} steps/s)")
+
+    # 3. accuracy of the default step against a 20x finer one
+    fine_dt = dt / 20
+    ol = run_experiment("open-loop", SimPlant(exact_sensor(base)), exact_sensor(base))
+    ol_fine = run_experiment("open-loop", SimPlant(exact_sensor(with_dt(base, fine_dt))),
+                             exact_sensor(with_dt(base, fine_dt)))
+    r["open_loop_rms_err_deg"] = rms(ol.recording["theta_true_deg"], ol_fine.recording["theta_true_deg"])
+    acc_stair_s = 20.0 if quick else 60.0
+    st = run_experiment("step", SimPlant(exact_sensor(base)), exact_sensor(base), duration=acc_stair_s)
+    st_fine = run_experiment("step", SimPlant(exact_sensor(with_dt(base, fine_dt))),
+                             exact_sensor(with_dt(base, fine_dt)), duration=acc_stair_s)
+    r["staircase_rms_err_deg"] = rms(st.recording["theta_true_deg"], st_fine.recording["theta_true_deg"])
+    r["staircase_rmse_change_deg"] = abs(st.metrics["rmse_deg"] - st_fine.metrics["rmse_deg"])
+    log(f"accuracy vs dt/20: open loop {r['open_loop_rms_err_deg']:.3f} deg RMS, staircase "
+        f"{r['staircase_rms_err_deg']:.3f} deg RMS (its RMSE metric moves {r['staircase_rmse_change_deg']:.3f} deg)")
+
+    # 4. the reduced-order ODE (Eq. 15) at the time step that gives our open-loop accuracy
+    from smajoint_mj.model import load_model, transmission_m_per_rad
+
+    k = transmission_m_per_rad(load_model(base))
+    target = r["open_loop_rms_err_deg"]
+    ref_dt = 1e-5
+    ode_ref = run_experiment("open-loop", reduced_plant(exact_sensor(base), ref_dt, k), exact_sensor(base))
+    chosen = None
+    for ode_dt in (2e-3, 1e-3, 5e-4, 4e-4, 2e-4, 1e-4, 5e-5):
+        ode = run_experiment("open-loop", reduced_plant(exact_sensor(base), ode_dt, k), exact_sensor(base))
+        err = rms(ode.recording["theta_true_deg"], ode_ref.recording["theta_true_deg"])
+        log(f"  reduced ODE dt = {ode_dt:g} s: open-loop error {err:.3f} deg")
+        if err <= target:
+            chosen = (ode_dt, err)
+            break
+    ode_dt, ode_err = chosen if chosen else (5e-5, math.nan)
+    _, ode_wall = staircase(base, stair_s, plant=reduced_plant(base, ode_dt, k))
+    r["reduced_ode_dt_s"] = ode_dt
+    r["reduced_ode_open_loop_err_deg"] = ode_err
+    r["reduced_ode_staircase_wall_s"] = ode_wall
+    r["reduced_ode_speedup"] = ode_wall / r["staircase_wall_s"]
+    log(f"reduced ODE at dt = {ode_dt:g} s (error {ode_err:.3f} <= {target:.3f} deg): staircase in "
+        f"{ode_wall:.2f} s; ours is {r['reduced_ode_speedup']:.2f}x faster")
+
+    # 5. batched variants, one core
+    batch_s = 2.0 if quick else 5.0
+    run_batch("step", [base], duration=0.1)  # warm up
+    thr = {}
+    for n in (1, 16, 64) if quick else (1, 16, 64, 256):
+        _, wall = timed(lambda: run_batch("step", [base] * n, duration=batch_s))
+        thr[n] = n * batch_s / wall
+        log(f"batch N = {n:3d}: {thr[n]:6.1f} joint-seconds per wall second")
+    r["batch_joint_s_per_s"] = {str(n): v for n, v in thr.items()}
+    r["batch_speedup_64"] = thr[64] / thr[1]
+
+    # 6. worker processes: the same 2 x 64 variants on 1 and on 2 cores
+    cores = os.cpu_count() or 1
+    variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(128)]
+    _, w1 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=1))
+    _, w2 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=min(2, cores)))
+    r["cores_used"] = min(2, cores)
+    r["two_core_speedup"] = w1 / w2
+    log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {r['cores_used']} -> {r['two_core_speedup']:.2f}x")
+
+    # 7. smajoint paper as a whole, a fresh process (imports, compilation, figures, files)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "paper", "--out", tmp], check=True,
+                       capture_output=True, cwd=ROOT)
+        r["paper_wall_s"] = time.perf_counter() - t0
+    log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall")
+
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    print()
+    print(f"{'measure':44s} {'value':>12s}  target")
+    rows = [
+        ("bare mj_step, steps/s", r["bare_steps_per_s"], ""),
+        ("closed loop, steps/s", r["loop_steps_per_s"], ""),
+        ("closed loop / bare", r["loop_ratio"], ">= 0.8"),
+        ("staircase, x real time", r["staircase_realtime_factor"], ">= 100"),
+        ("open-loop RMS error vs dt/20, deg", r["open_loop_rms_err_deg"], "<= 0.1"),
+        ("staircase RMS error vs dt/20, deg", r["staircase_rms_err_deg"], ""),
+        ("smajoint paper, wall s", r["paper_wall_s"], "<= 5"),
+        ("vs reduced ODE at equal accuracy, x", r["reduced_ode_speedup"], ">= 2"),
+        ("batch N=64 / N=1 throughput, 1 core", r["batch_speedup_64"], ">= 3"),
+        ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),
+    ]
+    for name, value, target in rows:
+        print(f"{name:44s} {value:12.3f}  {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
