@@ -41,7 +41,7 @@ with the strain from the step's fresh tendon length):
 
    E is taken at the step's mean xi (exact for the d xi term, as E is linear
    in xi). Steps 2 and 3 are solved together: the new xi is the one that lies on
-   its branch at the stress it itself produces (a scalar root, bisection). An
+   its branch at the stress it itself produces (a scalar root, bracketed). An
    explicit update (xi from the old stress) overshoots and ratchets, because the
    stress one step of transformation releases, E eps_L d xi, shifts the window by
    ~9x that step's temperature rise; on a light free wire it recovered 6 % more
@@ -222,7 +222,20 @@ def _stress_after(xi_new, xi, stress, d_eps, E_A, E_M, eps_L):
     return stress + e_mid * (d_eps - eps_L * (xi_new - xi))
 
 
-_BISECT_TOL = 1e-12
+_ROOT_TOL = 1e-12
+_ROOT_MAX_ITER = 100
+
+
+@njit(cache=True)
+def _heating_residual(x, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
+    sig = max(_stress_after(x, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    return x - xi_M * austenite_curve(temp - sig / C_A, As, Af)
+
+
+@njit(cache=True)
+def _cooling_residual(x, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms):
+    sig = max(_stress_after(x, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
+    return x - (1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms))
 
 
 @njit(cache=True)
@@ -231,45 +244,57 @@ def _solve_heating(xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
 
     Solving this, instead of using the step's old stress, keeps a blocked wire on its
     branch: an explicit update overshoots (the stress it releases shifts A_s by
-    E eps_L dxi / C_A, ~9x the temperature step) and ratchets. The right side falls as
-    xi_new rises (more martensite, less stress, higher reduced temperature), so the root
-    is unique; bisection on [0, xi].
+    E eps_L dxi / C_A, ~9x the temperature step) and ratchets. The residual rises
+    monotonically with xi_new (more martensite, less stress, higher reduced temperature,
+    lower f_A), so the root in [0, xi] is unique: Illinois false position, bracketed.
     """
-    sig = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-    if xi <= xi_M * austenite_curve(temp - sig / C_A, As, Af):
+    hi, f_hi = xi, _heating_residual(xi, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
+    if f_hi <= 0.0:
         return xi  # no transformation in this step
-    sig = max(_stress_after(0.0, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-    if austenite_curve(temp - sig / C_A, As, Af) <= 0.0:
+    lo, f_lo = 0.0, _heating_residual(0.0, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
+    if f_lo >= 0.0:
         return 0.0  # past A_f even at full austenite: done
-    lo, hi = 0.0, xi
-    while hi - lo > _BISECT_TOL:
-        mid = 0.5 * (lo + hi)
-        sig = max(_stress_after(mid, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-        if mid - xi_M * austenite_curve(temp - sig / C_A, As, Af) > 0.0:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)
+    return _illinois(lo, f_lo, hi, f_hi, True, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
 
 
 @njit(cache=True)
 def _solve_cooling(xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms):
-    """xi_new = max(xi, 1 - (1 - xi_A) g_M(T - sigma(xi_new)/C_M)); bisection on [xi, 1]."""
-    sig = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-    if xi >= 1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms):
+    """xi_new = max(xi, 1 - (1 - xi_A) g_M(T - sigma(xi_new)/C_M)), the root in [xi, 1]."""
+    lo, f_lo = xi, _cooling_residual(xi, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
+    if f_lo >= 0.0:
         return xi
-    sig = max(_stress_after(1.0, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-    if martensite_curve(temp - sig / C_M, Mf, Ms) <= 0.0:
+    hi, f_hi = 1.0, _cooling_residual(1.0, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
+    if f_hi <= 0.0:
         return 1.0  # below M_f even at full martensite: done
-    lo, hi = xi, 1.0
-    while hi - lo > _BISECT_TOL:
-        mid = 0.5 * (lo + hi)
-        sig = max(_stress_after(mid, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
-        if mid - (1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms)) > 0.0:
-            hi = mid
+    return _illinois(lo, f_lo, hi, f_hi, False, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L,
+                     C_M, Mf, Ms)
+
+
+@njit(cache=True)
+def _illinois(lo, f_lo, hi, f_hi, heating, xi, anchor, temp, stress, d_eps, E_A, E_M, eps_L, C, T1, T2):
+    """Root of the residual bracketed by f_lo < 0 < f_hi (false position, Illinois variant)."""
+    side = 0
+    for _ in range(_ROOT_MAX_ITER):
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if heating:
+            f = _heating_residual(x, xi, anchor, temp, stress, d_eps, E_A, E_M, eps_L, C, T1, T2)
         else:
-            lo = mid
-    return 0.5 * (lo + hi)
+            f = _cooling_residual(x, xi, anchor, temp, stress, d_eps, E_A, E_M, eps_L, C, T1, T2)
+        if f > 0.0:
+            hi, f_hi = x, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        elif f < 0.0:
+            lo, f_lo = x, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            return x
+        if hi - lo < _ROOT_TOL or abs(f) < _ROOT_TOL:
+            break
+    return x
 
 
 @njit(cache=True)
