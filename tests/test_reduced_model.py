@@ -6,7 +6,7 @@ geometry really has (+1.1 %, tests/test_model.py); with the real one the two agr
 hundredths of a degree in open loop. Closed loop, a step response is a race between two
 heating wires behind an ADC and an 8-bit PWM: a 1-count difference can shift a switching
 instant by one control period, so the tolerance there is set from measured sensitivity
-(the staircase moves by 0.56 deg RMS between dt = 0.2 ms and 20 us in the MuJoCo model).
+(the staircase moves by 0.29 deg RMS between dt = 0.2 ms and 10 us in the MuJoCo model).
 """
 from __future__ import annotations
 
