@@ -116,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_common(p, duration=False)
     p = sub.add_parser("paper", help="all four experiments and the comparison with the paper")
     add_common(p, duration=False)
+    p.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most 4)")
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=EXPERIMENTS)
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
@@ -142,21 +143,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # --- running ---------------------------------------------------------------------------
-def _progress_bar(total: int, label: str):
+def _progress_bar(total: int, label: str, position: int = 0):
     from tqdm import tqdm
 
-    bar = tqdm(total=total, desc=label, unit="tick", leave=False, disable=None, mininterval=0.5,
-               file=sys.stderr)
-    return bar
+    return tqdm(total=total, desc=label, unit="tick", leave=False, disable=None, mininterval=0.5,
+                file=sys.stderr, position=position)
 
 
 def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
-                      sink=None):
+                      sink=None, position: int = 0):
     """One experiment on ``plant`` with a progress bar and, if given, a rerun sink."""
     from .experiments import n_ticks, run_experiment
 
     total = n_ticks(name, params, duration, freq)
-    bar = _progress_bar(total, label or name)
+    bar = _progress_bar(total, label or name, position)
 
     def on_tick(k: int, row: dict) -> None:
         bar.update(1)
@@ -172,11 +172,12 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
     return run
 
 
-def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None):
+def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
+                  position: int = 0):
     """One experiment on a fresh simulated joint."""
     from .sim_plant import SimPlant
 
-    return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink)
+    return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink, position)
 
 
 def _out_dir(args, name: str) -> Path:
@@ -241,32 +242,62 @@ def cmd_design_sweep(args) -> int:
     return _finish(run, _out_dir(args, "design-sweep"), params, args)
 
 
+PAPER_PLAN = [("step", None), ("sine", 0.05), ("sine", 0.1), ("open-loop", None)]  # longest first
+
+
+def _paper_job(name, freq, params, folder, rrd, spawn, connect, video, figure, position=0):
+    """One experiment of ``smajoint paper``: run, write its folder, return the result (a worker process)."""
+    from argparse import Namespace
+
+    from .output import write_run
+
+    label = name if freq is None else f"sine {freq:g} Hz"
+    sink = make_sink(Namespace(rrd=rrd, spawn=spawn, connect=connect, video=video), params, folder.name)
+    run = run_simulated(name, params, freq=freq, label=label, sink=sink, position=position)
+    write_run(run, folder, params, figure=figure)
+    return run
+
+
 def cmd_paper(args) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+
     from .experiments import design_sweep
     from .output import write_run
 
     params = load_params(args)
     out = _out_dir(args, "paper")
+    jobs = args.jobs if args.jobs is not None else min(os.cpu_count() or 1, len(PAPER_PLAN))
+    if jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {jobs}")
+    if args.spawn or args.connect:
+        jobs = 1  # one live viewer stream at a time
     t0 = time.perf_counter()
-    plan = [("open-loop", None), ("step", None), ("sine", 0.05), ("sine", 0.1)]
-    runs = []
-    for name, freq in plan:
-        label = name if freq is None else f"sine {freq:g} Hz"
+    tasks = []
+    for i, (name, freq) in enumerate(PAPER_PLAN):
         folder = out / (name if freq is None else f"sine-{freq:g}hz")
         # --rrd NAME writes NAME into each experiment's folder.
-        sink = make_sink(args, params, folder.name, rrd=folder / args.rrd.name if args.rrd else None)
-        run = run_simulated(name, params, freq=freq, label=label, sink=sink)
-        write_run(run, folder, params, figure=not args.no_figure)
-        runs.append(run)
-        if run.recording.interrupted:
-            print(f"smajoint: interrupted during {label}; data so far is in {folder}/", file=sys.stderr)
-            return 130
-    sweep = design_sweep(params)
+        rrd = folder / args.rrd.name if args.rrd else None
+        tasks.append((name, freq, params, folder, rrd, args.spawn, args.connect, args.video, not args.no_figure,
+                      i % jobs))
+    if jobs == 1:
+        runs = [_paper_job(*t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(_paper_job, *t) for t in tasks]
+            sweep = design_sweep(params)  # meanwhile, here
+            runs = [f.result() for f in futures]
+    if jobs == 1:
+        sweep = design_sweep(params)
     write_run(sweep, out / "design-sweep", params, figure=not args.no_figure)
-    runs.append(sweep)
+    order = {key: k for k, key in enumerate(["open-loop", "step", "sine-0.05", "sine-0.1"])}
+    runs = sorted(runs, key=lambda r: order.get(r.paper_key, 99)) + [sweep]
     wall = time.perf_counter() - t0
+    interrupted = [r for r in runs if r.recording.interrupted]
+    if interrupted:
+        print(f"smajoint: interrupted; the data so far is in {out}/", file=sys.stderr)
+        return 130
     print_paper_table(runs)
-    print(f"\nwall time {wall:.1f} s; wrote {out}/")
+    print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/")
     return 0
 
 
