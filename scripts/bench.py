@@ -5,7 +5,8 @@
     python scripts/bench.py --json     # one JSON object (the keys of issue 5)
     python scripts/bench.py --quick    # shorter runs, for a smoke test
 
-Every number is measured here, now; ratios are between numbers of this same run.
+Every number is measured here, now; ratios are between numbers of this same run. Timings are
+the best of 2-3 repeats: this machine's speed varies from second to second.
 """
 from __future__ import annotations
 
@@ -49,10 +50,15 @@ def rms(a, b) -> float:
     return float(np.sqrt(np.mean((np.asarray(a[:n]) - np.asarray(b[:n])) ** 2)))
 
 
-def timed(fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
+def timed(fn, repeat: int = 1):
+    """(result, wall seconds): the best of ``repeat`` runs (this machine's speed varies from second
+    to second; the fastest run is the one least disturbed, as timeit does)."""
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
 
 
 def bare_steps_per_s(n: int) -> tuple[float, float]:
@@ -60,20 +66,23 @@ def bare_steps_per_s(n: int) -> tuple[float, float]:
     j = SimJoint()
     m, d = j.model, j.data
     mujoco.mj_step(m, d, nstep=100)
-    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n))
+    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n), REPEAT)
     c_loop = n / wall
 
     def py_loop():
         for _ in range(n):
             mujoco.mj_step(m, d)
 
-    _, wall = timed(py_loop)
+    _, wall = timed(py_loop, REPEAT)
     return c_loop, n / wall
 
 
-def staircase(p: JointParams, duration: float, plant=None):
-    plant = plant or SimPlant(p)
-    return timed(lambda: run_experiment("step", plant, p, duration=duration))
+REPEAT = 3
+
+
+def staircase(p: JointParams, duration: float, make_plant=None, repeat: int = REPEAT):
+    make_plant = make_plant or (lambda: SimPlant(p))
+    return timed(lambda: run_experiment("step", make_plant(), p, duration=duration), repeat)
 
 
 def reduced_plant(p, dt, k):
@@ -110,7 +119,7 @@ def main() -> int:
     r["staircase_wall_s"] = wall
     py = with_dt(base, dt).with_overrides({"sim": {"stepping": "python"}})
     short = 5.0
-    _, wall_py = staircase(py, short)
+    _, wall_py = staircase(py, short, repeat=1)
     r["python_path_loop_steps_per_s"] = short / dt / wall_py
     log(f"closed loop: {r['loop_steps_per_s']:.0f} steps/s = {r['loop_ratio']:.2f} of bare; "
         f"staircase {stair_s:g} s in {wall:.2f} s = {r['staircase_realtime_factor']:.0f}x real time "
@@ -131,6 +140,18 @@ def main() -> int:
     log(f"accuracy vs dt/20: open loop {r['open_loop_rms_err_deg']:.3f} deg RMS, staircase "
         f"{r['staircase_rms_err_deg']:.3f} deg RMS (its RMSE metric moves {r['staircase_rmse_change_deg']:.3f} deg)")
 
+    # 3b. the `fast` preset (pulley inertia x10, dt = 0.5 ms) against the literal model at dt/20
+    from smajoint_mj.params import PRESETS
+
+    fast_p = PRESETS["fast"]
+    ol_fast = run_experiment("open-loop", SimPlant(exact_sensor(fast_p)), exact_sensor(fast_p))
+    r["fast_open_loop_rms_err_deg"] = rms(ol_fast.recording["theta_true_deg"], ol_fine.recording["theta_true_deg"])
+    SimJoint(fast_p).advance(0.01, 0, 0)
+    _, wall_fast = staircase(fast_p, stair_s)
+    r["fast_staircase_realtime_factor"] = stair_s / wall_fast
+    log(f"preset fast: open-loop error {r['fast_open_loop_rms_err_deg']:.3f} deg vs the literal model at dt/20; "
+        f"staircase {r['fast_staircase_realtime_factor']:.0f}x real time")
+
     # 4. the reduced-order ODE (Eq. 15) at the time step that gives our open-loop accuracy
     from smajoint_mj.model import load_model, transmission_m_per_rad
 
@@ -147,7 +168,7 @@ def main() -> int:
             chosen = (ode_dt, err)
             break
     ode_dt, ode_err = chosen if chosen else (5e-5, math.nan)
-    _, ode_wall = staircase(base, stair_s, plant=reduced_plant(base, ode_dt, k))
+    _, ode_wall = staircase(base, stair_s, make_plant=lambda: reduced_plant(base, ode_dt, k), repeat=2)
     r["reduced_ode_dt_s"] = ode_dt
     r["reduced_ode_open_loop_err_deg"] = ode_err
     r["reduced_ode_staircase_wall_s"] = ode_wall
@@ -156,11 +177,11 @@ def main() -> int:
         f"{ode_wall:.2f} s; ours is {r['reduced_ode_speedup']:.2f}x faster")
 
     # 5. batched variants, one core
-    batch_s = 2.0 if quick else 5.0
+    batch_s = 2.0 if quick else 3.0
     run_batch("step", [base], duration=0.1)  # warm up
     thr = {}
     for n in (1, 16, 64) if quick else (1, 16, 64, 256):
-        _, wall = timed(lambda: run_batch("step", [base] * n, duration=batch_s))
+        _, wall = timed(lambda: run_batch("step", [base] * n, duration=batch_s), 2)
         thr[n] = n * batch_s / wall
         log(f"batch N = {n:3d}: {thr[n]:6.1f} joint-seconds per wall second")
     r["batch_joint_s_per_s"] = {str(n): v for n, v in thr.items()}
@@ -169,19 +190,26 @@ def main() -> int:
     # 6. worker processes: the same 2 x 64 variants on 1 and on 2 cores
     cores = os.cpu_count() or 1
     variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(128)]
-    _, w1 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=1))
-    _, w2 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=min(2, cores)))
+    _, w1 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=1), 2)
+    _, w2 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=min(2, cores)), 2)
     r["cores_used"] = min(2, cores)
     r["two_core_speedup"] = w1 / w2
     log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {r['cores_used']} -> {r['two_core_speedup']:.2f}x")
 
     # 7. smajoint paper as a whole, a fresh process (imports, compilation, figures, files)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "paper", "--out", tmp], check=True,
-                       capture_output=True, cwd=ROOT)
-        r["paper_wall_s"] = time.perf_counter() - t0
-    log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall")
+    def paper(*extra):
+        def once():
+            with tempfile.TemporaryDirectory() as tmp:
+                subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "paper", "--out", tmp, *extra],
+                               check=True, capture_output=True, cwd=ROOT)
+        return timed(once, 2)[1]
+
+    r["paper_wall_s"] = paper()
+    r["paper_jobs"] = min(os.cpu_count() or 1, 4)
+    r["paper_wall_1core_s"] = paper("--jobs", "1")
+    r["paper_fast_preset_wall_s"] = paper("--preset", "fast")
+    log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall ({r['paper_jobs']} processes), "
+        f"{r['paper_wall_1core_s']:.1f} s with --jobs 1, {r['paper_fast_preset_wall_s']:.1f} s with --preset fast")
 
     if args.json:
         print(json.dumps(r, indent=2))
@@ -195,7 +223,11 @@ def main() -> int:
         ("staircase, x real time", r["staircase_realtime_factor"], ">= 100"),
         ("open-loop RMS error vs dt/20, deg", r["open_loop_rms_err_deg"], "<= 0.1"),
         ("staircase RMS error vs dt/20, deg", r["staircase_rms_err_deg"], ""),
-        ("smajoint paper, wall s", r["paper_wall_s"], "<= 5"),
+        ("preset fast: staircase, x real time", r["fast_staircase_realtime_factor"], ">= 100"),
+        ("preset fast: open-loop error vs literal dt/20", r["fast_open_loop_rms_err_deg"], "<= 0.1"),
+        ("smajoint paper, wall s (all cores)", r["paper_wall_s"], "<= 5"),
+        ("smajoint paper --jobs 1, wall s", r["paper_wall_1core_s"], "<= 5"),
+        ("smajoint paper --preset fast, wall s", r["paper_fast_preset_wall_s"], ""),
         ("vs reduced ODE at equal accuracy, x", r["reduced_ode_speedup"], ">= 2"),
         ("batch N=64 / N=1 throughput, 1 core", r["batch_speedup_64"], ">= 3"),
         ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),

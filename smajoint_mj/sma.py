@@ -95,6 +95,11 @@ STATE_FIELDS = (
 )
 _C = {name: i for i, name in enumerate(CONST_FIELDS)}
 _S = {name: i for i, name in enumerate(STATE_FIELDS)}
+# The same rows as plain integers, for the compiled kernel (numba folds them as constants).
+(C_EA, C_EM, C_EPS_L, C_N, C_AREA, C_LENGTH, C_AS, C_AF, C_MS, C_MF, C_CA, C_CM, C_HEAT_CAP, C_RES,
+ C_SURFACE, C_SERIES, C_H0_FORCED, C_H2_FORCED, C_H0_NATURAL, C_H2_NATURAL, C_T_AMB, C_V_SUPPLY,
+ C_PWM) = range(len(CONST_FIELDS))
+(S_TEMP, S_XI, S_STRESS, S_STRAIN, S_XI_M, S_ONE_MINUS_XI_A, S_MODE, S_RED_A, S_RED_M) = range(len(STATE_FIELDS))
 
 
 class _Rows:
@@ -200,9 +205,9 @@ def martensite_curve(reduced_temp, Mf, Ms):
 def _wire_power(c, i, duty):
     d = min(max(duty, 0.0), 1.0)
     # n wires in series share the supply voltage; in parallel each gets all of it.
-    v = c[21, i] / (c[3, i] if c[15, i] > 0.5 else 1.0)
-    full = v * v / c[13, i]
-    return d * full if c[22, i] > 0.5 else d * d * full
+    v = c[C_V_SUPPLY, i] / (c[C_N, i] if c[C_SERIES, i] > 0.5 else 1.0)
+    full = v * v / c[C_RES, i]
+    return d * full if c[C_PWM, i] > 0.5 else d * d * full
 
 
 @njit(cache=True)
@@ -300,39 +305,40 @@ def _illinois(lo, f_lo, hi, f_hi, heating, xi, anchor, temp, stress, d_eps, E_A,
 @njit(cache=True)
 def _step(s, c, dt, strain_new, duty, fan, tension):
     for i in range(s.shape[1]):
-        E_A, E_M, eps_L = c[0, i], c[1, i], c[2, i]
-        As, Af, Ms, Mf, C_A, C_M = c[6, i], c[7, i], c[8, i], c[9, i], c[10, i], c[11, i]
-        temp, xi, stress = s[0, i], s[1, i], s[2, i]
+        E_A, E_M, eps_L = c[C_EA, i], c[C_EM, i], c[C_EPS_L, i]
+        As, Af, Ms, Mf, C_A, C_M = c[C_AS, i], c[C_AF, i], c[C_MS, i], c[C_MF, i], c[C_CA, i], c[C_CM, i]
+        temp, xi, stress = s[S_TEMP, i], s[S_XI, i], s[S_STRESS, i]
         # 1. Joule heating with convection (Eq. 9); the fan switches forced/natural h.
         if fan[i] > 0.5:
-            h0, h2 = c[16, i], c[17, i]
+            h0, h2 = c[C_H0_FORCED, i], c[C_H2_FORCED, i]
         else:
-            h0, h2 = c[18, i], c[19, i]
-        temp_new = heat_step(temp, _wire_power(c, i, duty[i]), h0, h2, dt, c[20, i], c[14, i], c[12, i])
+            h0, h2 = c[C_H0_NATURAL, i], c[C_H2_NATURAL, i]
+        temp_new = heat_step(temp, _wire_power(c, i, duty[i]), h0, h2, dt, c[C_T_AMB, i], c[C_SURFACE, i],
+                             c[C_HEAT_CAP, i])
         # 2. Liang-Rogers kinetics in the stress-shifted temperatures (Eq. 7-8), solved
         #    implicitly with 3.: xi_new must sit on its branch at the stress it produces.
-        d_eps = strain_new[i] - s[3, i]
+        d_eps = strain_new[i] - s[S_STRAIN, i]
         sigma = max(_stress_after(xi, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)  # trial: no transformation
-        mode = s[6, i]
+        mode = s[S_MODE, i]
         xi_new = xi
-        if temp_new - sigma / C_A > s[7, i]:  # heating: xi may only fall
+        if temp_new - sigma / C_A > s[S_RED_A, i]:  # heating: xi may only fall
             if mode != HEATING:  # reversal: the new branch passes through the last point
-                s[4, i] = xi / max(austenite_curve(s[7, i], As, Af), _TINY)
+                s[S_XI_M, i] = xi / max(austenite_curve(s[S_RED_A, i], As, Af), _TINY)
                 mode = HEATING
-            xi_new = _solve_heating(xi, s[4, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
-        elif temp_new - sigma / C_M < s[8, i]:  # cooling: xi may only rise
+            xi_new = _solve_heating(xi, s[S_XI_M, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
+        elif temp_new - sigma / C_M < s[S_RED_M, i]:  # cooling: xi may only rise
             if mode != COOLING:
-                s[5, i] = (1.0 - xi) / max(martensite_curve(s[8, i], Mf, Ms), _TINY)
+                s[S_ONE_MINUS_XI_A, i] = (1.0 - xi) / max(martensite_curve(s[S_RED_M, i], Mf, Ms), _TINY)
                 mode = COOLING
-            xi_new = _solve_cooling(xi, s[5, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
+            xi_new = _solve_cooling(xi, s[S_ONE_MINUS_XI_A, i], temp_new, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
         # 3. Rate-form constitutive law (Eq. 4), E(xi) (Eq. 2) at the step's mean xi.
         stress = _stress_after(xi_new, xi, stress, d_eps, E_A, E_M, eps_L)
         sigma = max(stress, 0.0)
         red_a = temp_new - sigma / C_A
         red_m = temp_new - sigma / C_M
-        s[0, i], s[1, i], s[2, i], s[3, i] = temp_new, xi_new, stress, strain_new[i]
-        s[6, i], s[7, i], s[8, i] = mode, red_a, red_m
-        tension[i] = c[3, i] * c[4, i] * max(stress, 0.0)  # Eq. 6, n wires
+        s[S_TEMP, i], s[S_XI, i], s[S_STRESS, i], s[S_STRAIN, i] = temp_new, xi_new, stress, strain_new[i]
+        s[S_MODE, i], s[S_RED_A, i], s[S_RED_M, i] = mode, red_a, red_m
+        tension[i] = c[C_N, i] * c[C_AREA, i] * max(stress, 0.0)  # Eq. 6, n wires
 
 
 def wire_step(s: WireState, c: WireConstants, dt: float, strain_new, duty, fan, out=None) -> np.ndarray:
