@@ -11,6 +11,7 @@ Every way out of a run (end, error, Ctrl-C, SIGTERM, lost port) leaves both duti
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import shutil
 import signal
@@ -141,8 +142,7 @@ def _link_line(plant) -> str:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_hil(args) -> int:
-    from smajoint_mj.cli import _progress_bar, load_params, make_sink, print_metrics
-    from smajoint_mj.experiments import n_ticks
+    from smajoint_mj.cli import exit_status, load_params, make_sink, print_metrics, run_with_progress
     from smajoint_mj.output import new_run_dir, write_run
 
     from . import protocol as P
@@ -168,35 +168,20 @@ def cmd_hil(args) -> int:
     _terminate_as_interrupt()
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
     ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
-    bar = _progress_bar(n_ticks(args.experiment, params, args.duration, freq), f"hil {name}")
-
-    def on_tick(k: int, row: dict) -> None:
-        bar.update(1)
-        if sink is not None:
-            sink.on_tick(k, row)
-
     try:
         where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
-        run = run_hil(args.experiment, plant, params, duration=args.duration, freq=freq, onboard=args.onboard,
-                      on_tick=on_tick)
+        run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq,
+                                label=f"hil {name}", sink=sink,
+                                runner=functools.partial(run_hil, onboard=args.onboard))
     finally:
-        bar.close()
         ctx.__exit__(None, None, None)
-    if sink is not None:
-        sink.finish(run)
     write_run(run, out, params, figure=not args.no_figure)
     write_samples(plant, out / "samples.csv")
     print_metrics(run)
     print(_link_line(plant))
     print(f"wrote {out}/", flush=True)
-    if run.recording.error:
-        print(f"smajoint: error: run stopped early: {run.recording.error}", file=sys.stderr)
-        return 1
-    if run.recording.interrupted:
-        print("smajoint: interrupted; the data up to the interruption was written", file=sys.stderr)
-        return 130
-    return 0
+    return exit_status(run)
 
 
 def cmd_firmware_build(args) -> int:

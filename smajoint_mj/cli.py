@@ -151,10 +151,15 @@ def _progress_bar(total: int, label: str, position: int = 0):
 
 
 def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
-                      sink=None, position: int = 0):
-    """One experiment on ``plant`` with a progress bar and, if given, a rerun sink."""
+                      sink=None, position: int = 0, runner=None):
+    """One experiment on ``plant`` with a progress bar and, if given, a rerun sink.
+
+    ``runner`` (default ``run_experiment``) is called as runner(name, plant, params, duration=...,
+    freq=..., on_tick=...); ``smajoint hil`` passes its own.
+    """
     from .experiments import n_ticks, run_experiment
 
+    runner = runner or run_experiment
     total = n_ticks(name, params, duration, freq)
     bar = _progress_bar(total, label or name, position)
 
@@ -164,7 +169,7 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
             sink.on_tick(k, row)
 
     try:
-        run = run_experiment(name, plant, params, duration=duration, freq=freq, on_tick=on_tick)
+        run = runner(name, plant, params, duration=duration, freq=freq, on_tick=on_tick)
     finally:
         bar.close()
     if sink is not None:
@@ -217,6 +222,11 @@ def _finish(run, out: Path, params, args) -> int:
     write_run(run, out, params, figure=not args.no_figure)
     print_metrics(run)
     print(f"wrote {out}/")
+    return exit_status(run)
+
+
+def exit_status(run) -> int:
+    """0, or say on stderr why the run ended early (its data is written either way)."""
     if run.recording.error:
         print(f"smajoint: error: run stopped early: {run.recording.error}", file=sys.stderr)
         return 1
