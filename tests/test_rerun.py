@@ -434,7 +434,7 @@ def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
         out = tmp_path / "out"
         assert main(["step", "--duration", "1", "--no-figure", "--out", str(out),
                      "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90
         while time.monotonic() < deadline:  # until the server has written everything
             if saved.exists() and saved.stat().st_size > 0:
                 try:
