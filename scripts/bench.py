@@ -66,14 +66,14 @@ def bare_steps_per_s(n: int) -> tuple[float, float]:
     j = SimJoint()
     m, d = j.model, j.data
     mujoco.mj_step(m, d, nstep=100)
-    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n), REPEAT)
+    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n), 5)
     c_loop = n / wall
 
     def py_loop():
         for _ in range(n):
             mujoco.mj_step(m, d)
 
-    _, wall = timed(py_loop, REPEAT)
+    _, wall = timed(py_loop, 3)
     return c_loop, n / wall
 
 
@@ -104,7 +104,7 @@ def main() -> int:
     r = {}
 
     # 1. the limit: bare mj_step
-    n_bare = 20_000 if quick else 100_000
+    n_bare = 20_000 if quick else 200_000
     r["bare_steps_per_s"], r["bare_python_loop_steps_per_s"] = bare_steps_per_s(n_bare)
     log(f"bare mj_step: {r['bare_steps_per_s']:.0f} steps/s (C loop), "
         f"{r['bare_python_loop_steps_per_s']:.0f} (Python loop)")
@@ -210,6 +210,12 @@ def main() -> int:
     r["paper_fast_preset_wall_s"] = paper("--preset", "fast")
     log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall ({r['paper_jobs']} processes), "
         f"{r['paper_wall_1core_s']:.1f} s with --jobs 1, {r['paper_fast_preset_wall_s']:.1f} s with --preset fast")
+
+    # the limit is the fastest bare stepping seen in this run: measure it again at the end
+    again, _ = bare_steps_per_s(n_bare)
+    r["bare_steps_per_s"] = max(r["bare_steps_per_s"], again)
+    r["loop_ratio"] = r["loop_steps_per_s"] / r["bare_steps_per_s"]
+    log(f"bare mj_step again: {again:.0f} steps/s; closed loop / best bare = {r['loop_ratio']:.2f}")
 
     if args.json:
         print(json.dumps(r, indent=2))
