@@ -160,7 +160,7 @@ def main() -> int:
     ref_dt = 1e-5
     ode_ref = run_experiment("open-loop", reduced_plant(exact_sensor(base), ref_dt, k), exact_sensor(base))
     chosen = None
-    for ode_dt in (2e-3, 1e-3, 5e-4, 4e-4, 2e-4, 1e-4, 5e-5):
+    for ode_dt in (2e-3, 1e-3, 5e-4, 4e-4, 1e-2 / 30, 2.5e-4, 2e-4, 1e-4, 5e-5):  # all divide 10 ms
         ode = run_experiment("open-loop", reduced_plant(exact_sensor(base), ode_dt, k), exact_sensor(base))
         err = rms(ode.recording["theta_true_deg"], ode_ref.recording["theta_true_deg"])
         log(f"  reduced ODE dt = {ode_dt:g} s: open-loop error {err:.3f} deg")
