@@ -19,7 +19,7 @@ import numpy as np
 
 from .experiments import RunResult, compute_metrics, make_controller, make_reference, default_duration
 from .joint import SmaTendons, check_timestep
-from .loop import Recording
+from .loop import Recording, tick_count
 from .model import SIDES, load_spec
 from .params import ParamError, JointParams, ZERO_C_K
 from .sensor import Encoder
@@ -111,7 +111,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     levels = variants[0].drive.pwm_levels
     controller = make_controller(name)
     reference = make_reference(name, freq)
-    n_ticks = int(math.floor(duration / period + 1e-9)) + 1
+    n_ticks = tick_count(duration, period)
     n = joint.n
     cols = {k: np.empty((n_ticks, n)) for k in (
         "theta_deg", "duty_left", "duty_right", "temp_left_c", "temp_right_c", "xi_left", "xi_right",

@@ -361,9 +361,14 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_params(args) -> int:
+    from .params import PRESET_NOTES
+
     params = load_params(args)
     for key, value, source in source_table(params):
         print(f"{key:42s} {value!s:>14s}  {source}")
+    print("\npresets (--preset NAME):")
+    for name, note in PRESET_NOTES.items():
+        print(f"  {name:8s} {note}")
     return 0
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers import AntagonisticPI, OpenLoopPulse
 
-from .loop import Recording, run_loop
+from .loop import Recording, run_loop, tick_count
 from .metrics import open_loop_metrics, step_metrics, tracking_metrics
 from .params import JointParams
 from .plant import Plant
@@ -154,7 +154,7 @@ def n_ticks(name: str, params: JointParams, duration: float | None, freq: float 
     if name == "sine" and freq is None:
         freq = 0.05
     d = duration if duration is not None else default_duration(name, freq)
-    return int(math.floor(d / params.control.period_s + 1e-9)) + 1
+    return tick_count(d, params.control.period_s)
 
 
 # --- Fig. 3: the design sweep ---------------------------------------------------------

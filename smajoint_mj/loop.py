@@ -36,6 +36,11 @@ class Recording:
         return self.columns[name]
 
 
+def tick_count(duration_s: float, period_s: float) -> int:
+    """Ticks of a run: t = 0, period, ..., up to and including duration."""
+    return int(math.floor(duration_s / period_s + 1e-9)) + 1
+
+
 def run_loop(
     plant: Plant,
     controller: Controller,
@@ -51,7 +56,7 @@ def run_loop(
     bar, a live viewer). A Ctrl-C or an error in the plant ends the run early: what was recorded so far is
     returned (``interrupted`` / ``error`` set) so that it can still be written out.
     """
-    n_ticks = int(math.floor(duration_s / period_s + 1e-9)) + 1
+    n_ticks = tick_count(duration_s, period_s)
     rows: list[dict[str, float]] = []
     rec = Recording()
     try:
