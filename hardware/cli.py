@@ -143,7 +143,7 @@ def _link_line(plant) -> str:
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_hil(args) -> int:
     from smajoint_mj.cli import exit_status, load_params, make_sink, print_metrics, run_with_progress
-    from smajoint_mj.output import new_run_dir, write_run
+    from smajoint_mj.output import RowStreamer, new_run_dir, write_run
 
     from . import protocol as P
     from .hil import pi_gains, run_hil, safety_for, write_samples
@@ -168,16 +168,20 @@ def cmd_hil(args) -> int:
     _terminate_as_interrupt()
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
     ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
+    # every row on disk as it comes: a run on the bench that dies still leaves its data
+    stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
         where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
         run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq,
-                                label=f"hil {name}", sink=sink,
+                                label=f"hil {name}", sink=sink, stream=stream,
                                 runner=functools.partial(run_hil, onboard=args.onboard))
     finally:
         ctx.__exit__(None, None, None)
+        stream.close(keep=True)
     write_run(run, out, params, figure=not args.no_figure)
     write_samples(plant, out / "samples.csv")
+    stream.path.unlink(missing_ok=True)  # the complete CSV is written
     print_metrics(run)
     print(_link_line(plant))
     print(f"wrote {out}/", flush=True)

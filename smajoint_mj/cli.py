@@ -151,11 +151,12 @@ def _progress_bar(total: int, label: str, position: int = 0):
 
 
 def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
-                      sink=None, position: int = 0, runner=None):
+                      sink=None, position: int = 0, runner=None, stream=None):
     """One experiment on ``plant`` with a progress bar and, if given, a rerun sink.
 
     ``runner`` (default ``run_experiment``) is called as runner(name, plant, params, duration=...,
-    freq=..., on_tick=...); ``smajoint hil`` passes its own.
+    freq=..., on_tick=...); ``smajoint hil`` passes its own. ``stream`` (a
+    :class:`~smajoint_mj.output.RowStreamer`) gets every row as it comes.
     """
     from .experiments import n_ticks, run_experiment
 
@@ -167,6 +168,8 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
         bar.update(1)
         if sink is not None:
             sink.on_tick(k, row)
+        if stream is not None:
+            stream.on_tick(k, row)
 
     try:
         run = runner(name, plant, params, duration=duration, freq=freq, on_tick=on_tick)
@@ -228,7 +231,8 @@ def _finish(run, out: Path, params, args) -> int:
 def exit_status(run) -> int:
     """0, or say on stderr why the run ended early (its data is written either way)."""
     if run.recording.error:
-        print(f"smajoint: error: run stopped early: {run.recording.error}", file=sys.stderr)
+        where = " (traceback in error.txt beside the data)" if run.recording.traceback else ""
+        print(f"smajoint: error: run stopped early: {run.recording.error}{where}", file=sys.stderr)
         return 1
     if run.recording.interrupted:
         print("smajoint: interrupted; the data up to the interruption was written", file=sys.stderr)

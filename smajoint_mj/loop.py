@@ -7,6 +7,7 @@ is recorded (the physics and control code return data; writers consume it).
 from __future__ import annotations
 
 import math
+import traceback
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -28,6 +29,7 @@ class Recording:
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     interrupted: bool = False
     error: str = ""
+    traceback: str = ""  # for an unexpected error: written beside the data, not shown to the user
 
     def __len__(self) -> int:
         return len(self.columns.get("time_s", ()))
@@ -81,6 +83,9 @@ def run_loop(
         rec.interrupted = True
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
+    except Exception as err:  # a bug: keep the data recorded so far, and the traceback for a report
+        rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
+        rec.traceback = traceback.format_exc()
     finally:
         plant.close()
     # A tick cut mid-way never reached rows. Keys that appear late (a plant that reports a

@@ -43,6 +43,33 @@ def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
         os.fsync(f.fileno())
 
 
+class RowStreamer:
+    """Rows to a CSV as they come, flushed every ``flush_every`` rows: a hardware run that dies
+    (power cut, SIGKILL) still leaves its data on disk. The complete CSV replaces it at the end."""
+
+    def __init__(self, path: Path, flush_every: int = 50) -> None:
+        self.path, self.flush_every = Path(path), flush_every
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="")
+        self._writer = csv.writer(self._file)
+        self._names: list[str] | None = None
+        self._count = 0
+
+    def on_tick(self, k: int, row: dict) -> None:
+        if self._names is None:
+            self._names = [c for c in FIRST_COLUMNS if c in row] + [c for c in row if c not in FIRST_COLUMNS]
+            self._writer.writerow(self._names)
+        self._writer.writerow([f"{row.get(c, float('nan')):.9g}" for c in self._names])
+        self._count += 1
+        if self._count % self.flush_every == 0:
+            self._file.flush()
+
+    def close(self, keep: bool = False) -> None:
+        self._file.close()
+        if not keep:
+            self.path.unlink(missing_ok=True)
+
+
 def _clean(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None
@@ -67,6 +94,8 @@ def write_run(run: RunResult, out_dir: Path, params=None, figure: bool = True) -
     write_csv(run.recording.columns, out_dir / f"{run.name}.csv")
     extra = {"params": params.to_dict()} if params is not None else None
     write_summary(run, out_dir / "summary.json", extra)
+    if run.recording.traceback:
+        (out_dir / "error.txt").write_text(run.recording.traceback)
     if figure and len(run.recording):
         from .figures import plot_run
 

@@ -104,3 +104,37 @@ def test_paper_prints_the_comparison_table(tmp_path):
         assert key in r.stdout
     for sub in ("open-loop", "step", "sine-0.05hz", "sine-0.1hz", "design-sweep"):
         assert (tmp_path / sub / "summary.json").exists()
+
+
+def test_a_crash_mid_run_keeps_the_data(tmp_path, monkeypatch, capsys):
+    """An unexpected error in the plant after 0.5 s: the rows so far are written, with the traceback."""
+    from smajoint_mj import sim_plant
+
+    original = sim_plant.SimPlant.read
+
+    def failing_read(self):
+        if self.joint.time_s > 0.5:
+            raise ZeroDivisionError("injected fault")
+        return original(self)
+
+    monkeypatch.setattr(sim_plant.SimPlant, "read", failing_read)
+    assert main(["step", "--duration", "2", "--no-figure", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "run stopped early: ZeroDivisionError: injected fault" in err and err.count("\n") == 1
+    with open(tmp_path / "step.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert 50 <= len(rows) <= 52  # 0.00 .. 0.50 s
+    assert "injected fault" in (tmp_path / "error.txt").read_text()
+
+
+def test_row_streamer_keeps_rows_on_disk_while_running(tmp_path):
+    from smajoint_mj.output import RowStreamer
+
+    s = RowStreamer(tmp_path / "run.partial.csv", flush_every=10)
+    for k in range(25):
+        s.on_tick(k, {"time_s": k * 0.01, "theta_deg": float(k), "extra": 1.0})
+    with open(tmp_path / "run.partial.csv") as f:  # readable mid-run: the first 20 rows are flushed
+        rows = list(csv.DictReader(f))
+    assert len(rows) >= 20 and rows[19]["theta_deg"] == "19" and list(rows[0]) == ["time_s", "theta_deg", "extra"]
+    s.close(keep=False)
+    assert not (tmp_path / "run.partial.csv").exists()
