@@ -51,5 +51,5 @@ def test_closed_loop_step_agrees_with_eq15(transmission):
     p = JointParams()
     ours = run_experiment("step", SimPlant(p), p, duration=20.0)
     ref = run_experiment("step", ReducedPlant(p, transmission_m_per_rad=transmission), p, duration=20.0)
-    assert rms(ours.recording["theta_true_deg"], ref.recording["theta_true_deg"]) < 0.5  # measured 0.10
+    assert rms(ours.recording["theta_true_deg"], ref.recording["theta_true_deg"]) < 0.5  # measured 0.08
     assert ours.metrics["rmse_deg"] == pytest.approx(ref.metrics["rmse_deg"], abs=0.2)
