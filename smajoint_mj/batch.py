@@ -12,7 +12,6 @@ All variants share one time step and control period (they step together).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -106,7 +105,6 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     duration = duration if duration is not None else default_duration(name, freq)
     joint = BatchJoint(variants)
     period = variants[0].control.period_s
-    steps_per_tick = round(period / joint.dt)
     encoder = Encoder(variants[0].sensor)
     levels = variants[0].drive.pwm_levels
     controller = make_controller(name)

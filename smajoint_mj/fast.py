@@ -15,7 +15,6 @@ import glob
 import os
 
 import mujoco
-import numpy as np
 
 from .sma import _step
 

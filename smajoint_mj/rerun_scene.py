@@ -206,7 +206,6 @@ class MjcfScene:
         shorter one without a side site); sphere: the great circle (the longer way if the side
         site is behind the shorter one).
         """
-        m = len(p0)
         if self.model.geom_type[g] == _G.mjGEOM_CYLINDER:
             q0 = np.einsum("mji,mj->mi", rot, p0 - c)  # into the geom frame: R^T (p - c)
             q1 = np.einsum("mji,mj->mi", rot, p1 - c)

@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from smajoint_mj.joint import SmaTendons
 from smajoint_mj.params import JointParams, ZERO_C_K
-from smajoint_mj.sma import WireConstants, WireState, austenite_curve, martensite_curve, wire_step
+from smajoint_mj.sma import WireConstants, WireState, wire_step
 
 
 def bundles(params_list):
