@@ -21,6 +21,7 @@ from .joint import SmaTendons, check_timestep
 from .loop import Recording, tick_count
 from .model import SIDES, load_spec
 from .params import ParamError, JointParams, ZERO_C_K
+from .plant import quantize_duty
 from .sensor import Encoder
 
 SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
@@ -74,15 +75,7 @@ class BatchJoint:
         self.wires.fan[:] = np.repeat(np.broadcast_to(np.asarray(fan, float), (self.n,)), 2)
 
     def run(self, n_steps: int) -> None:
-        from . import fast
-
-        if self.compiled and fast.AVAILABLE:
-            fast.run_steps(self.wires, n_steps)
-            return
-        for _ in range(max(0, n_steps)):
-            mujoco.mj_step1(self.model, self.data)
-            self.wires.update()
-            mujoco.mj_step2(self.model, self.data)
+        self.wires.run(n_steps, self.compiled)
 
     @property
     def theta_rad(self) -> np.ndarray:
@@ -123,8 +116,8 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         theta_deg = np.degrees(encoder.measure(theta_true))
         ref = reference(t)
         left, right = controller.update(ref, theta_deg, period)
-        left = np.round(np.clip(np.broadcast_to(left, (n,)), 0, 1) * levels) / levels
-        right = np.round(np.clip(np.broadcast_to(right, (n,)), 0, 1) * levels) / levels
+        left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)
+        right = quantize_duty(np.broadcast_to(np.asarray(right, float), (n,)), levels)
         joint.set_drive(left, right, True)
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)

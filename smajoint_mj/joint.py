@@ -82,6 +82,20 @@ class SmaTendons:
                   out=self.tension)
         self.data.ctrl[self.actuator_ids] = self.tension
 
+    def step(self) -> None:
+        """One physics step: ``mj_step1``, the SMA update from the fresh lengths, ``mj_step2``."""
+        mujoco.mj_step1(self.model, self.data)
+        self.update()
+        mujoco.mj_step2(self.model, self.data)
+
+    def run(self, n_steps: int, compiled: bool = True) -> None:
+        """``n_steps`` steps with the drive held: in one compiled call, or one Python call per step."""
+        if compiled and fast.AVAILABLE:
+            fast.run_steps(self, n_steps)
+        else:
+            for _ in range(max(0, n_steps)):
+                self.step()
+
 
 class SimJoint:
     """One joint: ``advance(duration, duty_left, duty_right, fan)`` steps the physics with duties held."""
@@ -109,9 +123,7 @@ class SimJoint:
         return self.wires.tension
 
     def step(self) -> None:
-        mujoco.mj_step1(self.model, self.data)
-        self.wires.update()
-        mujoco.mj_step2(self.model, self.data)
+        self.wires.step()
 
     def set_drive(self, duty_left: float, duty_right: float, fan: bool) -> None:
         duty = self.wires.duty
@@ -122,11 +134,7 @@ class SimJoint:
 
     def run(self, n_steps: int) -> None:
         """``n_steps`` physics steps with the drive held: compiled, or one Python call per step."""
-        if self.compiled:
-            fast.run_steps(self.wires, n_steps)
-        else:
-            for _ in range(max(0, n_steps)):
-                self.step()
+        self.wires.run(n_steps, self.compiled)
 
     def advance(self, duration_s: float, duty_left: float, duty_right: float, fan: bool = True) -> None:
         """Step the physics for ``duration_s`` (rounded to whole steps) with the duties held."""

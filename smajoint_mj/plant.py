@@ -11,6 +11,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
+
+def quantize_duty(duty, levels: int = 255):
+    """The duty a UNO applies: clipped to [0, 1], then ``analogWrite(round(duty * levels))``.
+
+    Takes a float or an array (many joints at once)."""
+    if isinstance(duty, np.ndarray):
+        return np.round(np.clip(duty, 0.0, 1.0) * levels) / levels
+    return round(min(max(duty, 0.0), 1.0) * levels) / levels
+
 
 @dataclass(frozen=True, slots=True)
 class Sample:

@@ -10,7 +10,7 @@ import math
 
 from .joint import SimJoint
 from .params import JointParams
-from .plant import Sample
+from .plant import Sample, quantize_duty
 from .sensor import Encoder
 
 
@@ -26,10 +26,8 @@ class SimPlant:
         return Sample(self.joint.time_s, self.encoder.measure(self.joint.theta_rad))
 
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
-        q = self.levels  # analogWrite(round(duty * 255))
         self.fan = bool(fan)
-        self.joint.set_drive(round(min(max(duty_left, 0.0), 1.0) * q) / q,
-                             round(min(max(duty_right, 0.0), 1.0) * q) / q, self.fan)
+        self.joint.set_drive(quantize_duty(duty_left, self.levels), quantize_duty(duty_right, self.levels), self.fan)
 
     def wait_until(self, t: float) -> None:
         self.joint.advance_to(t)
