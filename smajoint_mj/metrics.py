@@ -143,7 +143,7 @@ def electrical_energy_j(t: np.ndarray, duty_left: np.ndarray, duty_right: np.nda
     t = np.asarray(t, float)
     if t.size < 2:
         return 0.0
-    duty = np.clip(np.asarray(duty_left, float), 0, 1) + np.clip(np.asarray(duty_right, float), 0, 1)
+    duty = np.clip(duty_left, 0, 1) + np.clip(duty_right, 0, 1)
     v = params.drive.supply_voltage_v
     return float(np.sum(duty[:-1] * np.diff(t)) * v * v / side_resistance_ohm(params))
 

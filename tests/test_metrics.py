@@ -376,3 +376,122 @@ def test_open_loop_angle_at_power_off_is_interpolated_between_samples():
     out = M.open_loop_metrics(t, np.array([0.0, 10.0, 30.0, -5.0]), 2.5)
     assert out["angle_at_power_off_deg"] == pytest.approx(25.0)
     assert out["peak_angle_deg"] == 30.0 and out["time_of_peak_s"] == 3.0 and out["final_angle_deg"] == -5.0
+
+
+# --- the edges of the step windows (each found by a surviving mutant, issue 14) ------------
+EXACT_DT = 0.25  # a binary fraction: sample times land exactly on 4.5 s, 5 s, ...
+
+
+def test_the_sample_at_the_next_step_belongs_to_the_next_step():
+    # The sample at t = 5 s is the second step's first: an outlier there must not enter the first
+    # step's settled angle, overshoot or settling.
+    t = grid(10.0, dt=EXACT_DT)
+    theta = np.where(t < 5.0, 10.0, 100.0)
+    theta[0] = 0.0
+    ref = np.where(t < 5.0, 10.0, -10.0)
+    assert M.response_times(t, theta, 5.0, 1) == [EXACT_DT]
+    assert M.overshoots_deg(t, theta, ref, 5.0, 1) == [0.0]
+    assert M.settling_times(t, theta, 5.0, 1) == [EXACT_DT]
+
+
+def test_the_settle_window_includes_its_first_sample():
+    # Samples at 4.5 s (20 deg) and 4.75 s (10 deg): the settled angle is their mean, 15 deg.
+    t = grid(5.0, dt=EXACT_DT)
+    theta = np.full_like(t, 10.0)
+    theta[0], theta[t == 4.5] = 0.0, 20.0
+    assert M.response_times(t, theta, 5.0, 1) == [4.5]  # 90 % of 15 deg = 13.5 deg: only at 4.5 s
+    assert math.isnan(M.settling_times(t, theta, 5.0, 1)[0])  # 5 deg off 15 at the last sample
+
+
+def test_response_time_threshold_and_minimum_step_are_inclusive():
+    t = grid(5.0, dt=EXACT_DT)
+    theta = np.full_like(t, 10.0)
+    theta[0], theta[1] = 0.0, 9.0  # exactly 90 % of 0 -> 10 at 0.25 s
+    assert M.response_times(t, theta, 5.0, 1) == [EXACT_DT]
+    theta = np.full_like(t, 1.0)
+    theta[0] = 0.0  # a step of exactly MIN_RESPONSE_DEG = 1 deg still has a response time
+    assert M.response_times(t, theta, 5.0, 1) == [EXACT_DT]
+
+
+def test_settling_band_is_inclusive():
+    t = grid(5.0, dt=EXACT_DT)
+    theta = np.full_like(t, 10.0)
+    theta[0] = 0.0
+    theta[(t > 0) & (t <= 2.0)] = 10.0 + M.SETTLING_BAND_DEG  # exactly one count off: inside
+    assert M.settling_times(t, theta, 5.0, 1) == [EXACT_DT]
+
+
+def test_settling_time_of_a_later_step_is_from_that_step():
+    t = grid(15.0, dt=EXACT_DT)
+    theta = np.where(t < 5.0, 10.0, np.where(t < 11.0, 0.0, -10.0))
+    theta[(t >= 5.0) & (t < 6.0)] = 5.0  # the second step (5-10 s) settles at 6 s: 1 s after it
+    theta[(t >= 10.0) & (t < 10.5)] = 2.0  # the third (10-15 s) leaves its band last at 10.75 s
+    theta[0] = 0.0
+    assert M.settling_times(t, theta, 5.0, 3) == [EXACT_DT, 1.0, 1.0]
+
+
+def test_a_recording_that_starts_late_or_has_a_gap():
+    # No samples for the first step (a recording cut at the front), a gap over the second step's
+    # settle window: those steps are NaN and the later ones still computed.
+    t = grid(15.0)
+    keep = (t >= 5.0 - 1e-9) & ~((t >= 9.5 - 1e-9) & (t < 10.0 - 1e-9))
+    t = t[keep]
+    ref = np.where(t < 10.0, 10.0, 20.0)
+    theta = first_order(t, 10.0, 0.2, 10.0, 21.0)
+    rts, ov, st = (M.response_times(t, theta, 5.0, 3), M.overshoots_deg(t, theta, ref, 5.0, 3),
+                   M.settling_times(t, theta, 5.0, 3))
+    for values in (rts, st):
+        assert len(values) == 3 and math.isnan(values[0]) and math.isnan(values[1])
+    assert rts[2] == pytest.approx(first_sample_at_or_after(t, 10.0 + 0.2 * math.log(10)) - 10.0, abs=1e-9)
+    assert math.isnan(ov[0]) and ov[2] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_overshoot_on_one_sample_per_step():
+    # A coarse recording: one sample per step (t = 0, 5, 10, 15). Each step's direction is from the
+    # previous sample's reference; the first from the angle at t = 0.
+    t = np.array([0.0, 5.0, 10.0, 15.0])
+    ref = np.array([10.0, -10.0, -10.0, 20.0])
+    theta = np.array([12.0, -13.0, -11.0, 21.0])
+    ov = M.overshoots_deg(t, theta, ref, 5.0, 4)
+    # step 1: from theta(0) = 12 to 10 is a step down, and 12 is 2 deg on the near side: 0
+    assert ov[0] == 0.0
+    assert ov[1] == 3.0  # -10 from 10: down; -13 is 3 deg past
+    assert math.isnan(ov[2])  # the reference did not change
+    assert ov[3] == 1.0  # 20 from -10: up; 21 is 1 past
+
+
+def test_step_metrics_ignore_steps_past_the_phases_and_incomplete_steps():
+    t = grid(15.0)
+    ref = np.where(t < 5, 10.0, np.where(t < 10, 20.0, 30.0))
+    theta = ref - 1.0
+    theta[0] = 0.0
+    out = M.step_metrics(t, theta, ref, 5.0, {"a": range(2)})  # 3 complete steps, phases cover 2
+    assert "response_time_step2_s" in out and "response_time_step3_s" not in out
+    out = M.step_metrics(t[t <= 9.0 + 1e-9], theta[t <= 9.0 + 1e-9], ref[t <= 9.0 + 1e-9], 5.0, {"a": range(3)})
+    assert "response_time_step1_s" in out and "response_time_step2_s" not in out  # 9 s: one complete step
+
+
+def test_metrics_of_steps_without_a_response_raise_no_warning():
+    import warnings
+
+    t = grid(10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # np.mean of nothing would warn "Mean of empty slice"
+        out = M.step_metrics(t, np.zeros_like(t), np.zeros_like(t), 5.0, {"a": range(2)})
+    assert math.isnan(out["response_time_mean_s"]) and math.isnan(out["overshoot_mean_deg"])
+
+
+def test_a_lost_sample_gives_nan_not_an_error():
+    t = grid(5.0)
+    theta = first_order(t, 0.0, 0.2, 0.0, 10.0)
+    theta[t >= 4.8] = np.nan  # a NaN inside the settle window
+    assert math.isnan(M.response_times(t, theta, 5.0, 1)[0])
+
+
+def test_energy_clips_each_side_and_needs_two_samples():
+    p = JointParams()
+    full = 4.5**2 / M.side_resistance_ohm(p)
+    t = np.array([0.0, 1.0])
+    assert M.electrical_energy_j(t, [1.0, 1.0], [0.0, 0.0], p) == pytest.approx(full)  # two samples: 1 s
+    assert M.electrical_energy_j(t, [-1.0, 0.0], [2.0, 0.0], p) == pytest.approx(full)  # -1 -> 0, 2 -> 1
+    assert M.electrical_energy_j(t, [0.5, 0.0], [-3.0, 0.0], p) == pytest.approx(0.5 * full)
