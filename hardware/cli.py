@@ -16,30 +16,19 @@ import math
 import shutil
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
-EXPERIMENTS = ("open-loop", "step", "sine")
+from smajoint_mj.cli_common import (UserError, add_common, add_run_options, command_group, controller_from_args,
+                                    exit_status, load_params, make_sink, number, print_metrics, run_options,
+                                    run_with_progress)
+from smajoint_mj.experiments import EXPERIMENTS
+
 JOG_MAX_SECONDS = 2.0
 JOG_MAX_DUTY = 1.0
 
 
 def _fail(message: str, code: int = 2):
-    print(f"smajoint: error: {message}", file=sys.stderr, flush=True)
-    raise SystemExit(code)
-
-
-def _number(name: str, lo: float = 0.0, hi: float = math.inf, inclusive_lo: bool = False):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got '{text}'") from None
-        ok = math.isfinite(v) and (v >= lo if inclusive_lo else v > lo) and v <= hi
-        if not ok:
-            raise argparse.ArgumentTypeError(f"{name} must be in {'[' if inclusive_lo else '('}{lo:g}, {hi:g}], got '{text}'")
-        return v
-    return parse
+    raise UserError(message, code)
 
 
 def _terminate_as_interrupt() -> None:
@@ -61,20 +50,19 @@ def _add_link(p: argparse.ArgumentParser, emulate: bool = True) -> None:
     p.add_argument("--calibration", type=Path, help="encoder calibration JSON (default: the encoder model's)")
 
 
+@command_group(order=10)
 def register(subparsers) -> None:
-    from smajoint_mj.cli import add_common
-
     p = subparsers.add_parser("hil", help="an experiment on the board (or the emulated board)")
-    p.add_argument("experiment", choices=EXPERIMENTS)
+    p.add_argument("experiment", choices=list(EXPERIMENTS))
     _add_link(p)
     add_common(p)
-    p.add_argument("--freq", type=_number("--freq"), help="sine frequency in Hz (default 0.05)")
+    add_run_options(p)
     p.add_argument("--onboard", action="store_true",
                    help="the firmware runs the PI loop; the PC sends set-points and logs")
     p.add_argument("--watchdog-ms", type=int, default=250, help="firmware command watchdog (20..1000 ms)")
-    p.add_argument("--max-full-power-s", type=_number("--max-full-power-s", hi=3.0),
+    p.add_argument("--max-full-power-s", type=number("--max-full-power-s", hi=3.0),
                    help="continuous full power per side before the firmware trips it (default 1 s; "
-                        "open-loop: 2.2 s)")
+                        "more where the experiment needs it, e.g. open-loop: 2.2 s)")
     p.set_defaults(handler=cmd_hil)
 
     p = subparsers.add_parser("firmware", help="build or flash the UNO firmware")
@@ -97,8 +85,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("jog", help="one short, limited pulse on one side")
     _add_link(p)
     p.add_argument("--side", choices=("left", "right"), required=True)
-    p.add_argument("--duty", type=_number("--duty", hi=JOG_MAX_DUTY), required=True, help="0 < duty <= 1")
-    p.add_argument("--seconds", type=_number("--seconds", hi=JOG_MAX_SECONDS), required=True,
+    p.add_argument("--duty", type=number("--duty", hi=JOG_MAX_DUTY), required=True, help="0 < duty <= 1")
+    p.add_argument("--seconds", type=number("--seconds", hi=JOG_MAX_SECONDS), required=True,
                    help=f"pulse length, at most {JOG_MAX_SECONDS:g} s")
     p.add_argument("--fan", action=argparse.BooleanOptionalAction, default=True)
     p.set_defaults(handler=cmd_jog)
@@ -142,18 +130,22 @@ def _link_line(plant) -> str:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_hil(args) -> int:
-    from smajoint_mj.cli import exit_status, load_params, make_sink, print_metrics, run_with_progress
     from smajoint_mj.output import RowStreamer, new_run_dir, write_run
+    from smajoint_mj.registry import RunOptions
 
     from . import protocol as P
     from .hil import pi_gains, run_hil, safety_for, write_samples
 
-    if args.freq is not None and args.experiment != "sine":
-        _fail("--freq only applies to the sine experiment")
+    exp = EXPERIMENTS[args.experiment]
+    opts = run_options(args, args.experiment)
     if not 20 <= args.watchdog_ms <= 1000:
         _fail(f"--watchdog-ms must be in 20..1000, got {args.watchdog_ms}")
     params = load_params(args)
-    freq = args.freq if args.freq is not None else (0.05 if args.experiment == "sine" else None)
+    resolved = exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"]))
+    freq, seed = resolved.freq_hz, resolved.seed
+    controller = controller_from_args(args, args.experiment, params)
+    if controller is not None and args.onboard:
+        _fail("--onboard runs the firmware's PI; it does not take --controller")
     safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
     safety = safety_for(args.experiment, safety)
     if args.max_full_power_s is not None:
@@ -163,7 +155,7 @@ def cmd_hil(args) -> int:
         onboard_pi = pi_gains(args.experiment) if args.onboard else None
     except ValueError as err:
         _fail(str(err))
-    name = args.experiment if freq is None else f"sine-{freq:g}hz"
+    name = exp.label(resolved)
     out = args.out if args.out is not None else new_run_dir(f"hil-{name}")
     _terminate_as_interrupt()
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
@@ -173,8 +165,8 @@ def cmd_hil(args) -> int:
     try:
         where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
-        run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq,
-                                label=f"hil {name}", sink=sink, stream=stream,
+        run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq, seed=seed,
+                                label=f"hil {name}", sink=sink, stream=stream, controller=controller,
                                 runner=functools.partial(run_hil, onboard=args.onboard))
     finally:
         ctx.__exit__(None, None, None)
@@ -208,10 +200,10 @@ def cmd_firmware_build(args) -> int:
 def cmd_firmware_flash(args) -> int:
     from .emulator import FIRMWARE_DIR, EmulatorError, make
 
+    if not Path(args.port).exists():  # the user's mistake first: it does not depend on this machine
+        _fail(f"{args.port}: no such device (is the UNO plugged in? try ls /dev/ttyACM*)")
     if shutil.which("avrdude") is None:
         _fail("avrdude not found: apt-get install avrdude")
-    if not Path(args.port).exists():
-        _fail(f"{args.port}: no such device (is the UNO plugged in? try ls /dev/ttyACM*)")
     try:
         make(FIRMWARE_DIR)
     except EmulatorError as err:

@@ -18,15 +18,16 @@ from . import protocol as P
 from .calibration import Calibration
 from .serial_plant import SerialPlant
 
-# The open-loop experiment (Section 4.2) holds one side at full power for 2 s; the
-# firmware's default budget is 1 s, so that run raises it (the firmware caps it at 3 s).
-OPEN_LOOP_FULL_POWER_MS = 2200
-
-
 def safety_for(experiment: str, base: P.SafetyConfig | None = None) -> P.SafetyConfig:
+    """The firmware's safety settings for ``experiment``: its registry entry's full-power budget
+    (e.g. open-loop holds full power for 2 s, above the firmware's 1 s default; the firmware caps
+    it at 3 s), never less than ``base``."""
+    from smajoint_mj.experiments import EXPERIMENTS
+
     base = base or P.SafetyConfig()
-    if experiment == "open-loop" and base.max_full_ms < OPEN_LOOP_FULL_POWER_MS:
-        return dataclasses.replace(base, max_full_ms=OPEN_LOOP_FULL_POWER_MS)
+    need = EXPERIMENTS[experiment].full_power_s
+    if need is not None and base.max_full_ms < round(need * 1000):
+        return dataclasses.replace(base, max_full_ms=round(need * 1000))
     return base
 
 
@@ -51,11 +52,12 @@ class OnboardPI:
 
 def pi_gains(experiment: str) -> tuple[float, float, float]:
     """(kp, ki, kc) of the experiment's PC-side controller, for the on-board PI."""
-    from smajoint_mj.experiments import make_controller
+    from smajoint_mj.experiments import EXPERIMENTS, make_controller
 
+    exp = EXPERIMENTS[experiment]
+    if exp.controller != "pi":
+        raise ValueError(f"--onboard needs an experiment whose controller is the PI, not '{experiment}'")
     c = make_controller(experiment)
-    if not hasattr(c, "left"):
-        raise ValueError(f"--onboard needs a closed-loop experiment (step, sine), not '{experiment}'")
     return c.left.kp, c.left.ki, c.left.kc
 
 
@@ -91,14 +93,14 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
 
 
 def run_hil(experiment: str, plant: SerialPlant, params: JointParams, duration: float | None = None,
-            freq: float | None = None, onboard: bool = False, **kwargs):
+            freq: float | None = None, onboard: bool = False, controller=None, **kwargs):
     """Run one experiment on ``plant``; the result's meta carries the link's counters.
 
     ``kwargs`` go to ``smajoint_mj.experiments.run_experiment`` (e.g. its progress callback).
     """
     from smajoint_mj.experiments import run_experiment
 
-    controller = OnboardPI(plant) if onboard else None
+    controller = OnboardPI(plant) if onboard else controller
     run = run_experiment(experiment, plant, params, duration=duration, freq=freq, controller=controller,
                          **kwargs)
     run.meta["hil"] = hil_summary(plant, onboard)

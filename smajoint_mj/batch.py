@@ -16,12 +16,13 @@ import math
 import mujoco
 import numpy as np
 
-from .experiments import RunResult, compute_metrics, make_controller, make_reference, default_duration
+from .experiments import EXPERIMENTS, RunResult, compute_metrics, make_controller
 from .joint import SmaTendons, check_timestep
 from .loop import Recording, tick_count
 from .model import SIDES, load_spec
 from .params import ParamError, JointParams, ZERO_C_K
 from .plant import quantize_duty
+from .registry import RunOptions
 from .sensor import Encoder
 
 SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
@@ -87,21 +88,21 @@ class BatchJoint:
 
 
 def run_batch(name: str, variants: list[JointParams], duration: float | None = None,
-              freq: float | None = None, on_tick=None) -> list[RunResult]:
+              freq: float | None = None, on_tick=None, seed: int | None = None) -> list[RunResult]:
     """Run experiment ``name`` on every variant at once; one RunResult per variant.
 
     The same controller law and sensor model as a single run, vectorised: the PI state,
     the ADC quantisation and the 8-bit duty are arrays over the variants.
     """
-    if name == "sine" and freq is None:
-        freq = 0.05
-    duration = duration if duration is not None else default_duration(name, freq)
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    duration = duration if duration is not None else exp.duration_s(opts)
     joint = BatchJoint(variants)
     period = variants[0].control.period_s
     encoder = Encoder(variants[0].sensor)
     levels = variants[0].drive.pwm_levels
     controller = make_controller(name)
-    reference = make_reference(name, freq)
+    reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
     n = joint.n
     cols = {k: np.empty((n_ticks, n)) for k in (
@@ -118,7 +119,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         left, right = controller.update(ref, theta_deg, period)
         left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)
         right = quantize_duty(np.broadcast_to(np.asarray(right, float), (n,)), levels)
-        joint.set_drive(left, right, True)
+        joint.set_drive(left, right, exp.fan)
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
         cols["duty_left"][k], cols["duty_right"][k] = left, right
@@ -138,7 +139,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         rec = Recording(c)
         meta = {"experiment": name, "duration_s": duration, "period_s": period, "batch_index": i,
                 "batch_size": n}
-        if freq is not None:
-            meta["freq_hz"] = freq
-        results.append(RunResult(name, rec, compute_metrics(name, rec), meta))
+        for key in exp.options:
+            meta[key] = getattr(opts, key)
+        results.append(RunResult(name, rec, compute_metrics(name, rec, opts), meta))
     return results

@@ -19,12 +19,14 @@ from typing import Callable
 
 import numpy as np
 
-from controllers import AntagonisticPI, OpenLoopPulse
+from controllers import PI_PRESETS
+from controllers.registry import make_controller as make_named_controller
 
 from .loop import Recording, run_loop, tick_count
 from .metrics import open_loop_metrics, step_metrics, tracking_metrics
 from .params import JointParams
 from .plant import Plant
+from .registry import Experiment, Registry, RunOptions
 
 STEP_PERIOD_S = 5.0  # Section 4.3: a step every 5 s
 STEP_LEVELS_DEG = (10, 20, 30, 20, 10, 0, -10, -20, -30, -20, -10, 0)  # Section 4.3
@@ -70,6 +72,44 @@ def sinusoid(freq_hz: float, amplitude_deg: float = SINE_AMPLITUDE_DEG) -> Calla
     return lambda t: amplitude_deg * math.sin(2.0 * math.pi * freq_hz * t)
 
 
+def _zero(t: float) -> float:
+    return 0.0
+
+
+# --- the registry: one entry per experiment ---------------------------------------------
+EXPERIMENTS = Registry([
+    Experiment(
+        "open-loop", "Fig. 8: left wires at 4.5 V for 2 s, 15 s in all", "Fig. 8",
+        duration_s=lambda o: OPEN_LOOP_DURATION_S,
+        reference=lambda o: _zero,
+        metrics=lambda rec, o: open_loop_metrics(rec["time_s"], rec["theta_deg"], OPEN_LOOP_ON_S),
+        controller="pulse", gains={"on_time_s": OPEN_LOOP_ON_S, "duty": 1.0, "side": 0.0},
+        closed_loop=False, sweep_metric="peak_angle_deg", panels=("angle_pulse", "wire"),
+        title=lambda o: "Open loop, left wires at 4.5 V for 2 s (cf. Fig. 8)",
+        # the firmware's default full-power budget is 1 s; this run holds full power for 2 s
+        full_power_s=OPEN_LOOP_ON_S + 0.2, paper_runs=(RunOptions(),)),
+    Experiment(
+        "step", "Fig. 9: the step staircase 0 -> 30 -> -30 -> 0 deg", "Fig. 9",
+        duration_s=lambda o: STEP_PERIOD_S * len(STEP_LEVELS_DEG),
+        reference=lambda o: staircase,
+        metrics=lambda rec, o: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
+                                            STEP_PERIOD_S, STEP_PHASES),
+        controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
+        sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),)),
+    Experiment(
+        "sine", "Fig. 10-11: 30 deg sinusoid tracking", "Fig. 10-11",
+        duration_s=lambda o: 2.0 / o.freq_hz,  # two periods
+        reference=lambda o: sinusoid(o.freq_hz),
+        metrics=lambda rec, o: tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
+        controller="pi", gains={"kp": PI_PRESETS["tracking"].kp, "ki": PI_PRESETS["tracking"].ki},
+        sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: f"Tracking, {o.freq_hz:g} Hz (cf. Fig. 10-11)",
+        options=("freq_hz",), defaults=RunOptions(freq_hz=0.05),
+        paper_runs=(RunOptions(freq_hz=0.05), RunOptions(freq_hz=0.1))),  # Section 4.4
+])
+
+
 @dataclass
 class RunResult:
     """What one experiment produced: the recording, its metrics, and how it was run."""
@@ -81,39 +121,35 @@ class RunResult:
 
     @property
     def paper_key(self) -> str:
-        if self.name == "sine":
-            return f"sine-{self.meta['freq_hz']:g}"
-        return self.name
+        exp = EXPERIMENTS.get(self.name)
+        if exp is None:
+            return self.name
+        return exp.key(RunOptions(freq_hz=self.meta.get("freq_hz")))
 
 
-def default_duration(name: str, freq_hz: float | None = None) -> float:
-    if name == "open-loop":
-        return OPEN_LOOP_DURATION_S
-    if name == "step":
-        return STEP_PERIOD_S * len(STEP_LEVELS_DEG)
-    if name == "sine":
-        return 2.0 / freq_hz  # two periods
-    raise ValueError(f"unknown experiment '{name}'")
+def options(name: str, freq: float | None = None, seed: int | None = None) -> RunOptions:
+    """The run options of experiment ``name`` with its defaults filled in."""
+    return EXPERIMENTS[name].resolve(RunOptions(freq_hz=freq, seed=seed))
 
 
-def make_controller(name: str):
-    if name == "open-loop":
-        return OpenLoopPulse(on_time_s=OPEN_LOOP_ON_S, side="left")
-    if name == "step":
-        return AntagonisticPI.preset("step")
-    if name == "sine":
-        return AntagonisticPI.preset("tracking")
-    raise ValueError(f"unknown experiment '{name}'")
+def default_duration(name: str, freq: float | None = None, seed: int | None = None) -> float:
+    return EXPERIMENTS[name].duration_s(options(name, freq, seed))
 
 
-def make_reference(name: str, freq_hz: float | None = None) -> Callable[[float], float]:
-    if name == "open-loop":
-        return lambda t: 0.0
-    if name == "step":
-        return staircase
-    if name == "sine":
-        return sinusoid(freq_hz)
-    raise ValueError(f"unknown experiment '{name}'")
+def make_controller(name: str, controller: str | None = None, gains: dict | None = None, params=None):
+    """The controller of experiment ``name``: its default one, or ``controller`` with ``gains``.
+
+    The experiment's own gains apply to its default controller; another controller starts
+    from its own defaults. ``gains`` override either.
+    """
+    exp = EXPERIMENTS[name]
+    chosen = controller or exp.controller
+    base = dict(exp.gains) if chosen == exp.controller else {}
+    return make_named_controller(chosen, {**base, **(gains or {})}, params=params)
+
+
+def make_reference(name: str, freq: float | None = None, seed: int | None = None) -> Callable[[float], float]:
+    return EXPERIMENTS[name].reference(options(name, freq, seed))
 
 
 def run_experiment(
@@ -124,36 +160,35 @@ def run_experiment(
     freq: float | None = None,
     controller=None,
     on_tick: Callable[[int, dict], None] | None = None,
+    seed: int | None = None,
 ) -> RunResult:
-    """Run one of the closed- or open-loop experiments on ``plant`` and compute its metrics."""
-    if name == "sine" and freq is None:
-        freq = 0.05
-    duration = duration if duration is not None else default_duration(name, freq)
-    controller = controller if controller is not None else make_controller(name)
-    rec = run_loop(plant, controller, make_reference(name, freq), duration, params.control.period_s,
-                   fan=True, on_tick=on_tick)
+    """Run experiment ``name`` on ``plant`` and compute its metrics.
+
+    ``controller`` is a controller object (default: the experiment's own, fresh).
+    """
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    duration = duration if duration is not None else exp.duration_s(opts)
+    controller = controller if controller is not None else make_controller(name, params=params)
+    rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
+                   fan=exp.fan, on_tick=on_tick)
     meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,
             "interrupted": rec.interrupted, "error": rec.error}
-    if freq is not None:
-        meta["freq_hz"] = freq
-    return RunResult(name, rec, compute_metrics(name, rec), meta)
+    for key in exp.options:
+        meta[key] = getattr(opts, key)
+    return RunResult(name, rec, compute_metrics(name, rec, opts), meta)
 
 
-def compute_metrics(name: str, rec: Recording) -> dict[str, float]:
+def compute_metrics(name: str, rec: Recording, opts: RunOptions | None = None) -> dict[str, float]:
     if len(rec) == 0:
         return {}
-    t, theta = rec["time_s"], rec["theta_deg"]
-    if name == "open-loop":
-        return open_loop_metrics(t, theta, OPEN_LOOP_ON_S)
-    if name == "step":
-        return step_metrics(t, theta, rec["theta_ref_deg"], STEP_PERIOD_S, STEP_PHASES)
-    return tracking_metrics(t, theta, rec["theta_ref_deg"])
+    exp = EXPERIMENTS[name]
+    return exp.metrics(rec, exp.resolve(opts))
 
 
-def n_ticks(name: str, params: JointParams, duration: float | None, freq: float | None) -> int:
-    if name == "sine" and freq is None:
-        freq = 0.05
-    d = duration if duration is not None else default_duration(name, freq)
+def n_ticks(name: str, params: JointParams, duration: float | None, freq: float | None = None,
+            seed: int | None = None) -> int:
+    d = duration if duration is not None else default_duration(name, freq, seed)
     return tick_count(d, params.control.period_s)
 
 

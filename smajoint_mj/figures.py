@@ -9,7 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .experiments import OPEN_LOOP_ON_S, RunResult  # noqa: E402
+from .experiments import EXPERIMENTS, RunResult  # noqa: E402
+from .registry import RunOptions  # noqa: E402
 
 
 def _wire_panel(ax, c) -> None:
@@ -27,49 +28,82 @@ def _wire_panel(ax, c) -> None:
     ax2.legend(loc="upper right", fontsize=8)
 
 
-def plot_run(run: RunResult, path: Path) -> None:
-    c = run.recording.columns
+def _angle_pulse_panel(ax, c, run: RunResult) -> None:
+    """Fig. 8's panel: the angle with the heating pulse shaded (the pulse's length from its duties)."""
     t = c["time_s"]
-    if run.name == "open-loop":
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        ax = axes[0]
-        ax.axvspan(0, OPEN_LOOP_ON_S, color="orange", alpha=0.15, label="power on")
-        ax.axvspan(OPEN_LOOP_ON_S, t[-1], color="tab:blue", alpha=0.08, label="power off")
-        ax.plot(t, c["theta_deg"], color="k", label="simulated angle")
-        ax.set_ylabel("θ (deg)")
-        ax.set_title("Open loop, left wires at 4.5 V for 2 s (cf. Fig. 8)")
-        ax.legend(fontsize=8)
-        _wire_panel(axes[1], c)
-    elif run.name == "design-sweep":
-        fig, ax = plt.subplots(figsize=(8, 5))
-        for length in np.unique(c["length_mm"]):
-            sel = c["length_mm"] == length
-            line, = ax.plot(c["dr_mm"][sel], c["angle_model_deg"][sel], label=f"l = {length:g} mm")
-            ax.plot(c["dr_mm"][sel], c["angle_eq12_deg"][sel], ls=":", color=line.get_color())
-        ax.set_xlabel("r1 - r2 (mm)")
-        ax.set_ylabel("rotation θ1 (deg)")
-        ax.set_title("Rotation for a 2 % stroke: MJCF model (solid), Eq. 12 (dotted) (cf. Fig. 3)")
-        ax.set_ylim(0, 300)
-        ax.legend(fontsize=8, ncol=2)
+    on = t[np.asarray(c.get("duty_left", np.zeros_like(t))) + np.asarray(c.get("duty_right", np.zeros_like(t))) > 0]
+    t_off = float(on[-1]) + float(run.meta.get("period_s", 0.0)) if on.size else 0.0
+    if t_off > 0:
+        ax.axvspan(0, t_off, color="orange", alpha=0.15, label="power on")
+        ax.axvspan(t_off, t[-1], color="tab:blue", alpha=0.08, label="power off")
+    ax.plot(t, c["theta_deg"], color="k", label="simulated angle")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
+def _angle_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["theta_ref_deg"], "k--", label="desired")
+    ax.plot(c["time_s"], c["theta_deg"], color="tab:green", label="actual")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
+def _error_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["error_deg"], color="tab:purple")
+    ax.set_ylabel("error (deg)")
+
+
+def _duty_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["duty_left"], color="tab:red", label="left")
+    ax.plot(c["time_s"], c["duty_right"], color="tab:blue", label="right")
+    ax.set_ylabel("duty cycle")
+    ax.legend(fontsize=8)
+
+
+# The panels an experiment's registry entry may name, top to bottom.
+PANELS = {
+    "angle_pulse": _angle_pulse_panel,
+    "angle": _angle_panel,
+    "error": _error_panel,
+    "duty": _duty_panel,
+    "wire": lambda ax, c, run: _wire_panel(ax, c),
+}
+
+
+def _plot_design_sweep(run: RunResult):
+    c = run.recording.columns
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for length in np.unique(c["length_mm"]):
+        sel = c["length_mm"] == length
+        line, = ax.plot(c["dr_mm"][sel], c["angle_model_deg"][sel], label=f"l = {length:g} mm")
+        ax.plot(c["dr_mm"][sel], c["angle_eq12_deg"][sel], ls=":", color=line.get_color())
+    ax.set_xlabel("r1 - r2 (mm)")
+    ax.set_ylabel("rotation θ1 (deg)")
+    ax.set_title("Rotation for a 2 % stroke: MJCF model (solid), Eq. 12 (dotted) (cf. Fig. 3)")
+    ax.set_ylim(0, 300)
+    ax.legend(fontsize=8, ncol=2)
+    return fig
+
+
+def plot_run(run: RunResult, path: Path) -> None:
+    """The figure of ``run``: its experiment's panels (registry entry), or Fig. 3 for the design sweep."""
+    if run.name == "design-sweep":
+        fig = _plot_design_sweep(run)
     else:
-        fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-        axes[0].plot(t, c["theta_ref_deg"], "k--", label="desired")
-        axes[0].plot(t, c["theta_deg"], color="tab:green", label="actual")
-        axes[0].set_ylabel("θ (deg)")
-        axes[0].legend(fontsize=8)
-        title = "Step response (cf. Fig. 9)" if run.name == "step" else (
-            f"Tracking, {run.meta.get('freq_hz', 0):g} Hz (cf. Fig. 10-11)")
-        axes[0].set_title(title)
-        axes[1].plot(t, c["error_deg"], color="tab:purple")
-        axes[1].set_ylabel("error (deg)")
-        axes[2].plot(t, c["duty_left"], color="tab:red", label="left")
-        axes[2].plot(t, c["duty_right"], color="tab:blue", label="right")
-        axes[2].set_ylabel("duty cycle")
-        axes[2].legend(fontsize=8)
-        _wire_panel(axes[3], c)
-        for ax, letter in zip(axes, "abcd"):
-            ax.text(-0.08, 1.0, f"({letter})", transform=ax.transAxes, fontsize=10)
-    fig.axes[-1].set_xlabel("time (s)") if run.name != "design-sweep" else None
+        exp = EXPERIMENTS[run.name]
+        c = run.recording.columns
+        panels = exp.panels
+        fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.25 * len(panels) + 0.5 * (len(panels) < 3) * 1.5),
+                                 sharex=True, squeeze=False)
+        axes = axes[:, 0]
+        for ax, panel in zip(axes, panels):
+            PANELS[panel](ax, c, run)
+        axes[0].set_title(exp.title(exp.resolve(RunOptions(freq_hz=run.meta.get("freq_hz"),
+                                                           seed=run.meta.get("seed")))))
+        if len(panels) > 2:
+            for ax, letter in zip(axes, "abcdefgh"):
+                ax.text(-0.08, 1.0, f"({letter})", transform=ax.transAxes, fontsize=10)
+        axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

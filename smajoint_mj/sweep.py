@@ -17,7 +17,6 @@ import numpy as np
 from .params import JointParams, ParamError
 
 MAX_BATCH = 64  # bigger batches gain nothing more (scripts/bench.py) and use more memory
-DEFAULT_METRIC = {"open-loop": "peak_angle_deg", "step": "rmse_deg", "sine": "rmse_deg"}
 
 
 @dataclass
@@ -81,19 +80,19 @@ def common_stable_timestep(variants: list[JointParams]) -> float | None:
 
 
 def _run_chunk(args):
-    name, variants, duration, freq = args
+    name, variants, duration, freq, seed = args
     from .batch import run_batch
 
-    return [r.metrics for r in run_batch(name, variants, duration=duration, freq=freq)]
+    return [r.metrics for r in run_batch(name, variants, duration=duration, freq=freq, seed=seed)]
 
 
 def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-              progress=None) -> list[dict]:
+              progress=None, seed: int | None = None) -> list[dict]:
     """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
     per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
     chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
-    tasks = [(name, c, duration, freq) for c in chunks]
+    tasks = [(name, c, duration, freq, seed) for c in chunks]
     out: list[list[dict]] = []
     if jobs == 1:
         for t in tasks:
