@@ -18,7 +18,7 @@ import numpy as np
 
 from .experiments import EXPERIMENTS, RunResult, compute_metrics, make_controller
 from .joint import SmaTendons, check_timestep
-from .loop import Recording, tick_count
+from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
 from .params import ParamError, JointParams, ZERO_C_K
 from .plant import quantize_duty
@@ -108,7 +108,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     cols = {k: np.empty((n_ticks, n)) for k in (
         "theta_deg", "duty_left", "duty_right", "temp_left_c", "temp_right_c", "xi_left", "xi_right",
         "stress_left_mpa", "stress_right_mpa", "strain_left", "strain_right", "theta_true_deg")}
-    ref_col, time_col = np.empty(n_ticks), np.empty(n_ticks)
+    ref_col, time_col, fan_col = np.empty(n_ticks), np.empty(n_ticks), np.empty(n_ticks)
     s = joint.wires.state
     for k in range(n_ticks):
         t = k * period
@@ -119,7 +119,9 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         left, right = controller.update(ref, theta_deg, period)
         left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)
         right = quantize_duty(np.broadcast_to(np.asarray(right, float), (n,)), levels)
-        joint.set_drive(left, right, exp.fan)
+        fan = fan_command(controller, exp.fan)
+        joint.set_drive(left, right, fan)
+        fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
         cols["duty_left"][k], cols["duty_right"][k] = left, right
@@ -135,6 +137,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     results = []
     for i, p in enumerate(variants):
         c = {"time_s": time_col, "theta_ref_deg": ref_col, "error_deg": ref_col - cols["theta_deg"][:, i],
+             "fan": fan_col,
              **{key: v[:, i].copy() for key, v in cols.items()}}
         rec = Recording(c)
         meta = {"experiment": name, "duration_s": duration, "period_s": period, "batch_index": i,

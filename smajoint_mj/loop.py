@@ -17,9 +17,22 @@ from .plant import Plant
 
 
 class Controller(Protocol):
+    """What the loop runs once per control period.
+
+    ``update`` gets the reference and the *measured* angle (degrees) and the period ``dt`` (s),
+    and returns the two duties. A controller that also commands the fan sets its ``fan``
+    attribute (True/False) in ``update``; without one (or ``None``) the experiment's fan setting holds.
+    """
+
     def update(self, theta_ref_deg: float, theta_deg: float, dt: float) -> tuple[float, float]: ...
 
     def terms(self) -> dict[str, float]: ...
+
+
+def fan_command(controller, default: bool) -> bool:
+    """The fan the controller asks for (its ``fan`` attribute), else ``default``."""
+    fan = getattr(controller, "fan", None)
+    return default if fan is None else bool(fan)
 
 
 @dataclass
@@ -69,11 +82,12 @@ def run_loop(
             theta_deg = math.degrees(sample.theta_rad)
             ref = reference(t)
             duty_left, duty_right = controller.update(ref, theta_deg, period_s)
-            plant.write(duty_left, duty_right, fan)
+            fan_on = fan_command(controller, fan)
+            plant.write(duty_left, duty_right, fan_on)
             row = {
                 "time_s": t, "plant_time_s": sample.time_s, "theta_deg": theta_deg,
                 "theta_ref_deg": ref, "error_deg": ref - theta_deg,
-                "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan),
+                "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan_on),
                 **controller.terms(), **plant.telemetry(),
             }
             rows.append(row)
