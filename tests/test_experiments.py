@@ -170,8 +170,32 @@ def test_paper_values_are_the_numbers_printed_in_section_4():
 
 def test_unknown_experiment_names_are_refused():
     for fn in (X.default_duration, X.make_controller, X.make_reference):
-        with pytest.raises(ValueError, match="unknown experiment 'nope'"):
+        with pytest.raises(KeyError, match="unknown experiment 'nope'"):
             fn("nope")
+
+
+# --- the registry entries (what every command reads) ---------------------------------------
+def test_registry_entries_match_the_papers_runs():
+    reg = X.EXPERIMENTS
+    assert list(reg) == ["open-loop", "step", "sine"]
+    # Section 4.4: 0.05 and 0.1 Hz are the runs `smajoint paper` makes; 0.05 Hz is the default
+    assert [o.freq_hz for o in reg["sine"].paper_runs] == [0.05, 0.1]
+    assert reg["sine"].resolve().freq_hz == 0.05
+    assert reg["sine"].key(reg["sine"].resolve()) == "sine-0.05"
+    # Section 4: forced convection in every experiment (4.3, 4.4 say so; 4.2 does not say)
+    assert all(e.fan for e in reg.values())
+    assert {e.name: e.figure for e in reg.values()} == {"open-loop": "Fig. 8", "step": "Fig. 9",
+                                                        "sine": "Fig. 10-11"}
+    # Section 4.2's pulse: left side (0), full duty, 2 s; the board's budget must allow 2 s of it
+    assert dict(reg["open-loop"].gains) == {"on_time_s": 2.0, "duty": 1.0, "side": 0.0}
+    assert reg["open-loop"].full_power_s >= 2.0 and not reg["open-loop"].closed_loop
+    assert dict(reg["step"].gains) == {"kp": 0.125, "ki": 0.0004}  # Section 4.3
+    assert dict(reg["sine"].gains) == {"kp": 0.3, "ki": 0.1}  # Section 4.4
+    for name, e in reg.items():  # the entry's own duration and reference are the ones tested above
+        opts = e.resolve()
+        assert e.duration_s(opts) == X.default_duration(name)
+        assert [e.reference(opts)(x) for x in (0.0, 7.3, 42.0)] == [X.make_reference(name)(x)
+                                                                    for x in (0.0, 7.3, 42.0)]
 
 
 # --- the same definitions through a real run ---------------------------------------------
