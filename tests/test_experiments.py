@@ -232,3 +232,77 @@ def test_step_and_sine_runs_follow_their_references(fast_params):
     assert sine.meta["freq_hz"] == 0.05 and sine.paper_key == "sine-0.05"  # the default frequency
     ts = sine.recording["time_s"]
     np.testing.assert_allclose(sine.recording["theta_ref_deg"], 30 * np.sin(2 * np.pi * 0.05 * ts), atol=1e-12)
+
+
+# --- how the experiment functions pass their options on (each found by a surviving mutant) ----
+def test_options_refuse_what_an_experiment_does_not_take():
+    for fn in (X.options, X.default_duration, X.make_reference):
+        with pytest.raises(ValueError, match="step takes no seed option"):
+            fn("step", seed=3)
+        with pytest.raises(ValueError, match="open-loop takes no freq option"):
+            fn("open-loop", freq=0.1)
+    assert X.options("sine", freq=0.1).freq_hz == 0.1 and X.options("sine").freq_hz == 0.05
+    assert X.default_duration("sine", 0.5) == 4.0
+
+
+def test_experiment_gains_apply_only_to_its_own_controller():
+    pulse = X.make_controller("step", controller="pulse")  # the step's kp/ki are not the pulse's
+    assert isinstance(pulse, OpenLoopPulse) and (pulse.on_time_s, pulse.duty, pulse.side) == (2.0, 1.0, "left")
+    pi = X.make_controller("step", gains={"kp": 0.5})  # gains override the experiment's
+    assert (pi.left.kp, pi.left.ki) == (0.5, 0.0004)
+    right = X.make_controller("open-loop", gains={"side": 1.0})
+    assert right.update(0.0, 0.0, PERIOD_S) == (0.0, 1.0)
+
+
+def test_n_ticks_of_the_default_and_given_durations():
+    p = JointParams()
+    assert X.n_ticks("step", p, None) == 6001  # 60 s at 10 ms, both ends included
+    assert X.n_ticks("open-loop", p, None) == 1501
+    assert X.n_ticks("sine", p, None, 0.1) == 2001  # two periods of 0.1 Hz
+    assert X.n_ticks("sine", p, 1.0) == 101
+
+
+def test_compute_metrics_of_an_empty_and_a_one_row_recording():
+    assert X.compute_metrics("open-loop", Recording({"time_s": np.array([]), "theta_deg": np.array([])})) == {}
+    one = X.compute_metrics("open-loop", Recording({"time_s": np.array([0.0]), "theta_deg": np.array([3.0])}))
+    assert one["peak_angle_deg"] == 3.0 and one["final_angle_deg"] == 3.0
+
+
+def test_design_sweep_rows_and_meta():
+    p = JointParams()
+    run = X.design_sweep(p, lengths_mm=(80, 100), dr_mm=(2.0, 4.0))
+    rec = run.recording
+    assert run.name == "design-sweep" and run.meta == {"experiment": "design-sweep", "strain": 0.02}
+    assert all(rec[k].dtype == np.float64 for k in rec.columns)
+    assert list(rec["length_mm"]) == [80, 80, 100, 100] and list(rec["dr_mm"]) == [2.0, 4.0, 2.0, 4.0]
+    # Eq. 12: theta = 2 l eps / (r1 - r2): 80 mm, 2 %, 2 mm -> 91.67 deg
+    assert rec["angle_eq12_deg"][0] == pytest.approx(math.degrees(2 * 0.08 * 0.02 / 0.002))
+    # the model's own transmission, per radius difference: ~ (r1 - r2) / 2 x 1.0109 (the strands
+    # converge on the bearing; tests/test_model.py measures 1.0109 at 2 mm)
+    tr = rec["transmission_mm_per_rad"]
+    assert tr[0] == pytest.approx(1.0 * 1.0109, rel=2e-3) and tr[0] == tr[2]
+    assert tr[1] == pytest.approx(2.0 * 1.0109, rel=1e-2)
+    assert rec["angle_model_deg"][0] == pytest.approx(math.degrees(0.08 * 0.02 / (tr[0] * 1e-3)))
+    half = X.design_sweep(p, lengths_mm=(80,), dr_mm=(2.0,), strain=0.01)
+    assert half.metrics["angle_l80_dr2_eq12_deg"] == pytest.approx(run.metrics["angle_l80_dr2_eq12_deg"] / 2)
+    assert half.meta["strain"] == 0.01
+
+
+def test_run_experiment_passes_its_arguments_on(fast_params):
+    from smajoint_mj.sim_plant import SimPlant
+
+    ticks = []
+    run = X.run_experiment("sine", SimPlant(fast_params), fast_params, freq=1.0,
+                           on_tick=lambda k, row: ticks.append(k))
+    t = run.recording["time_s"]
+    assert t[-1] == pytest.approx(2.0) and len(t) == 201  # the default: two periods of 1 Hz
+    assert ticks == list(range(201))
+    np.testing.assert_allclose(run.recording["theta_ref_deg"], 30 * np.sin(2 * np.pi * 1.0 * t), atol=1e-12)
+    assert run.meta == {"experiment": "sine", "duration_s": 2.0, "period_s": 0.01, "interrupted": False,
+                        "error": "", "freq_hz": 1.0}
+    own = OpenLoopPulse(on_time_s=0.5, side="right")  # a controller given is the one that runs
+    run = X.run_experiment("step", SimPlant(fast_params), fast_params, duration=1.0, controller=own)
+    assert len(run.recording) == 101
+    assert not run.recording["duty_left"].any() and run.recording["duty_right"][:50].min() == 1.0
+    with pytest.raises(ValueError, match="step takes no seed option"):
+        X.run_experiment("step", SimPlant(fast_params), fast_params, duration=1.0, seed=1)

@@ -63,3 +63,48 @@ def test_open_loop_pulse_counts_its_own_time():
     duties = [ol.update(0.0, 0.0, 0.01) for _ in range(300)]
     assert sum(1 for d in duties if d == (1.0, 0.0)) == 200
     assert duties[-1] == (0.0, 0.0)
+
+
+def test_zero_kp_has_no_back_calculation_and_kc_is_passed_to_both_sides():
+    assert PIController(kp=0.0, ki=0.1).kc == 0.0  # kC = kI / kP is undefined: off, not a crash
+    pi = AntagonisticPI(0.3, 0.1, kc=0.05)
+    assert pi.left.kc == 0.05 and pi.right.kc == 0.05
+    assert AntagonisticPI(0.3, 0.1).right.kc == pytest.approx(0.1 / 0.3)
+
+
+def test_arrays_of_errors_are_saturated_elementwise():
+    import numpy as np
+
+    pi = PIController(kp=0.125, ki=0.0004)
+    u = pi.update(np.array([20.0, -20.0, 4.0]), 0.01)  # many joints at once (the batch runner)
+    assert isinstance(u, np.ndarray)
+    np.testing.assert_allclose(u, [1.0, 0.0, 0.5])
+    np.testing.assert_allclose(pi.unsaturated, [2.5, -2.5, 0.5])
+    # the same law as the scalar path, element by element
+    for e, ui in zip((20.0, -20.0, 4.0), u):
+        assert PIController(kp=0.125, ki=0.0004).update(e, 0.01) == pytest.approx(ui)
+
+
+def test_reset_returns_to_a_fresh_controller():
+    pi = AntagonisticPI.preset("tracking")
+    for _ in range(50):
+        pi.update(10.0, 0.0, 0.01)
+    pi.reset()
+    for side in (pi.left, pi.right):
+        assert (side.integral, side.p_term, side.i_term, side.output, side.unsaturated) == (0, 0, 0, 0, 0)
+    assert pi.update(1.0, 0.0, 0.01) == AntagonisticPI.preset("tracking").update(1.0, 0.0, 0.01)
+
+
+def test_terms_report_both_sides_p_and_i():
+    pi = AntagonisticPI(0.3, 0.1)
+    pi.update(2.0, 0.0, 0.5)
+    pi.update(2.0, 0.0, 0.5)  # the integral of the first update (0.1 * 2 * 0.5) is now the I term
+    assert pi.terms() == {"p_left": pytest.approx(0.6), "i_left": pytest.approx(0.1),
+                          "p_right": pytest.approx(-0.6), "i_right": pytest.approx(0.0)}
+
+
+def test_open_loop_pulse_on_the_right_side_and_after_reset():
+    ol = OpenLoopPulse(on_time_s=0.05, side="right", duty=0.6)
+    assert [ol.update(0.0, 0.0, 0.01) for _ in range(6)] == [(0.0, 0.6)] * 5 + [(0.0, 0.0)]
+    ol.reset()
+    assert ol.elapsed == 0.0 and ol.update(0.0, 0.0, 0.01) == (0.0, 0.6)
