@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from controllers import AntagonisticPI, OpenLoopPulse, PIController, PI_PRESETS
+from controllers import PI_PRESETS, AntagonisticPI, OpenLoopPulse, PIController
 
 
 def test_output_is_saturated_to_unit_interval():

@@ -1,0 +1,101 @@
+"""The controller registry: names, default gains, range checks and the gains file, one line per error."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from controllers import AntagonisticPI, OpenLoopPulse
+from controllers import registry as R
+
+
+def test_defaults_of_each_controller():
+    pi = R.make_controller("pi")
+    assert isinstance(pi, AntagonisticPI)
+    assert (pi.left.kp, pi.left.ki) == (0.3, 0.1)  # Section 4.4's tracking gains
+    assert pi.left.kc == pytest.approx(0.1 / 0.3) and pi.right.kc == pytest.approx(0.1 / 0.3)  # kC = kI / kP
+    assert R.make_controller("pi", {"kc": 0.05}).right.kc == 0.05
+    pulse = R.make_controller("pulse")
+    assert isinstance(pulse, OpenLoopPulse)
+    assert (pulse.on_time_s, pulse.duty, pulse.side) == (2.0, 1.0, "left")  # Section 4.2
+    other = R.make_controller("pulse", {"side": 1, "duty": 0.5, "on_time_s": 0.3})
+    assert (other.on_time_s, other.duty, other.side) == (0.3, 0.5, "right")
+
+
+def test_check_fills_defaults_and_converts_to_float():
+    got = R.spec("pi").check({"kp": 2})
+    assert got["kp"] == 2.0 and isinstance(got["kp"], float) and got["ki"] == 0.1 and math.isnan(got["kc"])
+
+
+@pytest.mark.parametrize("gains, message", [
+    ({"kd": 1.0}, "'kd' is not a parameter of controller 'pi' (known: kp, ki, kc)"),
+    ({"kp": True}, "'kp' must be a number, got True"),
+    ({"kp": "1"}, "'kp' must be a number, got '1'"),
+    ({"kp": -0.1}, "'kp' = -0.1 is outside [0, 100]"),
+    ({"ki": 101}, "'ki' = 101 is outside [0, 100]"),
+    ({"kp": math.nan}, "'kp' = nan is outside [0, 100]"),
+    ({"kp": math.inf}, "'kp' = inf is outside [0, 100]"),
+])
+def test_bad_gains_give_one_line(gains, message):
+    with pytest.raises(R.ControllerParamError) as err:
+        R.make_controller("pi", gains)
+    assert str(err.value) == message
+    with pytest.raises(R.ControllerParamError) as err:
+        R.make_controller("pi", gains, origin="gains.toml")
+    assert str(err.value) == f"gains.toml: {message}"
+
+
+def test_range_edges_are_allowed():
+    assert R.make_controller("pi", {"kp": 0.0, "ki": 100.0}).left.ki == 100.0
+    assert R.make_controller("pulse", {"duty": 1.0, "side": 0.0}).duty == 1.0
+
+
+def test_unknown_controller_names_the_known_ones():
+    with pytest.raises(R.ControllerParamError) as err:
+        R.spec("pid")
+    assert str(err.value) == "unknown controller 'pid' (known: pi, pulse)"
+
+
+def test_register_refuses_a_second_entry_of_a_name():
+    spec = R.ControllerSpec("test-zero", "always off", lambda params=None: OpenLoopPulse(duty=0.0), {})
+    try:
+        assert R.register(spec) is spec and R.spec("test-zero") is spec
+        assert R.make_controller("test-zero").duty == 0.0
+        with pytest.raises(ValueError, match="controller 'test-zero' is already registered"):
+            R.register(spec)
+    finally:
+        R.CONTROLLERS.pop("test-zero", None)
+    with pytest.raises(ValueError, match="controller 'pi' is already registered"):
+        R.register(R.spec("pi"))
+
+
+def test_load_gains_flat_table_and_controller_section(tmp_path):
+    flat = tmp_path / "flat.toml"
+    flat.write_text("kp = 0.6\nki = 0.5\n")
+    assert R.load_gains(flat) == {"kp": 0.6, "ki": 0.5}
+    tuned = tmp_path / "tuned.toml"  # what `smajoint tune` writes; the BOM some editors add is allowed
+    tuned.write_bytes("\ufeff[controller]\nname = 'pi'\nkp = 1.2\n".encode())
+    assert R.load_gains(tuned) == {"kp": 1.2}
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "no such file"),
+    ("kp = = 1\n", "not a TOML file"),
+    (b"\xff\xfe kp", "not a TOML file"),
+])
+def test_load_gains_errors_are_one_line(tmp_path, content, message):
+    path = tmp_path / "g.toml"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        path.write_text(content)
+    with pytest.raises(R.ControllerParamError) as err:
+        R.load_gains(path)
+    text = str(err.value)
+    assert text.startswith(f"{path}: {message}") and "\n" not in text
+
+
+def test_load_gains_of_a_folder(tmp_path):
+    with pytest.raises(R.ControllerParamError) as err:
+        R.load_gains(tmp_path)
+    assert str(err.value) == f"{tmp_path}: Is a directory"
