@@ -42,3 +42,50 @@ def test_direction_and_exact_mode():
     enc = Encoder(SensorParams(encoder_direction=-1, quantize=False))
     assert enc.measure(0.3) == 0.3
     assert enc.volts(0.1) < 2.5
+
+
+def test_counts_of_arrays_match_the_scalar_path():
+    enc = Encoder()
+    volts = np.array([-0.1, 0.0, 1.0, 2.5, 4.9999, 5.0, 6.0])
+    counts = enc.counts(volts)
+    assert list(counts) == [enc.counts(float(v)) for v in volts] == [0, 0, 204, 512, 1023, 1023, 1023]
+
+
+def test_volts_are_mid_scale_at_zero_and_wrap_over_one_turn():
+    enc = Encoder()
+    assert enc.volts(0.0) == pytest.approx(2.50244140625)  # the middle of count 512
+    assert enc.counts(enc.volts(0.0)) == 512
+    assert enc.volts(math.radians(90)) == pytest.approx(2.50244140625 + 1.25)  # 5 V per 360 deg
+    assert enc.volts(math.radians(200)) == pytest.approx(2.50244140625 + 5 * 200 / 360 - 5.0)  # wrapped
+    assert enc.volts(math.radians(-200)) == pytest.approx(2.50244140625 - 5 * 200 / 360 + 5.0)
+
+
+def test_theta_from_counts_is_the_centre_of_the_count():
+    enc = Encoder()
+    lsb = 360 / 1024
+    assert math.degrees(enc.theta_from_counts(512)) == pytest.approx(0.0, abs=1e-9)
+    assert math.degrees(enc.theta_from_counts(513)) == pytest.approx(lsb)
+    assert math.degrees(enc.theta_from_counts(0)) == pytest.approx(-512 * lsb)
+    rev = Encoder(SensorParams(encoder_direction=-1))
+    assert math.degrees(rev.theta_from_counts(513)) == pytest.approx(-lsb)
+    assert rev.measure(math.radians(10.0)) == pytest.approx(math.radians(10.0), abs=math.radians(lsb / 2))
+
+
+def test_measure_of_arrays_and_noise_on_the_quantised_path():
+    enc = Encoder()
+    thetas = np.radians([-20.0, 0.0, 0.1, 33.3])
+    np.testing.assert_allclose(enc.measure(thetas), [enc.measure(float(x)) for x in thetas])
+    noisy = Encoder(SensorParams(noise_v_rms=0.02, seed=1))  # ~4 counts of noise before the ADC
+    samples = np.array([noisy.measure(0.0) for _ in range(2000)])
+    assert len(np.unique(samples)) > 5  # the noise moves the count
+    volts_rms = np.std(samples) * noisy.volts_per_rad
+    assert volts_rms == pytest.approx(0.02, rel=0.1)  # quantisation adds (5/1024)^2/12: 7 % of it
+    batch = Encoder(SensorParams(noise_v_rms=0.02, seed=1)).volts(np.zeros(3))
+    assert batch.shape == (3,) and len(set(batch)) == 3
+
+
+def test_adc_bits_and_range_set_the_resolution():
+    enc = Encoder(SensorParams(adc_bits=12, encoder_range_deg=180.0))
+    assert enc.full_scale == 4096
+    assert enc.resolution_rad == pytest.approx(math.radians(180 / 4096))
+    assert enc.counts(5.0) == 4095
