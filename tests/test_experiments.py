@@ -260,6 +260,8 @@ def test_n_ticks_of_the_default_and_given_durations():
     assert X.n_ticks("open-loop", p, None) == 1501
     assert X.n_ticks("sine", p, None, 0.1) == 2001  # two periods of 0.1 Hz
     assert X.n_ticks("sine", p, 1.0) == 101
+    with pytest.raises(ValueError, match="step takes no seed option"):
+        X.n_ticks("step", p, None, seed=2)
 
 
 def test_compute_metrics_of_an_empty_and_a_one_row_recording():
