@@ -25,6 +25,9 @@ def test_defaults_of_each_controller():
 def test_check_fills_defaults_and_converts_to_float():
     got = R.spec("pi").check({"kp": 2})
     assert got["kp"] == 2.0 and isinstance(got["kp"], float) and got["ki"] == 0.1 and math.isnan(got["kc"])
+    with pytest.raises(R.ControllerParamError) as err:  # without an origin the line starts at the key
+        R.spec("pulse").check({"duty": 2.0})
+    assert str(err.value) == "'duty' = 2.0 is outside [0, 1]"
 
 
 @pytest.mark.parametrize("gains, message", [
@@ -93,6 +96,8 @@ def test_load_gains_errors_are_one_line(tmp_path, content, message):
         R.load_gains(path)
     text = str(err.value)
     assert text.startswith(f"{path}: {message}") and "\n" not in text
+    if content == "kp = = 1\n":
+        assert text == f"{path}: not a TOML file (Invalid value (at line 1, column 6))"  # the parser's words
 
 
 def test_load_gains_of_a_folder(tmp_path):

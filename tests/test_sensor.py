@@ -89,3 +89,17 @@ def test_adc_bits_and_range_set_the_resolution():
     assert enc.full_scale == 4096
     assert enc.resolution_rad == pytest.approx(math.radians(180 / 4096))
     assert enc.counts(5.0) == 4095
+
+
+def test_noise_is_the_seeded_generators_draws_added_without_bias():
+    sigma = 0.01
+    exact = Encoder(SensorParams(noise_v_rms=sigma, seed=7, quantize=False))
+    draws = np.random.default_rng(7).normal(0.0, sigma, 500)  # the same generator, independently
+    got = np.array([exact.measure(0.1) for _ in range(500)])
+    np.testing.assert_allclose(got, 0.1 + draws / exact.volts_per_rad, rtol=0, atol=1e-15)
+    volts = Encoder(SensorParams(noise_v_rms=sigma, seed=7))
+    clean = Encoder().volts(0.1)
+    np.testing.assert_allclose([volts.volts(0.1) for _ in range(500)], clean + draws, rtol=0, atol=1e-12)
+    arr = exact.measure(np.zeros(400))  # many joints: each gets its own draw
+    assert arr.shape == (400,) and np.std(arr) * exact.volts_per_rad == pytest.approx(sigma, rel=0.15)
+    assert abs(np.mean(arr)) * exact.volts_per_rad < 4 * sigma / math.sqrt(400)  # unbiased
