@@ -5,9 +5,10 @@
     python scripts/mutation.py --report             # only print the score of the last run
 
 mutmut's configuration (which files, which tests) is ``[tool.mutmut]`` in pyproject.toml; the
-mutants and their results live in ``mutants/`` (git-ignored). Each module is run by its own
-``mutmut run "<module>.*"``, under ``nice`` (the tests are CPU-bound). The score per module is
-killed / (mutants - listed equivalents); the equivalent mutants are in
+mutants and their results live in ``mutants/`` (git-ignored). One
+``mutmut run`` covers all the modules asked for, under ``nice`` (the tests are CPU-bound). The score
+per module is killed / (mutants - listed equivalents); "unrun" counts mutants the last run did not
+check (a module not asked for, or results reset by a test change); the equivalent mutants are in
 ``scripts/mutation_equivalent.toml`` with the reason each cannot change behaviour.
 Not run in CI: it takes minutes per module.
 """
@@ -55,8 +56,8 @@ def equivalents() -> dict[str, str]:
 
 def report(modules: list[str]) -> int:
     eq = equivalents()
-    print(f"{'module':26s} {'mutants':>7s} {'killed':>6s} {'equiv':>5s} {'survived':>8s} {'score':>6s}")
-    total = [0, 0, 0]
+    print(f"{'module':26s} {'mutants':>7s} {'killed':>6s} {'equiv':>5s} {'survived':>8s} {'unrun':>5s} {'score':>6s}")
+    total = [0, 0, 0, 0]
     surviving = []
     for short in modules:
         codes = results(MODULES[short])
@@ -64,16 +65,17 @@ def report(modules: list[str]) -> int:
             print(f"{MODULES[short]:26s} {'(not run)':>7s}")
             continue
         killed = sum(1 for c in codes.values() if c in KILLED or c in TIMEOUT)
-        n_eq = sum(1 for k, c in codes.items() if k in eq and c not in KILLED | TIMEOUT)
-        alive = [k for k, c in codes.items() if c not in KILLED | TIMEOUT and k not in eq]
+        n_eq = sum(1 for k, c in codes.items() if k in eq and c is not None and c not in KILLED | TIMEOUT)
+        unrun = sum(1 for c in codes.values() if c is None)  # not (re)checked in the last run
+        alive = [k for k, c in codes.items() if c is not None and c not in KILLED | TIMEOUT and k not in eq]
         surviving += alive
         denom = len(codes) - n_eq
         score = 100.0 * killed / denom if denom else 100.0
-        print(f"{MODULES[short]:26s} {len(codes):7d} {killed:6d} {n_eq:5d} {len(alive):8d} {score:5.1f}%")
-        total = [total[0] + len(codes), total[1] + killed, total[2] + n_eq]
+        print(f"{MODULES[short]:26s} {len(codes):7d} {killed:6d} {n_eq:5d} {len(alive):8d} {unrun:5d} {score:5.1f}%")
+        total = [total[0] + len(codes), total[1] + killed, total[2] + n_eq, total[3] + unrun]
     if total[0]:
         denom = total[0] - total[2]
-        print(f"{'all':26s} {total[0]:7d} {total[1]:6d} {total[2]:5d} {len(surviving):8d} "
+        print(f"{'all':26s} {total[0]:7d} {total[1]:6d} {total[2]:5d} {len(surviving):8d} {total[3]:5d} "
               f"{100.0 * total[1] / denom:5.1f}%")
     for name in surviving:
         print(f"  survived (neither killed nor listed as equivalent): {name}")
@@ -97,26 +99,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown module '{unknown[0]}' (known: {', '.join(MODULES)})", file=sys.stderr)
         return 2
     if not args.report:
+        # One mutmut run for all the modules asked for: mutmut re-collects its test statistics
+        # whenever the tests changed, and that resets earlier results, so modules run apart
+        # after a test edit would not add up.
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        mutmut = [sys.executable, "-m", "mutmut"] if _has_module_entry() else ["mutmut"]
-        for short in modules:
-            print(f"== {MODULES[short]}", flush=True)
-            cmd = ["nice", "-n", str(args.nice), *mutmut, "run", "--max-children", str(args.jobs),
-                   f"{MODULES[short]}.*"]
-            (ROOT / "mutants").mkdir(exist_ok=True)
-            log = ROOT / "mutants" / f"run-{short}.log"  # mutmut's own progress output
-            with open(log, "w") as out:
-                proc = subprocess.run(cmd, check=False, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-            if proc.returncode != 0:
-                print(f"mutmut failed on {MODULES[short]} (exit {proc.returncode}); see {log}", file=sys.stderr)
-                return 1
+        patterns = [f"{MODULES[short]}.*" for short in modules]
+        cmd = ["nice", "-n", str(args.nice), sys.executable, "-m", "mutmut", "run",
+               "--max-children", str(args.jobs), *patterns]
+        (ROOT / "mutants").mkdir(exist_ok=True)
+        log = ROOT / "mutants" / "run.log"  # mutmut's own progress output
+        print(f"mutmut on {', '.join(modules)} (progress in {log})", flush=True)
+        with open(log, "w") as out:
+            proc = subprocess.run(cmd, check=False, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+        if proc.returncode != 0:
+            print(f"mutmut failed (exit {proc.returncode}); see {log}", file=sys.stderr)
+            return 1
     return report(modules)
-
-
-def _has_module_entry() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("mutmut.__main__") is not None
 
 
 if __name__ == "__main__":
