@@ -156,3 +156,15 @@ def test_source_table_lists_every_field_with_its_value(params):
     assert {k: s for k, _, s in rows}["wire.young_austenite_gpa"] == "Table 2 (E_A)"
     longer = params.with_overrides({"wire.length_mm": 100.0})
     assert {k: v for k, v, _ in source_table(longer)}["wire.length_mm"] == 100.0
+
+
+def test_override_messages_name_their_origin_and_sections():
+    with pytest.raises(ParamError) as err:
+        JointParams().with_overrides({"length_mm": 1.0})
+    assert str(err.value) == ("override: 'length_mm' is not inside a section "
+                              "(sections: wire, thermal, joint, drive, sensor, control, sim)")
+    with pytest.raises(ParamError) as err:  # only the first dot splits section from key
+        JointParams().with_overrides({"wire.length.mm": 1.0})
+    assert str(err.value) == "override: unknown key 'wire.length.mm'"
+    with pytest.raises(ParamError, match="'thermal.ambient_c' = -273.15 is below absolute zero"):
+        JointParams().with_overrides({"thermal.ambient_c": -273.15})  # 0 K itself is refused
