@@ -69,7 +69,7 @@ def main() -> int:
 
     import rerun.blueprint as rrb
 
-    from smajoint_mj.rerun_log import APP_ID, TIMELINE, make_blueprint
+    from smajoint_mj.rerun_layout import APP_ID, TIMELINE, make_blueprint
 
     rbl = work / "screenshot.rbl"
     make_blueprint(True, True, time_panel=rrb.TimePanel(timeline=TIMELINE, state="collapsed",

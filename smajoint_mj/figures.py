@@ -9,19 +9,25 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .columns import CATALOGUE  # noqa: E402
 from .experiments import EXPERIMENTS, RunResult  # noqa: E402
 from .registry import RunOptions  # noqa: E402
 
 
+def _colour(name: str):
+    """A column's colour from the catalogue (the same as in the rerun viewer)."""
+    return CATALOGUE[name].matplotlib_colour
+
+
 def _wire_panel(ax, c) -> None:
-    for side, colour in (("left", "tab:red"), ("right", "tab:blue")):
+    for side in ("left", "right"):
         if f"temp_{side}_c" in c:
-            ax.plot(c["time_s"], c[f"temp_{side}_c"], color=colour, label=f"T {side}")
+            ax.plot(c["time_s"], c[f"temp_{side}_c"], color=_colour(f"temp_{side}_c"), label=f"T {side}")
     ax.set_ylabel("wire temp (°C)")
     ax2 = ax.twinx()
-    for side, colour in (("left", "tab:red"), ("right", "tab:blue")):
+    for side in ("left", "right"):
         if f"xi_{side}" in c:
-            ax2.plot(c["time_s"], c[f"xi_{side}"], color=colour, ls=":", label=f"ξ {side}")
+            ax2.plot(c["time_s"], c[f"xi_{side}"], color=_colour(f"xi_{side}"), ls=":", label=f"ξ {side}")
     ax2.set_ylabel("martensite fraction ξ")
     ax2.set_ylim(-0.05, 1.05)
     ax.legend(loc="upper left", fontsize=8)
@@ -43,19 +49,19 @@ def _angle_pulse_panel(ax, c, run: RunResult) -> None:
 
 def _angle_panel(ax, c, run) -> None:
     ax.plot(c["time_s"], c["theta_ref_deg"], "k--", label="desired")
-    ax.plot(c["time_s"], c["theta_deg"], color="tab:green", label="actual")
+    ax.plot(c["time_s"], c["theta_deg"], color=_colour("theta_deg"), label="actual")
     ax.set_ylabel("θ (deg)")
     ax.legend(fontsize=8)
 
 
 def _error_panel(ax, c, run) -> None:
-    ax.plot(c["time_s"], c["error_deg"], color="tab:purple")
+    ax.plot(c["time_s"], c["error_deg"], color=_colour("error_deg"))
     ax.set_ylabel("error (deg)")
 
 
 def _duty_panel(ax, c, run) -> None:
-    ax.plot(c["time_s"], c["duty_left"], color="tab:red", label="left")
-    ax.plot(c["time_s"], c["duty_right"], color="tab:blue", label="right")
+    ax.plot(c["time_s"], c["duty_left"], color=_colour("duty_left"), label="left")
+    ax.plot(c["time_s"], c["duty_right"], color=_colour("duty_right"), label="right")
     ax.set_ylabel("duty cycle")
     ax.legend(fontsize=8)
 

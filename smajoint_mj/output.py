@@ -10,14 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .columns import ordered
 from .experiments import PAPER_VALUES, RunResult
 
-# Column order and units for the CSV header; anything else a plant reports follows.
-FIRST_COLUMNS = (
-    "time_s", "theta_deg", "theta_ref_deg", "error_deg", "duty_left", "duty_right",
-    "temp_left_c", "temp_right_c", "xi_left", "xi_right", "stress_left_mpa", "stress_right_mpa",
-    "strain_left", "strain_right",
-)
 
 
 def new_run_dir(name: str, root: str | Path = "runs") -> Path:
@@ -31,7 +26,7 @@ def new_run_dir(name: str, root: str | Path = "runs") -> Path:
 
 
 def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
-    names = [c for c in FIRST_COLUMNS if c in columns] + [c for c in columns if c not in FIRST_COLUMNS]
+    names = ordered(columns)
     n = len(columns[names[0]]) if names else 0
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
@@ -57,7 +52,7 @@ class RowStreamer:
 
     def on_tick(self, k: int, row: dict) -> None:
         if self._names is None:
-            self._names = [c for c in FIRST_COLUMNS if c in row] + [c for c in row if c not in FIRST_COLUMNS]
+            self._names = ordered(row)
             self._writer.writerow(self._names)
         self._writer.writerow([f"{row.get(c, float('nan')):.9g}" for c in self._names])
         self._count += 1

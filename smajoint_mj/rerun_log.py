@@ -20,262 +20,34 @@ What is logged (one timeline, ``sim_time``, a duration in seconds from the start
 - ``info/run``: a text document: what was run, its metrics, and for runs without joint coordinates what is
   not measured (only the joint angle is; the scene shows the pulley rotated by it).
 
-The physics and control code never import this module; the CLI imports it only when a rerun
+The layout (paths, styles, blueprint) is in :mod:`smajoint_mj.rerun_layout`, the offscreen
+renderer in :mod:`smajoint_mj.render`. The physics and control code never import this module; the CLI imports it only when a rerun
 flag is given.
 """
 from __future__ import annotations
 
-import io
 import math
-import os
 import queue
-import re
 import sys
 import threading
 import uuid
-from dataclasses import dataclass
 from pathlib import Path
 
-# Headless rendering: choose EGL before MuJoCo is first imported, unless the user chose.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and "mujoco" not in sys.modules:
-    os.environ["MUJOCO_GL"] = "egl"
+import numpy as np
+import rerun as rr
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import rerun as rr  # noqa: E402
-import rerun.blueprint as rrb  # noqa: E402
+from .model import load_model
+from .params import JointParams
+from .render import VIDEO_SIZE, CameraFrames
+from .rerun_layout import (ANGLE_ONLY_NOTE, APP_ID, EMULATED_TEMPERATURE_NOTE, NO_TEMPERATURE_NOTE, NOT_PLOTTED,
+                           QPOS_COLUMNS, TIMELINE, Mode, make_blueprint, series_path, series_style)
+from .rerun_scene import MjcfScene, temperature_colours
 
-from .model import load_model  # noqa: E402
-from .params import JointParams  # noqa: E402
-from .rerun_scene import MjcfScene, temperature_colours  # noqa: E402
+__all__ = ["RerunSink", "APP_ID", "TIMELINE", "FRAME_STRIDE", "VIDEO_STRIDE", "VIDEO_SIZE", "make_blueprint"]
 
-APP_ID = "smajoint"
-TIMELINE = "sim_time"
-FRAME_STRIDE = 2  # a 3D frame every 2nd control tick (20 ms at the 10 ms period)
+FRAME_STRIDE = 2  # a 3D frame every 2nd control tick (20 ms at the 10 ms control period)
 VIDEO_STRIDE = 10  # a camera frame every 10th control tick (10 fps of run time)
-VIDEO_SIZE = (320, 240)
 LIVE_BATCH = 10  # ticks per live column batch (0.1 s of run time)
-
-# Column -> qpos address, by joint name (the simulated plant records these three).
-QPOS_COLUMNS = {"qpos_hinge_rad": "pulley_hinge", "qpos_pulley_1_m": "pulley_1_slide",
-                "qpos_pulley_2_m": "pulley_2_slide"}
-
-RED, BLUE, GREEN, GREY = (214, 39, 40), (31, 119, 180), (44, 160, 44), (215, 215, 215)
-LIGHT_RED, LIGHT_BLUE, PURPLE = (240, 140, 140), (140, 180, 230), (148, 103, 189)
-
-# (entity, column, legend name, colour), grouped as the paper's figure panels.
-SERIES: tuple[tuple[str, str, str, tuple[int, int, int]], ...] = (
-    ("plots/angle/theta_ref", "theta_ref_deg", "desired θ (deg)", GREY),
-    ("plots/angle/theta", "theta_deg", "actual θ, measured (deg)", GREEN),
-    ("plots/angle/theta_true", "theta_true_deg", "true θ, simulated (deg)", (150, 210, 150)),
-    ("plots/error/error", "error_deg", "error (deg)", PURPLE),
-    ("plots/duty/left", "duty_left", "duty left", RED),
-    ("plots/duty/right", "duty_right", "duty right", BLUE),
-    ("plots/wire/temperature/left", "temp_left_c", "T left (°C)", RED),
-    ("plots/wire/temperature/right", "temp_right_c", "T right (°C)", BLUE),
-    ("plots/wire/martensite/left", "xi_left", "ξ left", RED),
-    ("plots/wire/martensite/right", "xi_right", "ξ right", BLUE),
-    ("plots/wire/stress/left", "stress_left_mpa", "σ left (MPa)", RED),
-    ("plots/wire/stress/right", "stress_right_mpa", "σ right (MPa)", BLUE),
-    ("plots/wire/strain/left", "strain_left", "ε left", RED),
-    ("plots/wire/strain/right", "strain_right", "ε right", BLUE),
-    ("plots/wire/tension/left", "tension_left_n", "tension left (N)", RED),
-    ("plots/wire/tension/right", "tension_right_n", "tension right (N)", BLUE),
-    ("plots/pi/p_left", "p_left", "P left", RED),
-    ("plots/pi/i_left", "i_left", "I left", LIGHT_RED),
-    ("plots/pi/p_right", "p_right", "P right", BLUE),
-    ("plots/pi/i_right", "i_right", "I right", LIGHT_BLUE),
-)
-_KNOWN = {c for _, c, _, _ in SERIES}
-NOT_PLOTTED = {"time_s", *QPOS_COLUMNS}
-# Link counters of hardware / emulated runs (hardware/serial_plant.py: LinkStats and frames_corrupt):
-# what went wrong, and the traffic totals (plotted apart: they are orders of magnitude larger).
-LINK_ERRORS = re.compile(r"lost|corrupt|late|repeated|stale|error|unacked|timeout|trip|reconnect|crc|dropped", re.I)
-LINK_TRAFFIC = re.compile(r"^(frames|samples|commands_sent|commands_coalesced)$")
-LINK_COLOURS = [RED, (255, 127, 14), PURPLE, (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
-EXTRA_SERIES = {"duty_left_applied": ("plots/duty/left_applied", "duty left, applied by the board", LIGHT_RED),
-                "duty_right_applied": ("plots/duty/right_applied", "duty right, applied by the board", LIGHT_BLUE)}
-
-ANGLE_ONLY_NOTE = (
-    "**Only the joint angle is measured in this run.** The 3D scene shows the fixed pulley rotated "
-    "by the measured angle θ; the movable pulleys, the force wires and the SMA bundles are drawn at "
-    "their rest positions: they are *not measured*."
-)
-NO_TEMPERATURE_NOTE = "The SMA bundles are grey: their temperature is not measured."
-EMULATED_TEMPERATURE_NOTE = ("The SMA colours and the wire plots come from the simulated joint behind the "
-                             "emulated board, not from a measurement.")
-
-
-def series_path(column: str) -> str:
-    """The entity path a column is plotted under (every column has one, except time and qpos)."""
-    for path, col, _, _ in SERIES:
-        if col == column:
-            return path
-    if column in EXTRA_SERIES:
-        return EXTRA_SERIES[column][0]
-    safe = re.sub(r"[^A-Za-z0-9_.-]", "_", column)
-    if LINK_TRAFFIC.search(column):
-        return f"plots/link/traffic/{safe}"
-    if LINK_ERRORS.search(column):
-        return f"plots/link/errors/{safe}"
-    return f"plots/other/{safe}"
-
-
-def series_style(column: str, i: int = 0) -> tuple[str, tuple[int, int, int]]:
-    for _, col, name, colour in SERIES:
-        if col == column:
-            return name, colour
-    if column in EXTRA_SERIES:
-        return EXTRA_SERIES[column][1:]
-    return column, LINK_COLOURS[i % len(LINK_COLOURS)]
-
-
-def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: bool = False,
-                   time_panel: rrb.TimePanel | None = None) -> rrb.Blueprint:
-    """The 3D view beside the plots; the plots in the panels of the paper's Figs. 8-11.
-
-    ``wire_state``: the run has wire temperature etc. (simulated or emulated); ``link``: it has
-    the serial link's counters (hardware or emulated).
-    """
-    scene = rrb.Spatial3DView(
-        origin="world", name="joint (MJCF model)", background=(250, 250, 252), line_grid=False,
-        eye_controls=rrb.EyeControls3D(position=(0.10, -0.19, 0.15), look_target=(0.0, 0.0, 0.10),
-                                       eye_up=(0.0, 0.0, 1.0)),
-    )
-    info = rrb.TextDocumentView(origin="info", name="about this run")
-    if video:
-        render = rrb.Spatial2DView(origin=f"camera/{camera}", name="MuJoCo offscreen render" if camera == "mujoco"
-                                   else f"MuJoCo camera '{camera}'")
-        left, shares = [scene, rrb.Tabs(render, info)], [3, 2]
-    else:
-        left, shares = [scene, info], [4, 1]
-    plots = [
-        rrb.TimeSeriesView(origin="plots/angle", name="(a) actual and desired angle (deg)"),
-        rrb.TimeSeriesView(origin="plots/error", name="(b) error (deg)"),
-        rrb.TimeSeriesView(origin="plots/duty", name="(c) duty cycles"),
-    ]
-    link_views = [
-        rrb.TimeSeriesView(origin="plots/link/errors", name="serial link: lost / corrupt / late frames"),
-        rrb.TimeSeriesView(origin="plots/link/traffic", name="serial link: traffic"),
-    ]
-    if wire_state:
-        plots.append(rrb.Horizontal(
-            rrb.TimeSeriesView(origin="plots/wire/temperature", name="(d) wire temperature (°C)"),
-            rrb.TimeSeriesView(origin="plots/wire/martensite", name="martensite fraction ξ"),
-            rrb.TimeSeriesView(origin="plots/wire/stress", name="stress (MPa)"),
-        ))
-    elif link:
-        plots.append(link_views.pop(0))
-    tabs = [rrb.TimeSeriesView(origin="plots/pi", name="PI terms")]
-    tabs += link_views if link else []
-    if wire_state:
-        tabs += [rrb.TimeSeriesView(origin="plots/wire/strain", name="strain"),
-                 rrb.TimeSeriesView(origin="plots/wire/tension", name="tension (N)")]
-    tabs.append(rrb.TimeSeriesView(origin="plots/other", name="other"))
-    plots.append(rrb.Tabs(*tabs))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left, row_shares=shares), rrb.Vertical(*plots), column_shares=[5, 6]),
-        time_panel or rrb.TimePanel(timeline=TIMELINE),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-    )
-
-
-def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    """mujoco.Renderer, headless: the backend MUJOCO_GL chose, else EGL, else OSMesa."""
-    from mujoco.rendering.classic import gl_context
-
-    saved = getattr(gl_context, "GLContext", None)
-    chosen = getattr(saved, "__module__", "")
-    errors = []
-    # GLFW without a display aborts the process (not an exception): never try it headless.
-    if saved is not None and not (chosen.endswith("glfw") and not os.environ.get("DISPLAY")):
-        try:
-            return mujoco.Renderer(model, height, width)
-        except Exception as first:  # noqa: BLE001
-            errors.append(f"{chosen}: {first}")
-    for backend in ("egl", "osmesa"):
-        try:
-            gl_context.GLContext = __import__(f"mujoco.{backend}", fromlist=["GLContext"]).GLContext
-            return mujoco.Renderer(model, height, width)
-        except Exception as err:  # noqa: BLE001
-            errors.append(f"{backend}: {err}")
-        finally:
-            gl_context.GLContext = saved
-    raise RuntimeError("no headless OpenGL for --video (" + "; ".join(errors) +
-                       "); install libegl1 (EGL) or libosmesa6 (OSMesa)")
-
-
-class CameraFrames:
-    """Small, cheap JPEG frames from MuJoCo's offscreen renderer: shadows, reflections, multisampling off.
-
-    ``camera`` is a model camera's name, or None for a free camera framing the joint from the
-    front-left (the hinge axis is y: looking along it shows the pulley turn). The SMA tendons
-    are coloured by temperature as in the 3D view.
-    """
-
-    FREE_CAMERA = {"lookat": (0.0, 0.0, 0.105), "distance": 0.25, "azimuth": 115.0, "elevation": -12.0}
-
-    def __init__(self, model: mujoco.MjModel, size=VIDEO_SIZE, camera: str | None = None, quality: int = 80):
-        self.model = model
-        model.vis.quality.offsamples = 0
-        self.width, self.height = size
-        self.data = mujoco.MjData(model)
-        if camera is not None:
-            self.camera: int | mujoco.MjvCamera = model.camera(camera).id
-            self.name = camera
-        else:
-            cam = mujoco.MjvCamera()
-            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-            cam.lookat[:] = self.FREE_CAMERA["lookat"]
-            cam.distance = self.FREE_CAMERA["distance"]
-            cam.azimuth, cam.elevation = self.FREE_CAMERA["azimuth"], self.FREE_CAMERA["elevation"]
-            self.camera, self.name = cam, "mujoco"
-        self.quality = quality
-        self._renderer: mujoco.Renderer | None = None
-
-    def jpeg(self, qpos: np.ndarray, tendon_rgba: dict[int, np.ndarray] | None = None) -> bytes:
-        from PIL import Image
-
-        if self._renderer is None:
-            self._renderer = _make_renderer(self.model, self.width, self.height)
-            flags = self._renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        for t, rgba in (tendon_rgba or {}).items():
-            self.model.tendon_rgba[t] = rgba
-        self.data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_comPos(self.model, self.data)
-        mujoco.mj_tendon(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)
-        self._renderer.update_scene(self.data, camera=self.camera)
-        buf = io.BytesIO()
-        Image.fromarray(self._renderer.render()).save(buf, format="JPEG", quality=self.quality)
-        return buf.getvalue()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-
-@dataclass(frozen=True)
-class Mode:
-    """What a run's columns allow to show."""
-
-    kinematic: bool  # the joint coordinates were recorded: replay the whole scene
-    wire_state: bool  # wire temperatures exist (simulated, or the simulated joint behind an emulated board)
-    link: bool  # serial link counters exist (hardware or emulated)
-    hardware: bool
-
-    @classmethod
-    def of(cls, columns, hardware: bool) -> "Mode":
-        cols = set(columns)
-        return cls(kinematic=all(c in cols for c in QPOS_COLUMNS),
-                   wire_state=any(c.startswith("temp_") for c in cols),
-                   link=hardware or any(series_path(c).startswith("plots/link/") for c in cols),
-                   hardware=hardware)
 
 
 class RerunSink:

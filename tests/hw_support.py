@@ -56,3 +56,4 @@ class RawLink:
 
     def close(self) -> None:
         self.ser.close()
+requires_avr = __import__("pytest").mark.avr  # the one firmware marker (tests/conftest.py)

@@ -26,8 +26,11 @@ def test_batch_equals_single_runs(name):
         np.testing.assert_allclose(b.recording["temp_left_c"], single.recording["temp_left_c"], atol=1e-6)
         for key, value in single.metrics.items():
             assert b.metrics[key] == pytest.approx(value, abs=1e-6, nan_ok=True), key
-    # and the variants really differ: a longer wire turns the joint further
-    assert batch[1].metrics.get("peak_angle_deg", 1) != batch[0].metrics.get("peak_angle_deg", 0)
+    # and the variants really differ (a batch that ran one variant N times would pass the above)
+    theta = [b.recording["theta_true_deg"] for b in batch]
+    assert np.max(np.abs(theta[1] - theta[0])) > 0.5 and np.max(np.abs(theta[2] - theta[0])) > 0.5
+    if name == "open-loop":  # a longer wire has more stroke, so it turns the joint further (Eq. 12)
+        assert batch[1].metrics["peak_angle_deg"] > batch[0].metrics["peak_angle_deg"] + 5.0
 
 
 def test_axes_and_stable_step():

@@ -310,7 +310,7 @@ def test_rerun_is_imported_only_with_a_flag(tmp_path, flags, loaded):
 def _headless_gl_available() -> bool:
     proc = subprocess.run(
         [sys.executable, "-c", "import os; os.environ.setdefault('MUJOCO_GL','egl'); import mujoco; "
-         "from smajoint_mj.rerun_log import _make_renderer; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
+         "from smajoint_mj.render import make_renderer as _make_renderer; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
          "_make_renderer(m, 32, 24).close()"],
         cwd=ROOT, capture_output=True, timeout=120)
     return proc.returncode == 0
