@@ -107,6 +107,15 @@ EXPERIMENTS = Registry([
         title=lambda o: f"Tracking, {o.freq_hz:g} Hz (cf. Fig. 10-11)",
         options=("freq_hz",), defaults=RunOptions(freq_hz=0.05),
         paper_runs=(RunOptions(freq_hz=0.05), RunOptions(freq_hz=0.1))),  # Section 4.4
+    Experiment(
+        "single-step", "one 10 deg step from rest, held 5 s (the first step of Section 4.3)", "Fig. 9",
+        duration_s=lambda o: STEP_PERIOD_S,
+        reference=lambda o: lambda t: float(STEP_LEVELS_DEG[0]),
+        metrics=lambda rec, o: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
+                                            STEP_PERIOD_S, {"step": range(0, 1)}),
+        controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
+        sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
 ])
 
 
