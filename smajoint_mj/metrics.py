@@ -84,7 +84,7 @@ def overshoots_deg(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, step_perio
     it; for the first step from the angle at t = 0). NaN for a step with no samples or no change.
     """
     out = []
-    for k, t0, _, window in _step_windows(t, step_period_s, n_steps):
+    for _, _, _, window in _step_windows(t, step_period_s, n_steps):
         idx = np.nonzero(window)[0]
         if idx.size == 0:
             out.append(math.nan)

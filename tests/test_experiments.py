@@ -177,20 +177,26 @@ def test_unknown_experiment_names_are_refused():
 # --- the registry entries (what every command reads) ---------------------------------------
 def test_registry_entries_match_the_papers_runs():
     reg = X.EXPERIMENTS
-    assert list(reg) == ["open-loop", "step", "sine"]
+    assert list(reg)[:3] == ["open-loop", "step", "sine"]  # the paper's; others may follow
     # Section 4.4: 0.05 and 0.1 Hz are the runs `smajoint paper` makes; 0.05 Hz is the default
     assert [o.freq_hz for o in reg["sine"].paper_runs] == [0.05, 0.1]
     assert reg["sine"].resolve().freq_hz == 0.05
     assert reg["sine"].key(reg["sine"].resolve()) == "sine-0.05"
     # Section 4: forced convection in every experiment (4.3, 4.4 say so; 4.2 does not say)
     assert all(e.fan for e in reg.values())
-    assert {e.name: e.figure for e in reg.values()} == {"open-loop": "Fig. 8", "step": "Fig. 9",
-                                                        "sine": "Fig. 10-11"}
+    assert [reg[n].figure for n in ("open-loop", "step", "sine")] == ["Fig. 8", "Fig. 9", "Fig. 10-11"]
+    # only the paper's four runs are in `smajoint paper` (Section 4.2-4.4)
+    assert [(e.name, o.freq_hz) for e in reg.values() for o in e.paper_runs] == [
+        ("open-loop", None), ("step", None), ("sine", 0.05), ("sine", 0.1)]
     # Section 4.2's pulse: left side (0), full duty, 2 s; the board's budget must allow 2 s of it
     assert dict(reg["open-loop"].gains) == {"on_time_s": 2.0, "duty": 1.0, "side": 0.0}
     assert reg["open-loop"].full_power_s >= 2.0 and not reg["open-loop"].closed_loop
     assert dict(reg["step"].gains) == {"kp": 0.125, "ki": 0.0004}  # Section 4.3
     assert dict(reg["sine"].gains) == {"kp": 0.3, "ki": 0.1}  # Section 4.4
+    # the single step is Section 4.3's first: 0 -> 10 deg, held one step period, the step gains
+    single = reg["single-step"]
+    assert single.duration_s(single.resolve()) == 5.0 and dict(single.gains) == dict(reg["step"].gains)
+    assert {single.reference(single.resolve())(x) for x in sample_times(5.0)} == {10.0}
     for name, e in reg.items():  # the entry's own duration and reference are the ones tested above
         opts = e.resolve()
         assert e.duration_s(opts) == X.default_duration(name)
