@@ -314,3 +314,16 @@ def test_run_experiment_passes_its_arguments_on(fast_params):
     assert not run.recording["duty_left"].any() and run.recording["duty_right"][:50].min() == 1.0
     with pytest.raises(ValueError, match="step takes no seed option"):
         X.run_experiment("step", SimPlant(fast_params), fast_params, duration=1.0, seed=1)
+
+
+def test_run_names_and_a_fresh_registry():
+    from smajoint_mj.registry import Registry
+
+    sine, step = X.EXPERIMENTS["sine"], X.EXPERIMENTS["step"]
+    assert sine.label(sine.resolve()) == "sine-0.05hz" and sine.key(sine.resolve()) == "sine-0.05"
+    assert step.label(step.resolve()) == "step" and step.key(step.resolve()) == "step"
+    reg = Registry([step, sine])
+    assert list(reg) == ["step", "sine"] and len(reg) == 2 and reg["sine"] is sine
+    assert len(Registry()) == 0
+    with pytest.raises(KeyError, match=r"unknown experiment 'x' \(known: step, sine\)"):
+        reg["x"]

@@ -142,3 +142,40 @@ def test_type_codes_and_flags_are_the_documents():
                                              (0x8000, 0, -0x8000), (0x7FFF, 0, 0x7FFF)])
 def test_seq_delta_on_the_16_bit_circle(new, old, delta):
     assert P.seq_delta(new, old) == delta
+
+
+def test_a_frame_without_payload_is_six_bytes_and_valid():
+    line = P.encode(P.STATUS_REQ, 9, 4)  # the shortest frame: header + CRC (HEADER + 2 = 6)
+    assert len(P.cobs_decode(line[:-1])) == 6
+    (frame,) = P.FrameParser().feed(line)
+    assert (frame.type, frame.seq, frame.payload) == (P.STATUS_REQ, 4, b"")
+
+
+def test_parser_counters_add_up_over_many_faults():
+    good = P.encode(P.SAMPLE, 3, 7, b"\x01\x02")
+    body = bytearray(P.cobs_decode(good[:-1]))
+    body[-1] ^= 0x01
+    bad_crc = P.cobs_encode(bytes(body)) + b"\x00"
+    short = P.cobs_encode(b"\x01\x02\x03") + b"\x00"
+    runaway = b"\x01" * (P.MAX_ENCODED + 1) + b"\x00"  # one byte more than the longest frame
+    parser = P.FrameParser()
+    parser.feed(bad_crc * 2 + short * 2 + runaway * 2 + good)
+    st = parser.stats
+    assert (st.crc_errors, st.too_short, st.oversize, st.frames) == (2, 2, 2, 1)
+    assert st.garbage_bytes == 2 * (len(bad_crc) - 1) + 2 * (len(short) - 1) + 2 * (P.MAX_ENCODED + 1)
+    parser.feed(good[:5])
+    parser.resync()  # adds to the count, does not restart it
+    assert parser.stats.garbage_bytes == st.garbage_bytes and st.garbage_bytes == (
+        2 * (len(bad_crc) - 1) + 2 * (len(short) - 1) + 2 * (P.MAX_ENCODED + 1) + 5)
+    exact = P.FrameParser()  # a block of exactly MAX_ENCODED bytes is held, not oversize
+    exact.feed(b"\x01" * P.MAX_ENCODED + b"\x00")
+    assert exact.stats.oversize == 0 and exact.stats.rejected == 1
+
+
+def test_board_payloads_are_unsigned_where_the_document_says_u8_u16():
+    ack = P.HelloAck.parse(struct.pack("<BBHHB", 200, 129, 40000, 50000, 255))
+    assert (ack.proto_version, ack.fw_version, ack.sample_period_ms, ack.watchdog_ms, ack.rx_buffer) == (
+        200, 129, 40000, 50000, 255)
+    err = P.ErrorPayload.parse(bytes([200, 0x40, 0x9C]))
+    assert (err.code, err.dropped) == (200, 40000)
+    assert P.parse_status(struct.pack("<10H", *([65535] * 10)))["errors_sent"] == 65535

@@ -1,0 +1,25 @@
+"""The duty quantiser both plants apply: what the UNO's 8-bit analogWrite can output."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smajoint_mj.plant import quantize_duty
+
+
+@pytest.mark.parametrize("duty, want", [
+    (0.0, 0.0), (1.0, 1.0), (-0.3, 0.0), (1.7, 1.0),  # clipped to [0, 1] first
+    (0.5, 128 / 255),  # analogWrite(round(127.5)): Python rounds half to even -> 128
+    (0.3, 76 / 255),  # round(76.5) -> 76
+    (0.301, 77 / 255),
+])
+def test_scalar_duties_go_through_255_levels(duty, want):
+    assert quantize_duty(duty) == pytest.approx(want, abs=1e-15)
+
+
+def test_arrays_and_other_resolutions():
+    duties = np.array([-1.0, 0.0, 0.3, 0.5, 0.301, 1.0, 3.0])
+    np.testing.assert_allclose(quantize_duty(duties), [0, 0, 76 / 255, 128 / 255, 77 / 255, 1, 1], atol=1e-15)
+    np.testing.assert_allclose(quantize_duty(duties), [quantize_duty(float(d)) for d in duties], atol=1e-15)
+    assert quantize_duty(0.3, levels=1023) == pytest.approx(307 / 1023)
+    assert quantize_duty(0.6, levels=1) == 1.0 and quantize_duty(0.4, levels=1) == 0.0
