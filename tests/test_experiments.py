@@ -291,6 +291,10 @@ def test_design_sweep_rows_and_meta():
     assert tr[0] == pytest.approx(1.0 * 1.0109, rel=2e-3) and tr[0] == tr[2]
     assert tr[1] == pytest.approx(2.0 * 1.0109, rel=1e-2)
     assert rec["angle_model_deg"][0] == pytest.approx(math.degrees(0.08 * 0.02 / (tr[0] * 1e-3)))
+    other = X.design_sweep(p, lengths_mm=(100, 80), dr_mm=(4.0, 2.0))  # (80, 2) is the last row here
+    assert other.metrics["angle_l80_dr2_deg"] == float(other.recording["angle_model_deg"][-1])
+    assert set(other.metrics) == {"angle_l80_dr2_deg", "angle_l80_dr2_eq12_deg"}
+    assert other.metrics["angle_l80_dr2_deg"] == pytest.approx(run.metrics["angle_l80_dr2_deg"])
     half = X.design_sweep(p, lengths_mm=(80,), dr_mm=(2.0,), strain=0.01)
     assert half.metrics["angle_l80_dr2_eq12_deg"] == pytest.approx(run.metrics["angle_l80_dr2_eq12_deg"] / 2)
     assert half.meta["strain"] == 0.01
@@ -327,3 +331,18 @@ def test_run_names_and_a_fresh_registry():
     assert len(Registry()) == 0
     with pytest.raises(KeyError, match=r"unknown experiment 'x' \(known: step, sine\)"):
         reg["x"]
+
+
+def test_an_experiment_with_a_seed_option_resolves_it():
+    import dataclasses
+
+    from smajoint_mj.registry import Registry, RunOptions
+
+    seeded = dataclasses.replace(X.EXPERIMENTS["step"], name="seeded", options=("seed",),
+                                 defaults=RunOptions(seed=5))
+    assert seeded.resolve().seed == 5 and seeded.resolve(RunOptions(seed=3)).seed == 3
+    assert seeded.resolve(RunOptions(seed=0)).seed == 0  # 0 is a seed, not "unset"
+    reg = Registry([seeded])
+    with pytest.raises(ValueError) as err:
+        reg.add(seeded)
+    assert str(err.value) == "experiment 'seeded' is already registered"
