@@ -130,7 +130,7 @@ class WireConstants(_Rows):
     @classmethod
     def from_si(cls, sis: list[SiParams]) -> "WireConstants":
         """One bundle per entry of ``sis``."""
-        a = np.empty((len(CONST_FIELDS), len(sis)))
+        a = np.full((len(CONST_FIELDS), len(sis)), np.nan)  # a row left unset is NaN, not stale memory
         for j, s in enumerate(sis):
             values = dict(
                 E_A=s.E_A, E_M=s.E_M, eps_L=s.eps_L, n_wires=s.n_wires, area=s.area, length=s.length,
