@@ -100,14 +100,15 @@ def load_gains(path: Path) -> dict[str, float]:
     """A controller parameter file: a flat TOML table of numbers (``kp = 0.6``)."""
     import tomllib
 
+    from smajoint_mj.userfile import read_text
+
+    text = read_text(path, "controller parameter file", ControllerParamError)  # one line: FIFO, not UTF-8...
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise ControllerParamError(f"{path}: no such file") from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
         raise ControllerParamError(f"{path}: not a TOML file ({str(err).splitlines()[0]})") from None
-    except OSError as err:
-        raise ControllerParamError(f"{path}: {err.strerror or err}") from None
+    except RecursionError:
+        raise ControllerParamError(f"{path}: not a controller parameter file (nested too deeply)") from None
     if isinstance(data.get("controller"), dict):  # [controller] table, as `smajoint tune` writes it
         data = {k: v for k, v in data["controller"].items() if k != "name"}
     return data

@@ -66,17 +66,22 @@ class Calibration:
 
     # ---- file ----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
+        from smajoint_mj.output import write_text_atomic
+
+        write_text_atomic(Path(path), json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":
+        from smajoint_mj.userfile import read_text
+
         path = Path(path)
+        text = read_text(path, "calibration file", CalibrationError)
         try:
-            data = json.loads(path.read_text())
-        except OSError as err:
-            raise CalibrationError(f"{path}: cannot read calibration file ({err.strerror})") from None
+            data = json.loads(text)
         except json.JSONDecodeError as err:
             raise CalibrationError(f"{path}: not valid JSON ({err.msg}, line {err.lineno})") from None
+        except RecursionError:
+            raise CalibrationError(f"{path}: not a calibration file (nested too deeply)") from None
         if not isinstance(data, dict):
             raise CalibrationError(f"{path}: expected a JSON object with offset_counts, counts_per_deg, direction")
         known = {"offset_counts", "counts_per_deg", "direction"}

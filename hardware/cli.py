@@ -14,13 +14,13 @@ import argparse
 import functools
 import math
 import shutil
-import signal
 import subprocess
 from pathlib import Path
 
-from smajoint_mj.cli_common import (UserError, add_common, add_run_options, command_group, controller_from_args,
-                                    exit_status, load_params, make_sink, number, print_metrics, run_options,
-                                    run_with_progress)
+from smajoint_mj.cli_checks import check_out_dir, check_out_file, check_viewer, path_arg
+from smajoint_mj.cli_common import (UserError, add_common, add_run_options, check_run_length, command_group,
+                                    controller_from_args, exit_status, load_params, make_sink, number, print_metrics,
+                                    run_options, run_with_progress)
 from smajoint_mj.experiments import EXPERIMENTS
 
 JOG_MAX_SECONDS = 2.0
@@ -31,13 +31,8 @@ def _fail(message: str, code: int = 2):
     raise UserError(message, code)
 
 
-def _terminate_as_interrupt() -> None:
-    """SIGTERM / SIGHUP end a run like Ctrl-C: through the finally blocks that zero the duties."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-        if sig is not None:
-            signal.signal(sig, handler)
+# SIGTERM and SIGHUP end a run like Ctrl-C, through the finally blocks that zero the duties: the
+# one signal policy of every command, installed by cli_common.run_main (smajoint_mj/signals.py).
 
 
 def _add_link(p: argparse.ArgumentParser, emulate: bool = True) -> None:
@@ -46,8 +41,10 @@ def _add_link(p: argparse.ArgumentParser, emulate: bool = True) -> None:
     if emulate:
         g.add_argument("--emulate", action="store_true",
                        help="run the compiled firmware in simavr, in lockstep with the simulated joint")
-    p.add_argument("--baud", type=int, default=115200, help="baud rate (firmware: 115200)")
-    p.add_argument("--calibration", type=Path, help="encoder calibration JSON (default: the encoder model's)")
+    p.add_argument("--baud", type=number("--baud", lo=300, hi=2_000_000, inclusive_lo=True, integer=True),
+                   default=115200, help="baud rate (firmware: 115200)")
+    p.add_argument("--calibration", type=path_arg("--calibration"),
+                   help="encoder calibration JSON (default: the encoder model's)")
 
 
 @command_group(order=10)
@@ -59,7 +56,8 @@ def register(subparsers) -> None:
     add_run_options(p)
     p.add_argument("--onboard", action="store_true",
                    help="the firmware runs the PI loop; the PC sends set-points and logs")
-    p.add_argument("--watchdog-ms", type=int, default=250, help="firmware command watchdog (20..1000 ms)")
+    p.add_argument("--watchdog-ms", type=number("--watchdog-ms", lo=20, hi=1000, inclusive_lo=True, integer=True),
+                   default=250, help="firmware command watchdog (20..1000 ms)")
     p.add_argument("--max-full-power-s", type=number("--max-full-power-s", hi=3.0),
                    help="continuous full power per side before the firmware trips it (default 1 s; "
                         "more where the experiment needs it, e.g. open-loop: 2.2 s)")
@@ -76,10 +74,12 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("calibrate", help="measure the encoder calibration at two known angles")
     _add_link(p, emulate=False)
-    p.add_argument("--out", type=Path, default=Path("calibration.json"), help="where to write it")
-    p.add_argument("--angle-a-deg", type=float, default=0.0, help="first reference angle (default 0)")
-    p.add_argument("--angle-b-deg", type=float, default=30.0, help="second reference angle (default 30)")
-    p.add_argument("--samples", type=int, default=50, help="samples averaged per position")
+    p.add_argument("--out", type=path_arg("--out"), default=Path("calibration.json"), help="where to write it")
+    angle = number("angle", lo=-360, hi=360, inclusive_lo=True)
+    p.add_argument("--angle-a-deg", type=angle, default=0.0, help="first reference angle (default 0)")
+    p.add_argument("--angle-b-deg", type=angle, default=30.0, help="second reference angle (default 30)")
+    p.add_argument("--samples", type=number("--samples", lo=1, hi=10_000, inclusive_lo=True, integer=True),
+                   default=50, help="samples averaged per position")
     p.set_defaults(handler=cmd_calibrate)
 
     p = subparsers.add_parser("jog", help="one short, limited pulse on one side")
@@ -112,8 +112,10 @@ def _open(args, params, **kwargs):
     from .hil import open_serial_plant
     from .serial_plant import ProtocolError
 
+    if "calibration" not in kwargs:
+        kwargs["calibration"] = _calibration(args)
     ctx = open_serial_plant(emulate=getattr(args, "emulate", False), port=args.port, params=params,
-                            calibration=_calibration(args), baud=args.baud, **kwargs)
+                            baud=args.baud, **kwargs)
     try:
         return ctx, ctx.__enter__()
     except (serial.SerialException, ProtocolError, EmulatorError, ValueError) as err:
@@ -138,8 +140,6 @@ def cmd_hil(args) -> int:
 
     exp = EXPERIMENTS[args.experiment]
     opts = run_options(args, args.experiment)
-    if not 20 <= args.watchdog_ms <= 1000:
-        _fail(f"--watchdog-ms must be in 20..1000, got {args.watchdog_ms}")
     params = load_params(args)
     resolved = exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"]))
     freq, seed = resolved.freq_hz, resolved.seed
@@ -156,10 +156,13 @@ def cmd_hil(args) -> int:
     except ValueError as err:
         _fail(str(err))
     name = exp.label(resolved)
-    out = args.out if args.out is not None else new_run_dir(f"hil-{name}")
-    _terminate_as_interrupt()
+    check_run_length(args.experiment, params, args.duration, freq, seed)
+    calibration = _calibration(args)
+    check_viewer(args)
+    # every check before the board is touched: nothing fails only when saving
+    out = check_out_dir(args.out if args.out is not None else new_run_dir(f"hil-{name}"))
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
-    ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
+    ctx, plant = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi)
     # every row on disk as it comes: a run on the bench that dies still leaves its data
     stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
@@ -171,8 +174,8 @@ def cmd_hil(args) -> int:
     finally:
         ctx.__exit__(None, None, None)
         stream.close(keep=True)
+    write_samples(plant, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
     write_run(run, out, params, figure=not args.no_figure)
-    write_samples(plant, out / "samples.csv")
     stream.path.unlink(missing_ok=True)  # the complete CSV is written
     print_metrics(run)
     print(_link_line(plant))
@@ -234,9 +237,9 @@ def cmd_calibrate(args) -> int:
 
     from .calibration import Calibration, CalibrationError
 
-    if args.samples < 1:
-        _fail("--samples must be at least 1")
-    _terminate_as_interrupt()
+    if args.angle_a_deg == args.angle_b_deg:
+        _fail("--angle-a-deg and --angle-b-deg must differ")
+    check_out_file(args.out, "--out")
     ctx, plant = _open(args, JointParams())
     try:
         readings = []
@@ -267,7 +270,6 @@ def cmd_jog(args) -> int:
     # The pulse is short by construction; the firmware budget is set just above it as a backstop.
     budget_ms = min(1000, round(args.seconds * 1000) + 100)
     safety = P.SafetyConfig(max_full_ms=budget_ms)
-    _terminate_as_interrupt()
     ctx, plant = _open(args, params, safety=safety)
     period = params.control.period_s
     left = args.duty if args.side == "left" else 0.0

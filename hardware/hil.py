@@ -129,7 +129,10 @@ def write_samples(plant: SerialPlant, path: Path) -> None:
     """Every sample the board sent, as received (the run's CSV has one row per control tick)."""
     import math
 
-    with path.open("w", newline="") as fh:
+    from smajoint_mj import signals
+    from smajoint_mj.output import atomic_path
+
+    with signals.deferred(), atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(SAMPLE_COLUMNS)
         for r in plant.samples:

@@ -17,11 +17,13 @@ from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 
-from .cli_common import (UserError, add_common, add_param_options, add_run_options, command_group,
-                         controller_from_args, finish, load_params, make_sink, out_dir, print_paper_table,
-                         run_main, run_options, run_with_progress, number)
+from . import signals
+from .cli_checks import check_viewer, path_arg
+from .cli_common import (MAX_DURATION_S, MAX_JOBS, UserError, add_common, add_param_options, add_run_options,
+                         check_run_length, command_group, controller_from_args, finish, load_params, make_sink,
+                         out_dir, print_paper_table, run_main, run_options, run_with_progress, number)
 from .experiments import EXPERIMENTS, design_sweep
-from .params import JointParams, source_table
+from .params import JointParams, param_table
 
 
 @command_group(order=0)
@@ -36,19 +38,19 @@ def register(sub) -> None:
     p.set_defaults(handler=cmd_design_sweep)
     p = sub.add_parser("paper", help="all the paper's experiments and the comparison with the paper")
     add_common(p, duration=False)
-    p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
+    p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
                    help="worker processes (default: one per core, at most 4)")
     p.set_defaults(handler=cmd_paper)
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=list(EXPERIMENTS))
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
                    help="a parameter and its values (repeatable; the sweep is every combination)")
-    p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
+    p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
                    help="worker processes (default: all cores)")
     p.add_argument("--metric", help="metric to plot (default: the experiment's)")
-    p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--out", type=path_arg("--out"), help="output folder (default: a new folder under runs/)")
     add_param_options(p)
-    p.add_argument("--duration", type=number("--duration"), help="simulated seconds")
+    p.add_argument("--duration", type=number("--duration", hi=MAX_DURATION_S), help="simulated seconds")
     add_run_options(p)
     p.set_defaults(handler=cmd_sweep)
     p = sub.add_parser("params", help="print every parameter with its value and source")
@@ -75,10 +77,13 @@ def cmd_experiment(args) -> int:
     params = load_params(args)
     opts = run_options(args, name)
     label = exp.label(exp.resolve(_opts(opts)))
+    check_run_length(name, params, args.duration, **opts)
     controller = controller_from_args(args, name, params)
+    check_viewer(args)
+    out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
     sink = make_sink(args, params, label)
     run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
-    return finish(run, out_dir(args, label), params, args)
+    return finish(run, out, params, args)
 
 
 def _opts(opts: dict):
@@ -89,8 +94,9 @@ def _opts(opts: dict):
 
 def cmd_design_sweep(args) -> int:
     params = load_params(args)
+    out = out_dir(args, "design-sweep")
     run = design_sweep(params)
-    return finish(run, out_dir(args, "design-sweep"), params, args)
+    return finish(run, out, params, args)
 
 
 def paper_plan() -> list[tuple[str, object]]:
@@ -118,11 +124,15 @@ def cmd_paper(args) -> int:
     from .output import write_run
 
     params = load_params(args)
-    out = out_dir(args, "paper")
     plan = paper_plan()
-    jobs = args.jobs if args.jobs is not None else min(os.cpu_count() or 1, len(plan))
+    jobs = min(args.jobs if args.jobs is not None else (os.cpu_count() or 1), len(plan))
     if args.spawn or args.connect:
         jobs = 1  # one live viewer stream at a time
+    if args.rrd is not None and args.rrd.name != str(args.rrd):
+        raise UserError(f"--rrd {args.rrd}: paper writes the recording into each experiment's folder; "
+                        f"give a file name (e.g. run.rrd), not a path")
+    check_viewer(args, rrd=Path(args.rrd.name) if args.rrd else None)
+    out = out_dir(args, "paper")
     t0 = time.perf_counter()
     tasks = []
     for i, (name, opts) in enumerate(plan):
@@ -133,17 +143,37 @@ def cmd_paper(args) -> int:
         tasks.append((name, opts, params, folder, rrd, args.spawn, args.connect, args.video, not args.no_figure,
                       i % jobs))
     if jobs == 1:
-        runs = [_paper_job(*t) for t in tasks]
+        runs, sweep = [], None
+        for t in tasks:
+            runs.append(_paper_job(*t))
+            signals.release()  # a signal while that run's files were written: stop here (they are whole)
+            if runs[-1].recording.interrupted:
+                break
+        else:
+            sweep = design_sweep(params)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        from concurrent.futures import wait
+
+        stop = signals.make_stop()
+        with ProcessPoolExecutor(max_workers=jobs, initializer=signals.install_worker, initargs=(stop,)) as pool:
             futures = [pool.submit(_paper_job, *t) for t in tasks]
-            sweep = design_sweep(params)  # meanwhile, here
-            runs = [f.result() for f in futures]
-    if jobs == 1:
-        sweep = design_sweep(params)
-    write_run(sweep, out / "design-sweep", params, figure=not args.no_figure)
+            try:
+                sweep = design_sweep(params)  # meanwhile, here
+                runs = [f.result() for f in futures]
+            except KeyboardInterrupt as err:
+                # every worker ends its run at the next tick and writes what it has; runs not begun are dropped
+                by = str(err) if str(err).startswith("SIG") else "SIGINT"
+                signals.stop_workers(stop, by)
+                with signals.deferred():
+                    for f in futures:
+                        f.cancel()
+                    wait(futures)
+                print(f"smajoint: interrupted ({by}); the runs so far are in {out}/", file=sys.stderr)
+                return 130
+    if sweep is not None:
+        write_run(sweep, out / "design-sweep", params, figure=not args.no_figure)
     order = {name: k for k, name in enumerate(EXPERIMENTS)}  # the table in the registry's order
-    runs = sorted(runs, key=lambda r: (order[r.name], r.meta.get("freq_hz") or 0)) + [sweep]
+    runs = sorted(runs, key=lambda r: (order[r.name], r.meta.get("freq_hz") or 0)) + ([sweep] if sweep else [])
     wall = time.perf_counter() - t0
     interrupted = [r for r in runs if r.recording.interrupted]
     if interrupted:
@@ -160,7 +190,9 @@ def cmd_sweep(args) -> int:
 
     from tqdm import tqdm
 
-    from .sweep import common_stable_timestep, make_variants, parse_axis, plot_sweep, run_sweep
+    from .output import atomic_path, write_text_atomic
+    from .sweep import (common_stable_timestep, make_variants, metric_names, parse_axis, plot_sweep,
+                        run_sweep_kept, MAX_VARIANT_TICKS)
 
     if not args.vary:
         raise UserError("sweep needs at least one --vary section.key=values")
@@ -171,36 +203,59 @@ def cmd_sweep(args) -> int:
     axes = [parse_axis(v) for v in args.vary]
     settings, variants = make_variants(params, axes)
     dt = common_stable_timestep(variants)
+    ticks = check_run_length(args.experiment, variants[0], args.duration, **opts)
+    if ticks * len(variants) > MAX_VARIANT_TICKS:
+        raise UserError(f"{len(variants)} variants x {ticks} ticks is too much for one sweep (at most "
+                        f"{MAX_VARIANT_TICKS:.3g}); vary fewer values or give a shorter --duration")
+    names = metric_names(args.experiment, variants[0], args.duration, opts["freq"], opts["seed"])
+    metric = args.metric or EXPERIMENTS[args.experiment].sweep_metric
+    if metric not in names:  # checked before any work, from the metrics a run of this length reports
+        raise UserError(f"--metric {metric}: not a metric of {args.experiment} ({', '.join(names)})")
+    out = out_dir(args, f"sweep-{args.experiment}")
     if dt is not None:
         print(f"note: time step lowered to {dt:.4g} s, stable for every variant", file=sys.stderr)
         variants = [v.with_overrides({"sim": {"timestep_s": dt}}) for v in variants]
-    metric = args.metric or EXPERIMENTS[args.experiment].sweep_metric
-    out = out_dir(args, f"sweep-{args.experiment}")
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
               file=sys.stderr) as bar:
-        metrics = run_sweep(args.experiment, variants, duration=args.duration, freq=opts["freq"],
-                            jobs=args.jobs, progress=bar.update, seed=opts["seed"])
+        results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration, freq=opts["freq"],
+                                             jobs=args.jobs, progress=bar.update, seed=opts["seed"])
     wall = time.perf_counter() - t0
-    if metric not in metrics[0]:
-        raise UserError(f"--metric {metric}: not a metric of {args.experiment} ({', '.join(metrics[0])})")
     keys = [a.key for a in axes]
-    names = keys + list(metrics[0])
-    with open(out / "sweep.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(names)
-        for s_, m in zip(settings, metrics):
-            w.writerow([s_[k] for k in keys] + [f"{m.get(k, math.nan):.6g}" for k in metrics[0]])
-    (out / "summary.json").write_text(json.dumps({
-        "experiment": args.experiment, "vary": {a.key: a.values for a in axes}, "variants": len(variants),
-        "wall_s": wall, "metric": metric}, indent=2) + "\n")
-    plot_sweep(settings, metrics, axes, metric, out / "sweep.png", f"{args.experiment}: {metric}")
+    empty = {n: math.nan for n in names}
+    metrics = [r[0] if r is not None and not r[1] else empty for r in results]
+    problems = {i: r[1] for i, r in enumerate(results) if r is not None and r[1]}
+    done = sum(r is not None for r in results)
+    with signals.deferred():  # the sweep's files are written whole whatever signal comes now
+        with atomic_path(out / "sweep.csv") as tmp, open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(keys + names + ["status"])
+            for s_, m, r in zip(settings, metrics, results):
+                status = "not run (interrupted)" if r is None else (r[1] or "ok")
+                w.writerow([s_[k] for k in keys] + [f"{m.get(k, math.nan):.6g}" for k in names] + [status])
+        if done:
+            plot_sweep(settings, metrics, axes, metric, out / "sweep.png", f"{args.experiment}: {metric}")
+        late = signals.pending()
+        cut = {"interrupted": bool(stopped_by or late), "stopped_by": stopped_by or late or "",
+               "variants_done": done, "variants_non_finite": len(problems)}
+        write_text_atomic(out / "summary.json", json.dumps({
+            "experiment": args.experiment, **cut, "vary": {a.key: a.values for a in axes},
+            "variants": len(variants), "wall_s": wall, "metric": metric,
+            "non_finite": {str(i): p for i, p in problems.items()}}, indent=2) + "\n")
     width = max(len(k) for k in keys) + 2
     print("  ".join(f"{k:>{width}s}" for k in keys) + f"  {metric:>16s}")
     for s_, m in zip(settings, metrics):
         print("  ".join(f"{s_[k]!s:>{width}s}" for k in keys) + f"  {m.get(metric, math.nan):16.3f}")
-    print(f"{len(variants)} variants in {wall:.1f} s; wrote {out}/")
+    print(f"{done} of {len(variants)} variants in {wall:.1f} s; wrote {out}/")
+    if stopped_by:
+        print(f"smajoint: interrupted ({stopped_by}) after {done} of {len(variants)} variants; "
+              f"they are in {out}/sweep.csv", file=sys.stderr)
+        return 130
+    if problems:
+        i, p = next(iter(problems.items()))
+        print(f"smajoint: error: {len(problems)} variant(s) became non-finite (variant {i}, "
+              f"{settings[i]}: {p}); their metrics are left empty", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -208,8 +263,9 @@ def cmd_params(args) -> int:
     from .params import PRESET_NOTES
 
     params = load_params(args)
-    for key, value, source in source_table(params):
-        print(f"{key:42s} {value!s:>14s}  {source}")
+    print(f"{'parameter':42s} {'value':>14s}  {'range':>16s}  source")
+    for key, value, bounds, source in param_table(params):
+        print(f"{key:42s} {value!s:>14s}  {bounds:>16s}  {source}")
     print("\npresets (--preset NAME):")
     for name, note in PRESET_NOTES.items():
         print(f"  {name:8s} {note}")

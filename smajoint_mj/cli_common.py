@@ -16,8 +16,15 @@ from typing import Callable
 
 from controllers.registry import CONTROLLERS, ControllerParamError, load_gains
 
+from . import signals
+from .cli_checks import check_out_dir, check_viewer, path_arg
 from .experiments import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
 from .params import PRESETS, JointParams, ParamError
+
+# --- reliability bounds (issue 13): a run never outgrows memory or time unasked -------------
+MAX_DURATION_S = 3600.0  # --duration: an hour of simulated or board time
+MAX_TICKS = 360_000  # control ticks of one run (an hour at the 10 ms period); every tick is kept in memory
+MAX_JOBS = 64  # worker processes
 
 
 class UserError(Exception):
@@ -81,7 +88,7 @@ def load_params(args) -> JointParams:
 
 
 def add_param_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", type=Path, help="TOML file overriding any parameters")
+    p.add_argument("--params", type=path_arg("--params"), help="TOML file overriding any parameters")
     p.add_argument("--preset", choices=sorted(PRESETS), help="named parameter set (default: table2)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one parameter, e.g. --set wire.length_mm=100 (repeatable)")
@@ -89,10 +96,10 @@ def add_param_options(p: argparse.ArgumentParser) -> None:
 
 def add_common(p: argparse.ArgumentParser, duration: bool = True, viewer: bool = True) -> None:
     """--out, the parameter options, --duration, --no-figure and the rerun flags."""
-    p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--out", type=path_arg("--out"), help="output folder (default: a new folder under runs/)")
     add_param_options(p)
     if duration:
-        p.add_argument("--duration", type=number("--duration"), help="simulated seconds")
+        p.add_argument("--duration", type=number("--duration", hi=MAX_DURATION_S), help="simulated seconds")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
     if viewer:
         add_viewer(p)
@@ -101,7 +108,7 @@ def add_common(p: argparse.ArgumentParser, duration: bool = True, viewer: bool =
 def add_viewer(p: argparse.ArgumentParser) -> None:
     """rerun flags; without them nothing of rerun is imported."""
     g = p.add_argument_group("visual logging (rerun)")
-    g.add_argument("--rrd", type=Path, metavar="FILE", help="write a rerun recording (headless)")
+    g.add_argument("--rrd", type=path_arg("--rrd"), metavar="FILE", help="write a rerun recording (headless)")
     g.add_argument("--spawn", action="store_true", help="open a rerun viewer and stream the run live")
     g.add_argument("--connect", metavar="ADDR",
                    help="stream to a running rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
@@ -121,7 +128,7 @@ def add_run_options(p: argparse.ArgumentParser, experiment: str | None = None) -
         p.add_argument("--controller", metavar="NAME",
                        help=f"controller (default: the experiment's; see `smajoint controllers`: "
                             f"{', '.join(n for n, c in CONTROLLERS.items() if c.closed_loop)})")
-        p.add_argument("--controller-params", type=Path, metavar="FILE.toml",
+        p.add_argument("--controller-params", type=path_arg("--controller-params"), metavar="FILE.toml",
                        help="the controller's parameters (e.g. as `smajoint tune` writes them)")
 
 
@@ -135,6 +142,22 @@ def run_options(args, experiment: str) -> dict:
             raise UserError(f"--{flag} does not apply to the {experiment} experiment")
         out[flag] = value
     return out
+
+
+def check_run_length(experiment: str, params: JointParams, duration: float | None, freq: float | None = None,
+                     seed: int | None = None) -> int:
+    """The run's tick count, checked (before any work) against :data:`MAX_TICKS`; ``freq`` against
+    the control rate (a sinusoid above half of it is not sampled)."""
+    period = params.control.period_s
+    if freq is not None and freq > 0.5 / period:
+        raise UserError(f"--freq {freq:g} Hz is above half the control rate ({0.5 / period:g} Hz at "
+                        f"'control.period_s' = {period:g} s)")
+    ticks = n_ticks(experiment, params, duration, freq, seed)
+    if ticks > MAX_TICKS:
+        d = ticks * period
+        raise UserError(f"the run would be {ticks:.3g} control ticks ({d:.3g} s at {period:g} s); at most "
+                        f"{MAX_TICKS} (give a shorter --duration)")
+    return ticks
 
 
 def controller_from_args(args, experiment: str, params: JointParams):
@@ -157,11 +180,8 @@ def controller_from_args(args, experiment: str, params: JointParams):
 def make_sink(args, params, name: str, rrd: Path | None = None, hardware: bool = False):
     """A rerun sink if any rerun flag was given, else None (and rerun is never imported)."""
     rrd = rrd if rrd is not None else getattr(args, "rrd", None)
-    if getattr(args, "spawn", False) and getattr(args, "connect", None):
-        raise UserError("give --spawn or --connect, not both")
+    check_viewer(args, rrd)
     if not (rrd or getattr(args, "spawn", False) or getattr(args, "connect", None)):
-        if getattr(args, "video", False):
-            raise UserError("--video needs --rrd, --spawn or --connect")
         return None
     from .rerun_log import RerunSink
 
@@ -188,6 +208,7 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
     bar = progress_bar(n_ticks(name, params, duration, freq, seed), label or name, position)
 
     def on_tick(k: int, row: dict) -> None:
+        signals.check_stop()  # in a worker process: the pool was asked to stop
         bar.update(1)
         if sink is not None:
             sink.on_tick(k, row)
@@ -205,9 +226,12 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
 
 
 def out_dir(args, name: str) -> Path:
+    """The run's folder (``--out``, or a new one under runs/), made now and checked writable: call
+    it before the run, after every other check, so that a run never fails only when saving."""
     from .output import new_run_dir
 
-    return args.out if getattr(args, "out", None) is not None else new_run_dir(name)
+    folder = args.out if getattr(args, "out", None) is not None else new_run_dir(name)
+    return check_out_dir(folder, "--out")
 
 
 # --- reporting -------------------------------------------------------------------------
@@ -239,7 +263,13 @@ def exit_status(run) -> int:
         print(f"smajoint: error: run stopped early: {run.recording.error}{where}", file=sys.stderr)
         return 1
     if run.recording.interrupted:
-        print("smajoint: interrupted; the data up to the interruption was written", file=sys.stderr)
+        by = f" ({run.recording.stopped_by})" if run.recording.stopped_by else ""
+        print(f"smajoint: interrupted{by}; the data up to the interruption was written", file=sys.stderr)
+        return 130
+    late = signals.take_pending()
+    if late:
+        print(f"smajoint: interrupted ({late}) after the run, while its results were written; they are complete",
+              file=sys.stderr)
         return 130
     return 0
 
@@ -276,10 +306,25 @@ def build_parser(description: str) -> Parser:
 
 
 def run_main(argv: list[str] | None, description: str) -> int:
-    """Parse, run the chosen command's handler, and turn every expected failure into one line."""
+    """Parse, run the chosen command's handler, and turn every expected failure into one line.
+
+    SIGINT, SIGTERM and SIGHUP all take the Ctrl-C path (:mod:`smajoint_mj.signals`)."""
+    signals.install()
+    try:
+        return _run(argv, description)
+    finally:
+        signals.uninstall()
+
+
+def _run(argv: list[str] | None, description: str) -> int:
     try:
         args = build_parser(description).parse_args(argv)
-        return args.handler(args)
+        code = args.handler(args)
+        late = signals.take_pending()
+        if late and code == 0:
+            print(f"smajoint: interrupted ({late}); the results were written whole", file=sys.stderr)
+            return 130
+        return code
     except (UserError, ParamError, ControllerParamError) as err:
         print(f"smajoint: error: {err}", file=sys.stderr, flush=True)
         return getattr(err, "code", 2)
@@ -287,8 +332,9 @@ def run_main(argv: list[str] | None, description: str) -> int:
         where = f" '{err.filename}'" if err.filename else ""
         print(f"smajoint: error: {err.strerror or err}{where}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("smajoint: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        by = f" ({err})" if str(err).startswith("SIG") else ""
+        print(f"smajoint: interrupted{by}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

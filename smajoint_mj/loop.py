@@ -13,7 +13,29 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from . import signals
 from .plant import Plant
+
+# The state a run must keep finite; a tick whose value of one of these is NaN or infinite ends the
+# run (a plant's counters, e.g. a board's ``adc_counts`` before its first sample, may be NaN).
+STATE_COLUMNS = (
+    "theta_deg", "theta_true_deg", "duty_left", "duty_right", "temp_left_c", "temp_right_c", "xi_left",
+    "xi_right", "stress_left_mpa", "stress_right_mpa", "strain_left", "strain_right", "tension_left_n",
+    "tension_right_n", "qpos_hinge_rad", "qpos_pulley_1_m", "qpos_pulley_2_m",
+)
+
+
+class NonFiniteState(RuntimeError):
+    """The simulated state became NaN or infinite (the message names the first such quantity)."""
+
+
+def first_non_finite(row: dict) -> str | None:
+    """The first of :data:`STATE_COLUMNS` in ``row`` that is not a finite number, or None."""
+    for name in STATE_COLUMNS:
+        v = row.get(name)
+        if v is not None and not math.isfinite(v):
+            return name
+    return None
 
 
 class Controller(Protocol):
@@ -43,6 +65,8 @@ class Recording:
     interrupted: bool = False
     error: str = ""
     traceback: str = ""  # for an unexpected error: written beside the data, not shown to the user
+    stopped_by: str = ""  # the signal that interrupted the run ("SIGINT", "SIGTERM", "SIGHUP")
+    planned_ticks: int = 0  # the ticks the run was to have (0: not a timed run)
 
     def __len__(self) -> int:
         return len(self.columns.get("time_s", ()))
@@ -69,11 +93,14 @@ def run_loop(
 
     ``on_tick(k, row)`` is called after every tick with that tick's values (a progress
     bar, a live viewer). A Ctrl-C or an error in the plant ends the run early: what was recorded so far is
-    returned (``interrupted`` / ``error`` set) so that it can still be written out.
+    returned (``interrupted`` / ``error`` set) so that it can still be written out. SIGTERM and
+    SIGHUP do the same under the CLI (:mod:`smajoint_mj.signals`); from the end of the loop on, a
+    signal waits until the results are written. A tick whose state is not finite ends the run with
+    an error naming the quantity (:class:`NonFiniteState`); the rows before it are kept.
     """
     n_ticks = tick_count(duration_s, period_s)
     rows: list[dict[str, float]] = []
-    rec = Recording()
+    rec = Recording(planned_ticks=n_ticks)
     try:
         for k in range(n_ticks):
             t = k * period_s
@@ -90,17 +117,22 @@ def run_loop(
                 "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan_on),
                 **controller.terms(), **plant.telemetry(),
             }
+            bad = first_non_finite(row)
+            if bad is not None:
+                raise NonFiniteState(f"the state became non-finite at t = {t:.3f} s: {bad} = {row[bad]}")
             rows.append(row)
             if on_tick is not None:
                 on_tick(k, row)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         rec.interrupted = True
+        rec.stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
     except Exception as err:  # a bug: keep the data recorded so far, and the traceback for a report
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
         rec.traceback = traceback.format_exc()
     finally:
+        signals.hold()  # from here until the results are written, a signal only is noted
         plant.close()
     # A tick cut mid-way never reached rows. Keys that appear late (a plant that reports a
     # counter only once it is non-zero) are NaN before they appear.

@@ -1,6 +1,13 @@
-"""Writers at the edge: a run folder with a CSV, summary.json and the paper's figure panels."""
+"""Writers at the edge: a run folder with a CSV, summary.json and the paper's figure panels.
+
+Every file is written under a temporary name in its folder and renamed when complete
+(:func:`atomic_path`), inside a block that signals do not cut (:func:`smajoint_mj.signals.deferred`):
+a file under its final name is always whole. ``summary.json`` is written last and says whether,
+and by what, the run was interrupted, and what was cut.
+"""
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -10,7 +17,30 @@ from pathlib import Path
 
 import numpy as np
 
+from . import signals
 from .experiments import PAPER_VALUES, RunResult
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path):
+    """A temporary path beside ``path`` (same suffix, so writers that go by it still work); renamed
+    to ``path`` when the block ends without an error, removed otherwise."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield tmp
+        if tmp.exists():
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    with signals.deferred(), atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 # Column order and units for the CSV header; anything else a plant reports follows.
 FIRST_COLUMNS = (
@@ -33,7 +63,7 @@ def new_run_dir(name: str, root: str | Path = "runs") -> Path:
 def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
     names = [c for c in FIRST_COLUMNS if c in columns] + [c for c in columns if c not in FIRST_COLUMNS]
     n = len(columns[names[0]]) if names else 0
-    with open(path, "w", newline="") as f:
+    with signals.deferred(), atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(names)
         data = np.column_stack([columns[c] for c in names]) if n else np.empty((0, len(names)))
@@ -76,28 +106,56 @@ def _clean(v):
     return v
 
 
+def interruption(run: RunResult, late_signal: str | None = None) -> dict:
+    """What the summary says about how the run ended: ``interrupted``, and if so by what and what was cut."""
+    rec = run.recording
+    n, planned = len(rec), rec.planned_ticks
+    if rec.error:
+        cut = f"stopped by an error after {n} of {planned} ticks: {rec.error}" if planned else rec.error
+        return {"interrupted": True, "stopped_by": "error", "cut": cut}
+    if rec.interrupted:
+        t = f" at t = {rec['time_s'][-1]:.2f} s" if n else " before the first tick"
+        cut = f"{n} of {planned} ticks recorded{t}" if planned else f"{n} rows recorded"
+        return {"interrupted": True, "stopped_by": rec.stopped_by or "SIGINT", "cut": cut}
+    if late_signal:
+        return {"interrupted": True, "stopped_by": late_signal,
+                "cut": "nothing: the signal came after the run, while its results were written; the data is complete"}
+    return {"interrupted": False}
+
+
 def write_summary(run: RunResult, path: Path, extra: dict | None = None) -> None:
+    late = signals.pending()
+    _write_summary(run, path, extra, late)
+    if signals.pending() != late:  # a signal came while it was written: say so
+        _write_summary(run, path, extra, signals.pending())
+
+
+def _write_summary(run: RunResult, path: Path, extra: dict | None, late: str | None) -> None:
     paper = PAPER_VALUES.get(run.paper_key, {})
     summary = {
         "experiment": run.name,
+        **interruption(run, late),
         "meta": run.meta,
         "metrics": {k: _clean(v) for k, v in run.metrics.items()},
         "paper": {k: {"value": v, "source": s} for k, (v, s) in paper.items()},
         **(extra or {}),
     }
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(summary, indent=2) + "\n")
 
 
 def write_run(run: RunResult, out_dir: Path, params=None, figure: bool = True) -> Path:
-    """Write ``run`` into ``out_dir`` (created); return the folder."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_csv(run.recording.columns, out_dir / f"{run.name}.csv")
-    extra = {"params": params.to_dict()} if params is not None else None
-    write_summary(run, out_dir / "summary.json", extra)
-    if run.recording.traceback:
-        (out_dir / "error.txt").write_text(run.recording.traceback)
-    if figure and len(run.recording):
-        from .figures import plot_run
+    """Write ``run`` into ``out_dir`` (created); return the folder. A signal meanwhile waits until
+    every file is written (and the summary, written last, names it)."""
+    with signals.deferred():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_csv(run.recording.columns, out_dir / f"{run.name}.csv")
+        if run.recording.traceback:
+            write_text_atomic(out_dir / "error.txt", run.recording.traceback)
+        if figure and len(run.recording):
+            from .figures import plot_run
 
-        plot_run(run, out_dir / f"{run.name}.png")
+            with atomic_path(out_dir / f"{run.name}.png") as tmp:
+                plot_run(run, tmp)
+        extra = {"params": params.to_dict()} if params is not None else None
+        write_summary(run, out_dir / "summary.json", extra)
     return out_dir

@@ -19,134 +19,144 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 ZERO_C_K = 273.15
+# A control tick runs this many physics steps at most: one compiled call per tick stays short
+# (~45 ms at ~4.5 us a step), so a run answers Ctrl-C and SIGTERM within a tick at any setting.
+MAX_STEPS_PER_TICK = 10_000
+_show = reprlib.Repr()
+_show.maxlevel, _show.maxstring, _show.maxother = 3, 60, 60
 
 
 class ParamError(ValueError):
     """A parameter file or override is wrong; the message is one line naming the key."""
 
 
-def _p(default: Any, source: str, check: str = "", choices: tuple = ()) -> Any:
-    """A parameter field: default value, where it comes from, and a validity check.
+def _p(default: Any, source: str, check: str = "", choices: tuple = (), bounds: tuple | None = None) -> Any:
+    """A parameter field: default value, where it comes from, a validity check and physical bounds.
 
-    ``check`` is one of "", ">0", ">=0", "0..1", "int>=1".
+    ``check`` is one of "", ">0", ">=0", "0..1", "int>=1". ``bounds`` (lo, hi) is the range,
+    inclusive, that a real joint of this kind can have (shown by ``smajoint params``); a value
+    outside it is refused before any run, because the model is not built for it (1e300 mm wires,
+    2000-bit ADCs and 1e-12 s time steps give NaN, overflow or runs that never end).
     """
-    return field(default=default, metadata={"source": source, "check": check, "choices": choices})
+    return field(default=default, metadata={"source": source, "check": check, "choices": choices,
+                                            "bounds": bounds})
 
 
 @dataclass(frozen=True)
 class WireParams:
     """One SMA wire (Table 2 unless stated) and how a side's wires are connected."""
 
-    young_austenite_gpa: float = _p(78.0, "Table 2 (E_A)", ">0")
-    young_martensite_gpa: float = _p(23.0, "Table 2 (E_M)", ">0")
-    max_recoverable_strain: float = _p(0.02, "Table 2 (eps_L)", "0..1")
-    wires_per_side: int = _p(2, "Table 2 (n)", "int>=1")
-    diameter_mm: float = _p(0.31, "Table 1, Table 2 (d)", ">0")
-    length_mm: float = _p(80.0, "Table 1, Table 2 (l)", ">0")
-    austenite_start_c: float = _p(80.0, "Table 2 (A_s)")
-    austenite_finish_c: float = _p(98.0, "Table 2 (A_f)")
-    martensite_start_c: float = _p(78.0, "Table 2 (M_s)")
-    martensite_finish_c: float = _p(60.0, "Table 2 (M_f)")
-    stress_coeff_austenite_mpa_per_c: float = _p(15.0, "Table 2 (C_A)", ">0")
-    stress_coeff_martensite_mpa_per_c: float = _p(15.0, "Table 2 (C_M)", ">0")
-    density_kg_m3: float = _p(6450.0, "Table 2 (rho)", ">0")
-    specific_heat_j_per_kg_c: float = _p(837.0, "Table 2 (c_p)", ">0")
-    resistance_ohm_per_m: float = _p(12.2, "Table 2 (R_0)", ">0")
-    damping_n_s_per_m: float = _p(2.0, "Table 2 (b_1, b_2); unit not printed, N s/m from Eq. 14", ">=0")
+    young_austenite_gpa: float = _p(78.0, "Table 2 (E_A)", ">0", bounds=(1.0, 500.0))
+    young_martensite_gpa: float = _p(23.0, "Table 2 (E_M)", ">0", bounds=(1.0, 500.0))
+    max_recoverable_strain: float = _p(0.02, "Table 2 (eps_L)", "0..1", bounds=(1e-4, 0.1))
+    wires_per_side: int = _p(2, "Table 2 (n)", "int>=1", bounds=(1, 100))
+    diameter_mm: float = _p(0.31, "Table 1, Table 2 (d)", ">0", bounds=(0.01, 5.0))
+    length_mm: float = _p(80.0, "Table 1, Table 2 (l)", ">0", bounds=(5.0, 2000.0))
+    austenite_start_c: float = _p(80.0, "Table 2 (A_s)", bounds=(-100.0, 300.0))
+    austenite_finish_c: float = _p(98.0, "Table 2 (A_f)", bounds=(-100.0, 300.0))
+    martensite_start_c: float = _p(78.0, "Table 2 (M_s)", bounds=(-100.0, 300.0))
+    martensite_finish_c: float = _p(60.0, "Table 2 (M_f)", bounds=(-100.0, 300.0))
+    stress_coeff_austenite_mpa_per_c: float = _p(15.0, "Table 2 (C_A)", ">0", bounds=(0.1, 100.0))
+    stress_coeff_martensite_mpa_per_c: float = _p(15.0, "Table 2 (C_M)", ">0", bounds=(0.1, 100.0))
+    density_kg_m3: float = _p(6450.0, "Table 2 (rho)", ">0", bounds=(1000.0, 25000.0))
+    specific_heat_j_per_kg_c: float = _p(837.0, "Table 2 (c_p)", ">0", bounds=(100.0, 5000.0))
+    resistance_ohm_per_m: float = _p(12.2, "Table 2 (R_0)", ">0", bounds=(0.01, 10000.0))
+    damping_n_s_per_m: float = _p(2.0, "Table 2 (b_1, b_2); unit not printed, N s/m from Eq. 14", ">=0", bounds=(0.0, 1000.0))
     wiring: str = _p(
         "series",
         "assumption from Section 2: the wires are soldered only at PCB 2/4 and merely fixed at "
         "PCB 1/3, so one wire loops through PCB 1 and the two strands carry the same current",
         choices=("series", "parallel"),
     )
-    prestress_mpa: float = _p(50.0, "assumption: not given in the paper (set by the adjustment units)", ">=0")
-    initial_strain: float = _p(0.02, "Eq. 12: both wires sit at eps_L when theta = 0", ">=0")
+    prestress_mpa: float = _p(50.0, "assumption: not given in the paper (set by the adjustment units)", ">=0", bounds=(0.0, 1000.0))
+    initial_strain: float = _p(0.02, "Eq. 12: both wires sit at eps_L when theta = 0", ">=0", bounds=(0.0, 0.1))
 
 
 @dataclass(frozen=True)
 class ThermalParams:
     """Convection h = h0 + h2 T^2 (Eq. 9), with T in degrees Celsius."""
 
-    h0_forced_w_m2_c: float = _p(80.0, "Table 2 (h_0); all of Section 4's runs had the fan on", ">=0")
-    h2_forced_w_m2_c3: float = _p(0.001, "Table 2 (h_2)", ">=0")
+    h0_forced_w_m2_c: float = _p(80.0, "Table 2 (h_0); all of Section 4's runs had the fan on", ">=0", bounds=(0.0, 10000.0))
+    h2_forced_w_m2_c3: float = _p(0.001, "Table 2 (h_2)", ">=0", bounds=(0.0, 1.0))
     h0_natural_w_m2_c: float = _p(
-        40.0, "assumption: fan off; thin-wire natural convection, Nu ~ 0.5 at d = 0.31 mm", ">=0"
+        40.0, "assumption: fan off; thin-wire natural convection, Nu ~ 0.5 at d = 0.31 mm", ">=0", bounds=(0.0, 10000.0),
     )
-    h2_natural_w_m2_c3: float = _p(0.001, "assumption: same curvature as Table 2", ">=0")
-    ambient_c: float = _p(20.0, "Table 2 (T_0)")
+    h2_natural_w_m2_c3: float = _p(0.001, "assumption: same curvature as Table 2", ">=0", bounds=(0.0, 1.0))
+    ambient_c: float = _p(20.0, "Table 2 (T_0)", bounds=(-100.0, 200.0))
 
 
 @dataclass(frozen=True)
 class PulleyParams:
     """The pulley set (Tables 1-2); the section is called [joint] in a file."""
 
-    r1_mm: float = _p(13.2, "Table 1, Table 2 (r_1)", ">0")
-    r2_mm: float = _p(11.2, "Table 1, Table 2 (r_2)", ">0")
-    r3_mm: float = _p(4.2, "Table 1 (V-groove bearing radius r_3)", ">0")
-    inertia_kg_mm2: float = _p(1.52, "Table 2 (J_1)", ">0")
-    movable_pulley_mass_g: float = _p(2.56, "Table 2 (m_1)", ">0")
-    gravity_m_s2: float = _p(9.81, "standard gravity (Eq. 14 has m_1 g)", ">=0")
-    theta_limit_deg: float = _p(100.0, "model choice: the wrap paths stay unambiguous to about 120 deg", ">0")
+    r1_mm: float = _p(13.2, "Table 1, Table 2 (r_1)", ">0", bounds=(1.0, 40.0))
+    r2_mm: float = _p(11.2, "Table 1, Table 2 (r_2)", ">0", bounds=(0.5, 40.0))
+    r3_mm: float = _p(4.2, "Table 1 (V-groove bearing radius r_3)", ">0", bounds=(0.5, 20.0))
+    inertia_kg_mm2: float = _p(1.52, "Table 2 (J_1)", ">0", bounds=(0.01, 10000.0))
+    movable_pulley_mass_g: float = _p(2.56, "Table 2 (m_1)", ">0", bounds=(0.01, 1000.0))
+    gravity_m_s2: float = _p(9.81, "standard gravity (Eq. 14 has m_1 g)", ">=0", bounds=(0.0, 100.0))
+    theta_limit_deg: float = _p(100.0, "model choice: the wrap paths stay unambiguous to about 120 deg", ">0", bounds=(1.0, 120.0))
 
 
 @dataclass(frozen=True)
 class DriveParams:
     """The MOSFET drive (Section 4.1, Eq. 19)."""
 
-    supply_voltage_v: float = _p(4.5, "Section 4.1 (V_IN)", ">0")
+    supply_voltage_v: float = _p(4.5, "Section 4.1 (V_IN)", ">0", bounds=(0.1, 48.0))
     power_model: str = _p(
         "average_voltage",
         "Eq. 19: V = V_IN * duty, so P = (duty V_IN)^2 / R; 'pwm' gives P = duty V_IN^2 / R, "
         "what a switched MOSFET delivers on average",
         choices=("average_voltage", "pwm"),
     )
-    pwm_levels: int = _p(255, "Arduino analogWrite: 8-bit duty", "int>=1")
+    pwm_levels: int = _p(255, "Arduino analogWrite: 8-bit duty", "int>=1", bounds=(1, 65535))
 
 
 @dataclass(frozen=True)
 class SensorParams:
     """The rotary encoder (BRT38, 0-5 V over one turn) read by the UNO's 10-bit ADC."""
 
-    encoder_range_deg: float = _p(360.0, "Section 4.1: BRT38 analog output, 0-5 V over one turn", ">0")
+    encoder_range_deg: float = _p(360.0, "Section 4.1: BRT38 analog output, 0-5 V over one turn", ">0", bounds=(1.0, 3600.0))
     encoder_zero_v: float = _p(
         2.50244140625,
         "assumption: mounted with theta = 0 at mid-scale, in the middle of count 512 "
         "(512.5 * 5 V / 1024) so that a joint at rest does not flicker between two counts",
-        ">=0",
+        ">=0", bounds=(0.0, 50.0),
     )
     encoder_direction: int = _p(1, "assumption: +1 if the voltage rises with theta", choices=(1, -1))
-    adc_vref_v: float = _p(5.0, "Arduino UNO: AVCC reference", ">0")
-    adc_bits: int = _p(10, "Arduino UNO ADC (and Section 4.1: 10-bit encoder)", "int>=1")
-    noise_v_rms: float = _p(0.0, "model choice: off by default; set to model jitter", ">=0")
+    adc_vref_v: float = _p(5.0, "Arduino UNO: AVCC reference", ">0", bounds=(0.1, 50.0))
+    adc_bits: int = _p(10, "Arduino UNO ADC (and Section 4.1: 10-bit encoder)", "int>=1", bounds=(1, 24))
+    noise_v_rms: float = _p(0.0, "model choice: off by default; set to model jitter", ">=0", bounds=(0.0, 10.0))
     quantize: bool = _p(True, "model choice: False gives the exact angle")
-    seed: int = _p(0, "model choice: seed of the noise generator")
+    seed: int = _p(0, "model choice: seed of the noise generator", bounds=(0, 2**32 - 1))
 
 
 @dataclass(frozen=True)
 class ControlParams:
     """The discrete control loop."""
 
-    period_s: float = _p(0.01, "assumption: the paper does not give its loop rate; 100 Hz", ">0")
+    period_s: float = _p(0.01, "assumption: the paper does not give its loop rate; 100 Hz", ">0", bounds=(1e-4, 1.0))
 
 
 @dataclass(frozen=True)
 class SimParams:
     """Numerical settings of the MuJoCo model."""
 
-    timestep_s: float = _p(2e-4, "model choice: 0.2 ms resolves the ~70 Hz wire mode", ">0")
+    timestep_s: float = _p(2e-4, "model choice: 0.2 ms resolves the ~70 Hz wire mode", ">0", bounds=(1e-6, 1e-2))
     integrator: str = _p("implicitfast", "model choice", choices=("implicitfast", "implicit", "Euler"))
     pulley_mass_scale: float = _p(
         1.0,
         "model choice: mass scaling for speed. The movable pulleys' inertia is multiplied by this "
         "(their weight is not: gravcomp takes the extra off); m_1 is 0.3 % of the joint's inertia "
         "(Eq. 15), but it sets the largest stable time step (dt ~ sqrt(m_1)). 1 = Table 2",
-        ">0",
+        ">0", bounds=(0.1, 1000.0),
     )
     stepping: str = _p(
         "compiled",
@@ -202,19 +212,21 @@ class JointParams:
 
     @classmethod
     def from_toml(cls, path: str | Path, base: "JointParams | None" = None) -> "JointParams":
+        from .userfile import read_text
+
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise ParamError(f"{path}: cannot read parameter file ({err.strerror})") from None
+        text = read_text(path, "parameter file", ParamError)
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
             raise ParamError(f"{path}: not valid TOML ({err})") from None
+        except RecursionError:
+            raise ParamError(f"{path}: not a parameter file (nested too deeply)") from None
         if "preset" in data:
             preset = data.pop("preset")
-            if preset not in PRESETS:
-                raise ParamError(f"{path}: unknown preset '{preset}' (presets: {', '.join(PRESETS)})")
+            if not isinstance(preset, str) or preset not in PRESETS:
+                raise ParamError(f"{path}: preset = {_show.repr(preset)} is not a preset name "
+                                 f"(presets: {', '.join(PRESETS)})")
             base = PRESETS[preset]
         return (base or cls()).with_overrides(data, origin=str(path))
 
@@ -234,9 +246,9 @@ def _coerce(key: str, f: dataclasses.Field, value: Any, origin: str) -> Any:
     if want is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if want is bool and not isinstance(value, bool):
-        raise ParamError(f"{origin}: '{key}' must be true or false, got {value!r}")
+        raise ParamError(f"{origin}: '{key}' must be true or false, got {_show.repr(value)}")
     if want is not bool and (isinstance(value, bool) or not isinstance(value, want)):
-        raise ParamError(f"{origin}: '{key}' must be a {want.__name__}, got {value!r}")
+        raise ParamError(f"{origin}: '{key}' must be a {want.__name__}, got {_show.repr(value)}")
     try:
         _check_value(key, f, value)
     except ParamError as err:
@@ -245,7 +257,7 @@ def _coerce(key: str, f: dataclasses.Field, value: Any, origin: str) -> Any:
 
 
 def _check_value(key: str, f: dataclasses.Field, value: Any) -> None:
-    check, choices = f.metadata["check"], f.metadata["choices"]
+    check, choices, bounds = f.metadata["check"], f.metadata["choices"], f.metadata["bounds"]
     if choices and value not in choices:
         raise ParamError(f"'{key}' = {value!r} must be one of {', '.join(map(repr, choices))}")
     if isinstance(value, float) and not math.isfinite(value):
@@ -258,6 +270,18 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> None:
         raise ParamError(f"'{key}' = {value!r} must be between 0 and 1")
     if check == "int>=1" and not value >= 1:
         raise ParamError(f"'{key}' = {value!r} must be >= 1")
+    if bounds is not None and not bounds[0] <= value <= bounds[1]:
+        raise ParamError(f"'{key}' = {value!r} is outside its physical range {bounds_text(f)}")
+
+
+def bounds_text(f: dataclasses.Field) -> str:
+    """The range a parameter may take, for messages and ``smajoint params``: ``[5, 2000]``."""
+    if f.metadata["choices"]:
+        return "{" + ", ".join(map(str, f.metadata["choices"])) + "}"
+    b = f.metadata["bounds"]
+    if b is None:
+        return "true/false" if f.type in (bool, "bool") else ""
+    return f"[{b[0]:g}, {b[1]:g}]"
 
 
 def _check_relations(p: JointParams) -> None:
@@ -282,6 +306,13 @@ def _check_relations(p: JointParams) -> None:
         raise ParamError(
             f"'sim.timestep_s' = {p.sim.timestep_s} must not exceed 'control.period_s' = {p.control.period_s}"
         )
+    if p.control.period_s / p.sim.timestep_s > MAX_STEPS_PER_TICK * (1 + 1e-9):
+        raise ParamError(
+            f"'sim.timestep_s' = {p.sim.timestep_s:g} gives {p.control.period_s / p.sim.timestep_s:.3g} physics "
+            f"steps per control tick ('control.period_s' = {p.control.period_s:g}); at most {MAX_STEPS_PER_TICK}")
+    if p.sensor.encoder_zero_v > p.sensor.adc_vref_v:
+        raise ParamError(f"'sensor.encoder_zero_v' = {p.sensor.encoder_zero_v} must not exceed "
+                         f"'sensor.adc_vref_v' = {p.sensor.adc_vref_v}")
     if p.thermal.ambient_c <= -ZERO_C_K:
         raise ParamError(f"'thermal.ambient_c' = {p.thermal.ambient_c} is below absolute zero")
 
@@ -371,12 +402,17 @@ class SiParams:
 
 def source_table(p: JointParams | None = None) -> list[tuple[str, Any, str]]:
     """(key, value, source) for every parameter: for docs and ``smajoint params``."""
+    return [(key, value, source) for key, value, _, source in param_table(p)]
+
+
+def param_table(p: JointParams | None = None) -> list[tuple[str, Any, str, str]]:
+    """(key, value, range, source) for every parameter (the range as :func:`bounds_text` gives it)."""
     p = p or JointParams()
     rows = []
     for section in SECTIONS:
         sub = getattr(p, section)
         for f in dataclasses.fields(sub):
-            rows.append((f"{section}.{f.name}", getattr(sub, f.name), f.metadata["source"]))
+            rows.append((f"{section}.{f.name}", getattr(sub, f.name), bounds_text(f), f.metadata["source"]))
     return rows
 
 

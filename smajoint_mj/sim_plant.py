@@ -8,10 +8,30 @@ from __future__ import annotations
 
 import math
 
+import mujoco
+
 from .joint import SimJoint
+from .loop import NonFiniteState
 from .params import JointParams
 from .plant import Sample, quantize_duty
 from .sensor import Encoder
+
+
+# MuJoCo's own alarms: a NaN, infinite or huge (> 1e10) position, velocity, acceleration or control.
+# On them MuJoCo resets the state to the model's rest pose and carries on, so a diverged run would
+# otherwise look like a finite but meaningless one.
+_BAD_PHYSICS = {
+    mujoco.mjtWarning.mjWARN_BADQPOS: "joint position", mujoco.mjtWarning.mjWARN_BADQVEL: "joint velocity",
+    mujoco.mjtWarning.mjWARN_BADQACC: "joint acceleration", mujoco.mjtWarning.mjWARN_BADCTRL: "wire tension",
+}
+
+
+def check_physics(data) -> None:
+    """Raise :class:`~smajoint_mj.loop.NonFiniteState` if MuJoCo flagged a non-finite quantity."""
+    for warning, what in _BAD_PHYSICS.items():
+        if data.warning[warning].number:
+            raise NonFiniteState(f"the physics diverged at t = {data.time:.4f} s: MuJoCo found a NaN, infinite or "
+                                 f"huge {what} (index {data.warning[warning].lastinfo})")
 
 
 class SimPlant:
@@ -31,6 +51,7 @@ class SimPlant:
 
     def wait_until(self, t: float) -> None:
         self.joint.advance_to(t)
+        check_physics(self.joint.data)
 
     def telemetry(self) -> dict[str, float]:
         out = self.joint.telemetry()

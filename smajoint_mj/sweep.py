@@ -17,6 +17,9 @@ import numpy as np
 from .params import JointParams, ParamError
 
 MAX_BATCH = 64  # bigger batches gain nothing more (scripts/bench.py) and use more memory
+MAX_VALUES = 1000  # values of one --vary axis
+MAX_VARIANTS = 4096  # variants of one sweep
+MAX_VARIANT_TICKS = 20_000_000  # variants x control ticks (~25 min of compute here; ~40 MB per 64 variants)
 
 
 @dataclass
@@ -36,13 +39,20 @@ def parse_axis(text: str) -> Axis:
             n = int(n)
             if n < 1:
                 raise ValueError
-            values = [float(v) for v in np.linspace(float(a), float(b), n)]
+            if n > MAX_VALUES:
+                raise ParamError(f"--vary {key}: {n} values; at most {MAX_VALUES} per axis")
+            a, b = float(a), float(b)
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError
+            values = [float(v) for v in np.linspace(a, b, n)]
         else:
             values = [_number_or_text(v) for v in spec.split(",") if v.strip()]
     except ValueError:
         raise ParamError(f"--vary {key}: cannot read '{spec}' (use a:b:n or v1,v2,...)") from None
     if not values:
         raise ParamError(f"--vary {key}: no values")
+    if len(values) > MAX_VALUES:
+        raise ParamError(f"--vary {key}: {len(values)} values; at most {MAX_VALUES} per axis")
     return Axis(key, values)
 
 
@@ -58,6 +68,9 @@ def _number_or_text(v: str):
 
 def make_variants(base: JointParams, axes: list[Axis]) -> tuple[list[dict], list[JointParams]]:
     """The cartesian product of the axes, each checked like a parameter file (one-line errors)."""
+    total = math.prod(len(a.values) for a in axes)
+    if total > MAX_VARIANTS:
+        raise ParamError(f"--vary: {total} combinations; at most {MAX_VARIANTS} variants per sweep")
     settings, variants = [], []
     for combo in itertools.product(*(a.values for a in axes)):
         overrides = {a.key: v for a, v in zip(axes, combo)}
@@ -79,36 +92,122 @@ def common_stable_timestep(variants: list[JointParams]) -> float | None:
     return period / math.ceil(period / limit)
 
 
+def metric_names(name: str, params: JointParams, duration=None, freq=None, seed=None) -> list[str]:
+    """The metrics experiment ``name`` reports for a run of this length, without running it: its
+    metrics function on a recording that follows the reference exactly (a dry computation)."""
+    from .experiments import EXPERIMENTS
+    from .loop import Recording, tick_count
+    from .registry import RunOptions
+
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    d = duration if duration is not None else exp.duration_s(opts)
+    t = np.arange(tick_count(d, params.control.period_s)) * params.control.period_s
+    reference = exp.reference(opts)
+    ref = np.array([reference(x) for x in t])
+    return list(exp.metrics(Recording({"time_s": t, "theta_deg": ref, "theta_ref_deg": ref,
+                                       "error_deg": np.zeros_like(t)}), opts))
+
+
+def non_finite(rec) -> str:
+    """The first state quantity of ``rec`` that is not finite, and when ("" if none)."""
+    from .loop import STATE_COLUMNS
+
+    for col in STATE_COLUMNS:
+        if col in rec.columns:
+            bad = np.flatnonzero(~np.isfinite(rec.columns[col]))
+            if bad.size:
+                return f"{col} non-finite at t = {rec.columns['time_s'][bad[0]]:.3f} s"
+    return ""
+
+
 def _run_chunk(args):
+    """Metrics and the first non-finite quantity of every variant of a chunk; None if interrupted."""
     name, variants, duration, freq, seed = args
+    from . import signals
     from .batch import run_batch
 
-    return [r.metrics for r in run_batch(name, variants, duration=duration, freq=freq, seed=seed)]
+    try:
+        results = run_batch(name, variants, duration=duration, freq=freq, seed=seed,
+                            on_tick=lambda k: signals.check_stop())
+    except KeyboardInterrupt:
+        if not signals.in_worker():
+            raise
+        return None
+    return [(r.metrics, non_finite(r.recording)) for r in results]
 
 
 def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
               progress=None, seed: int | None = None) -> list[dict]:
     """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish."""
+    results, stopped_by = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed)
+    if stopped_by:
+        raise KeyboardInterrupt(stopped_by)
+    return [m for m, _ in results]
+
+
+def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
+                   progress=None, seed: int | None = None) -> tuple[list, str]:
+    """``([(metrics, problem) or None per variant], stopped_by)``: a signal (``stopped_by``, e.g.
+    "SIGTERM") ends the sweep and keeps the variants done so far (None for the others); ``problem``
+    names a variant's first non-finite quantity ("" if none)."""
+    from concurrent.futures import wait
+
+    from . import signals
+
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
     per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
     chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
     tasks = [(name, c, duration, freq, seed) for c in chunks]
-    out: list[list[dict]] = []
+    out: list = [None] * len(tasks)
+    stopped_by = ""
     if jobs == 1:
-        for t in tasks:
-            out.append(_run_chunk(t))
+        for i, t in enumerate(tasks):
+            try:
+                out[i] = _run_chunk(t)
+            except KeyboardInterrupt as err:  # the main process's signal (no worker between)
+                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+                break
             if progress:
                 progress(len(t[1]))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for t, metrics in zip(tasks, pool.map(_run_chunk, tasks)):
-                out.append(metrics)
-                if progress:
-                    progress(len(t[1]))
-    return [m for chunk in out for m in chunk]
+        stop = signals.make_stop()
+        with ProcessPoolExecutor(max_workers=jobs, initializer=signals.install_worker, initargs=(stop,)) as pool:
+            futures = [pool.submit(_run_chunk, t) for t in tasks]
+            try:
+                for i, f in enumerate(futures):
+                    out[i] = f.result()
+                    if progress and out[i] is not None:
+                        progress(len(tasks[i][1]))
+            except KeyboardInterrupt as err:
+                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+                signals.stop_workers(stop, stopped_by)
+                with signals.deferred():
+                    for f in futures:
+                        f.cancel()
+                    wait(futures)
+                    for i, f in enumerate(futures):
+                        if not f.cancelled() and f.exception() is None:
+                            out[i] = f.result()
+            if stop.value and not stopped_by:  # a worker was signalled on its own
+                import signal as _signal
+
+                stopped_by = _signal.Signals(stop.value).name
+    flat: list = []
+    for t, chunk in zip(tasks, out):
+        flat.extend(chunk if chunk is not None else [None] * len(t[1]))
+    return flat, stopped_by
 
 
 def plot_sweep(settings: list[dict], metrics: list[dict], axes: list[Axis], metric: str, path, title: str):
+    """Plot ``metric`` over the first axis, one line per value of the second (``path``: written whole)."""
+    from .output import atomic_path
+
+    with atomic_path(path) as tmp:
+        _plot_sweep(settings, metrics, axes, metric, tmp, title)
+
+
+def _plot_sweep(settings, metrics, axes, metric, path, title) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
