@@ -56,8 +56,7 @@ def register(subparsers) -> None:
     add_run_options(p)
     p.add_argument("--onboard", action="store_true",
                    help="the firmware runs the PI loop; the PC sends set-points and logs")
-    p.add_argument("--watchdog-ms", type=number("--watchdog-ms", lo=20, hi=1000, inclusive_lo=True, integer=True),
-                   default=250, help="firmware command watchdog (20..1000 ms)")
+    p.add_argument("--watchdog-ms", type=int, default=250, help="firmware command watchdog (20..1000 ms)")
     p.add_argument("--max-full-power-s", type=number("--max-full-power-s", hi=3.0),
                    help="continuous full power per side before the firmware trips it (default 1 s; "
                         "more where the experiment needs it, e.g. open-loop: 2.2 s)")
@@ -140,6 +139,8 @@ def cmd_hil(args) -> int:
 
     exp = EXPERIMENTS[args.experiment]
     opts = run_options(args, args.experiment)
+    if not 20 <= args.watchdog_ms <= 1000:
+        _fail(f"--watchdog-ms must be in 20..1000, got {args.watchdog_ms}")
     params = load_params(args)
     resolved = exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"]))
     freq, seed = resolved.freq_hz, resolved.seed

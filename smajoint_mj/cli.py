@@ -227,6 +227,7 @@ def cmd_sweep(args) -> int:
     problems = {i: r[1] for i, r in enumerate(results) if r is not None and r[1]}
     done = sum(r is not None for r in results)
     with signals.deferred():  # the sweep's files are written whole whatever signal comes now
+        out.mkdir(parents=True, exist_ok=True)
         with atomic_path(out / "sweep.csv") as tmp, open(tmp, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(keys + names + ["status"])

@@ -33,20 +33,22 @@ def path_arg(flag: str):
 
 
 def _probe(folder: Path, flag: str) -> None:
-    """Make ``folder`` (and its parents) and write a file in it, or say why not."""
+    """Say why ``folder`` could not be made and written, if it could not: a file write is tried in
+    its nearest existing ancestor (nothing is left behind; the folder is made when results come)."""
     for parent in (folder, *folder.parents):
-        if parent.exists() and not parent.is_dir():
-            raise _error(f"{flag} {folder}: '{parent}' is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as err:
-        raise _error(f"{flag} {folder}: cannot write there ({err.strerror or err})") from None
+        if parent.exists():
+            if not parent.is_dir():
+                raise _error(f"{flag} {folder}: '{parent}' is a file, not a folder")
+            try:
+                with tempfile.TemporaryFile(dir=parent):
+                    pass
+            except OSError as err:
+                raise _error(f"{flag} {folder}: cannot write in '{parent}' ({err.strerror or err})") from None
+            return
 
 
 def check_out_dir(folder: Path, flag: str = "--out") -> Path:
-    """``folder`` exists (made now) and can be written."""
+    """``folder`` is, or can be made as, a folder that can be written."""
     if folder.exists() and not folder.is_dir():
         raise _error(f"{flag} {folder}: is a file, not a folder")
     _probe(folder, flag)

@@ -51,10 +51,11 @@ def number(name: str, lo: float = 0.0, hi: float = math.inf, inclusive_lo: bool 
             raise argparse.ArgumentTypeError(f"{name} must be {kind}, got '{text}'") from None
         ok = math.isfinite(v) and (v >= lo if inclusive_lo else v > lo) and v <= hi
         if not ok:
-            if lo == 0 and hi == math.inf:
+            if lo == 0:
                 want = "a non-negative" if inclusive_lo else "a positive"
+                most = "" if hi == math.inf else f" (at most {hi:g})"
                 raise argparse.ArgumentTypeError(
-                    f"{name} must be {want} {'integer' if integer else 'number'}, got '{text}'")
+                    f"{name} must be {want} {'integer' if integer else 'number'}{most}, got '{text}'")
             raise argparse.ArgumentTypeError(
                 f"{name} must be in {'[' if inclusive_lo else '('}{lo:g}, {hi:g}], got '{text}'")
         return v
@@ -226,8 +227,8 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
 
 
 def out_dir(args, name: str) -> Path:
-    """The run's folder (``--out``, or a new one under runs/), made now and checked writable: call
-    it before the run, after every other check, so that a run never fails only when saving."""
+    """The run's folder (``--out``, or a new one under runs/), checked writable (made when the results
+    are written): call it before the run, so that a run never fails only when saving."""
     from .output import new_run_dir
 
     folder = args.out if getattr(args, "out", None) is not None else new_run_dir(name)

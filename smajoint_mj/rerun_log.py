@@ -389,17 +389,22 @@ class RerunSink:
                 self.live.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
                 self.live.flush()
             if self.rrd is not None:
+                from . import signals
+                from .output import atomic_path
+
                 self.rrd.parent.mkdir(parents=True, exist_ok=True)
-                rec = self._new_stream()
-                rec.save(self.rrd, default_blueprint=make_blueprint(mode.wire_state, self.video,
-                                                                    self._camera_name, mode.link))
-                self._log_static(rec, mode)
-                rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-                if n:
-                    self._log_styles(rec, [c for c in cols if c not in NOT_PLOTTED])
-                    self._log_run(rec, cols, np.arange(n), mode, self.camera)
-                rec.flush()
-                rec.disconnect()
+                # written under a temporary name and renamed when complete; a signal meanwhile waits
+                with signals.deferred(), atomic_path(self.rrd) as tmp:
+                    rec = self._new_stream()
+                    rec.save(tmp, default_blueprint=make_blueprint(mode.wire_state, self.video,
+                                                                   self._camera_name, mode.link))
+                    self._log_static(rec, mode)
+                    rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                    if n:
+                        self._log_styles(rec, [c for c in cols if c not in NOT_PLOTTED])
+                        self._log_run(rec, cols, np.arange(n), mode, self.camera)
+                    rec.flush()
+                    rec.disconnect()
         finally:
             if self.camera is not None:
                 self.camera.close()

@@ -204,7 +204,7 @@ def run_case(argv: list[str], d: Path, timeout: float = TIMEOUT_S):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
     try:
-        r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", *args], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", *args], capture_output=True, text=True, check=False,
                            timeout=timeout, cwd=d, env=env, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired as err:
         err_text = err.stderr.decode(errors="replace") if isinstance(err.stderr, bytes) else (err.stderr or "")
@@ -227,14 +227,16 @@ def files(tmp_path_factory):
 
 @pytest.mark.parametrize("argv", [c[1] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_gives_exit_2_and_one_line(argv, files):
-    outcome, wall, code, err = run_case(argv, files)
+    before = set((files / "runs").iterdir()) if (files / "runs").exists() else set()
+    outcome, _, code, err = run_case(argv, files)
     assert outcome != "hang", f"still running after {TIMEOUT_S:g} s"
     assert "Traceback" not in err, err
     assert code == 2, f"exit {code}: {err}"
     lines = err.strip("\n").split("\n")
     assert len(lines) == 1 and lines[0].startswith("smajoint: error:"), err
-    # nothing of a run was left behind: no run folder under the working directory
-    assert not (files / "runs").exists() or not any((files / "runs").iterdir()), list((files / "runs").iterdir())
+    # nothing of a run was left behind: no new run folder under the working directory
+    after = set((files / "runs").iterdir()) if (files / "runs").exists() else set()
+    assert after == before, sorted(after - before)
 
 
 def test_the_table_is_large():
