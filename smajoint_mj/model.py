@@ -76,6 +76,8 @@ def apply_params(spec: mujoco.MjSpec, params: JointParams) -> mujoco.MjSpec:
     pulley = spec.body("fixed_pulley")
     inertia = np.array(pulley.inertia, dtype=float)
     inertia[1] = si.inertia  # the hinge axis is y: J_1 (Table 2)
+    # the off-axis moments do not act on a hinge; they only have to keep the body physical (A + B >= C)
+    inertia[[0, 2]] = np.maximum(inertia[[0, 2]], si.inertia / 2)
     pulley.inertia = inertia
     spec.joint("pulley_hinge").range = [-si.theta_limit, si.theta_limit]
     spec.option.timestep = params.sim.timestep_s
