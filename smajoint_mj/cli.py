@@ -8,7 +8,6 @@ A user's mistake gives one line on stderr and exit status 2, never a traceback.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys

@@ -243,7 +243,8 @@ def print_metrics(run, file=None) -> None:
     print(f"  {'metric':32s} {'ours':>10s} {'paper':>10s}", file=file)
     for k, v in run.metrics.items():
         p = f"{paper[k][0]:10.3g}" if k in paper else f"{'':10s}"
-        print(f"  {k:32s} {v:10.3f} {p}", file=file)
+        ours = f"{v:10.3f}" if math.isfinite(v) else f"{'undefined':>10s}"  # e.g. no step was complete
+        print(f"  {k:32s} {ours} {p}", file=file)
 
 
 def print_paper_table(runs, file=None) -> None:

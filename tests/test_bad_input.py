@@ -10,7 +10,9 @@ hangs, other) without pytest.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -203,13 +205,21 @@ def run_case(argv: list[str], d: Path, timeout: float = TIMEOUT_S):
     args = [a.replace("{d}", str(d)) for a in argv]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
+    # its own process group: a hung command's worker processes and emulator go with it
+    proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=d, env=env, stdin=subprocess.DEVNULL,
+                            start_new_session=True)
     try:
-        r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", *args], capture_output=True, text=True, check=False,
-                           timeout=timeout, cwd=d, env=env, stdin=subprocess.DEVNULL)
-    except subprocess.TimeoutExpired as err:
-        err_text = err.stderr.decode(errors="replace") if isinstance(err.stderr, bytes) else (err.stderr or "")
-        return "hang", time.perf_counter() - t0, None, err_text
+        _, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, stderr = proc.communicate()
+        return "hang", time.perf_counter() - t0, None, stderr or ""
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # anything it left running
     wall = time.perf_counter() - t0
+    r = subprocess.CompletedProcess(proc.args, proc.returncode, "", stderr)
     lines = r.stderr.strip("\n").split("\n") if r.stderr.strip() else []
     if "Traceback" in r.stderr:
         return "traceback", wall, r.returncode, r.stderr

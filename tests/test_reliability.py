@@ -142,10 +142,9 @@ def test_the_dry_metric_names_are_what_a_run_reports(name, params):
 def test_an_atomic_write_never_leaves_a_cut_file(tmp_path):
     path = tmp_path / "x.csv"
     path.write_text("old, whole\n")
-    with pytest.raises(RuntimeError):
-        with atomic_path(path) as tmp:
-            tmp.write_text("new, cut")
-            raise RuntimeError("interrupted mid-write")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        tmp.write_text("new, cut")
+        raise RuntimeError("interrupted mid-write")
     assert path.read_text() == "old, whole\n" and os.listdir(tmp_path) == ["x.csv"]
     with atomic_path(path) as tmp:
         assert tmp.suffix == ".csv" and tmp.parent == tmp_path

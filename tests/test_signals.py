@@ -42,7 +42,7 @@ class Run:
         # a pty starts 0 x 0, and tqdm draws nothing in 0 columns
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 200, 0, 0))
         env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-        self.stdout = open(cwd / "stdout.txt", "w")
+        self.stdout = open(cwd / "stdout.txt", "w")  # noqa: SIM115 - closed in finish()
         self.proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj.cli", *argv], cwd=cwd, env=env,
                                      stdin=subprocess.DEVNULL, stdout=self.stdout, stderr=slave)
         os.close(slave)
