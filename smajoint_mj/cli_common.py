@@ -341,3 +341,9 @@ def _run(argv: list[str] | None, description: str) -> int:
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except Exception as err:  # a signal that surfaced as another error (inside an import): still a signal
+        by = signals.caused_by_signal(err)
+        if by is None:
+            raise
+        print(f"smajoint: interrupted ({by})", file=sys.stderr)
+        return 130

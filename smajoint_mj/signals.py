@@ -44,9 +44,22 @@ def install() -> None:
 def uninstall() -> None:
     """The handlers from before :func:`install` (``run_main`` called in-process, e.g. by a test)."""
     previous = _state["previous"] or {}
+    _state["hold"] = True  # a signal from now until the old handlers are back is only noted
     for sig, handler in previous.items():
         signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
     _state.update(hold=False, depth=0, pending=None, previous=None)
+
+
+def caused_by_signal(err: BaseException) -> str | None:
+    """The signal behind ``err`` if a ``KeyboardInterrupt`` is in its chain (a signal inside a C
+    extension's import comes back as ``ImportError: initialization failed``), else None."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, KeyboardInterrupt):
+            return str(err) if str(err).startswith("SIG") else "SIGINT"
+        err = err.__cause__ or err.__context__
+    return None
 
 
 def installed() -> bool:

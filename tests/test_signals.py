@@ -153,7 +153,7 @@ def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig):
     code = run.finish()
     # the policy is installed once the CLI module is imported (~0.7 s); before that the signal's
     # default action ends the process, and nothing can have been written
-    assert code in (130, -getattr(signal, sig)), run.text[-500:]
+    assert code in (130, -getattr(signal, sig)) and "Traceback" not in run.text, run.text[-500:]
     if (folder / "summary.json").exists():
         check_folder(folder, "step", sig)
     else:
@@ -180,8 +180,9 @@ def test_sweep_keeps_whole_files_on_every_signal(tmp_path, sig, moment):
     folder = tmp_path / "out"
     run = Run(["sweep", "step", "--duration", "3" if moment == "final-write" else "30", "--jobs", "2",
                "--vary", "wire.length_mm=70,80,90", "--out", str(folder)], tmp_path)
-    if moment == "mid-run":
-        time.sleep(3.0)  # a sweep's bar moves only when a batch ends; any moment is mid-run here
+    if moment == "mid-run":  # a sweep's bar moves only when a batch ends: signal once it is drawn
+        run.wait_for(lambda: "0/3 [" in run.text, what="the sweep's progress bar")
+        time.sleep(1.0)
         run.proc.send_signal(getattr(signal, sig))
     else:
         signal_at(run, sig, "final-write", folder)
