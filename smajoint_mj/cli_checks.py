@@ -3,7 +3,7 @@
 A run that would fail to save its results must fail before it runs: ``--out`` must be a folder
 that can be made and written (not an existing file, not the empty string), ``--rrd`` a file
 whose folder can be written (not a folder), ``--connect`` a URL rerun accepts. These raise
-:class:`smajoint_mj.cli_common.UserError` (imported lazily: this module is a leaf).
+:class:`CheckError` (this module is a leaf: it imports nothing of smajoint).
 """
 from __future__ import annotations
 
@@ -15,10 +15,12 @@ from urllib.parse import urlsplit
 CONNECT_SCHEMES = ("rerun", "rerun+http", "rerun+https")  # what rerun 0.2x's connect_grpc takes
 
 
-def _error(message: str):
-    from .cli_common import UserError
+class CheckError(Exception):
+    """An output path or option that cannot work; ``run_main`` prints it as one line, exit status 2."""
 
-    return UserError(message)
+
+def _error(message: str) -> CheckError:
+    return CheckError(message)
 
 
 def path_arg(flag: str):

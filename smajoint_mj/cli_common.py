@@ -17,7 +17,7 @@ from typing import Callable
 from controllers.registry import CONTROLLERS, ControllerParamError, load_gains
 
 from . import signals
-from .cli_checks import check_out_dir, check_viewer, path_arg
+from .cli_checks import CheckError, check_out_dir, check_viewer, path_arg
 from .experiments import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
 from .params import PRESETS, JointParams, ParamError
 
@@ -327,7 +327,7 @@ def _run(argv: list[str] | None, description: str) -> int:
             print(f"smajoint: interrupted ({late}); the results were written whole", file=sys.stderr)
             return 130
         return code
-    except (UserError, ParamError, ControllerParamError) as err:
+    except (UserError, ParamError, ControllerParamError, CheckError) as err:
         print(f"smajoint: error: {err}", file=sys.stderr, flush=True)
         return getattr(err, "code", 2)
     except OSError as err:  # e.g. an output folder that cannot be written
