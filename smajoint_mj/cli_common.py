@@ -51,11 +51,10 @@ def number(name: str, lo: float = 0.0, hi: float = math.inf, inclusive_lo: bool 
             raise argparse.ArgumentTypeError(f"{name} must be {kind}, got '{text}'") from None
         ok = math.isfinite(v) and (v >= lo if inclusive_lo else v > lo) and v <= hi
         if not ok:
-            if lo == 0:
+            if lo == 0 and hi == math.inf:
                 want = "a non-negative" if inclusive_lo else "a positive"
-                most = "" if hi == math.inf else f" (at most {hi:g})"
                 raise argparse.ArgumentTypeError(
-                    f"{name} must be {want} {'integer' if integer else 'number'}{most}, got '{text}'")
+                    f"{name} must be {want} {'integer' if integer else 'number'}, got '{text}'")
             raise argparse.ArgumentTypeError(
                 f"{name} must be in {'[' if inclusive_lo else '('}{lo:g}, {hi:g}], got '{text}'")
         return v

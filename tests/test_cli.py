@@ -63,7 +63,7 @@ def test_params_and_overrides(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, needle", [
     (["step", "--duration", "abc"], "--duration must be a number"),
-    (["step", "--duration", "-3"], "--duration must be a positive number"),
+    (["step", "--duration", "-3"], "--duration must be in (0, 3600]"),
     (["sine", "--freq", "0"], "--freq must be a positive number"),
     (["step", "--params", "/nonexistent/p.toml"], "cannot read parameter file"),
     (["step", "--set", "wire.length_mm=-1"], "'wire.length_mm' = -1.0 must be > 0"),
