@@ -174,6 +174,11 @@ def cmd_paper(args) -> int:
     order = {name: k for k, name in enumerate(EXPERIMENTS)}  # the table in the registry's order
     runs = sorted(runs, key=lambda r: (order[r.name], r.meta.get("freq_hz") or 0)) + ([sweep] if sweep else [])
     wall = time.perf_counter() - t0
+    failed = [r for r in runs if r.recording.error]
+    if failed:  # e.g. a state that became non-finite: never a table of NaN reported as a success
+        print(f"smajoint: error: {failed[0].paper_key} stopped early: {failed[0].recording.error} "
+              f"(its data is in {out}/)", file=sys.stderr)
+        return 1
     interrupted = [r for r in runs if r.recording.interrupted]
     if interrupted:
         print(f"smajoint: interrupted; the data so far is in {out}/", file=sys.stderr)
