@@ -1,6 +1,8 @@
 """The SMA wire model against analytic solutions and the paper's phase boundaries."""
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 import mujoco
@@ -11,6 +13,19 @@ from hypothesis import given, settings, strategies as st
 from smajoint_mj.joint import SmaTendons
 from smajoint_mj.params import JointParams, ZERO_C_K
 from smajoint_mj.sma import WireConstants, WireState, wire_step
+
+
+class SoftWire:
+    """Table 2 with a near-zero wire modulus (1 Pa), so that the stress stays at the pre-stress: a
+    probe of the phase kinetics alone. It is below ``wire.young_*_gpa``'s physical range, so it is
+    set on the SI view, past the parameter set's checks."""
+
+    def __init__(self, **wire) -> None:
+        self.params = JointParams().with_overrides({"wire": wire})
+        self.wire = self.params.wire
+
+    def si(self):
+        return dataclasses.replace(self.params.si(), E_A=1.0, E_M=1.0)
 
 
 def bundles(params_list):
@@ -82,8 +97,7 @@ def test_liang_rogers_boundaries_shift_with_stress(sigma_mpa):
     """Heating: xi leaves 1 at A_s + sigma/C_A and reaches 0 at A_f + sigma/C_A (Eq. 8);
     cooling: xi leaves 0 at M_s + sigma/C_M and reaches 1 at M_f + sigma/C_M (Eq. 7).
     A near-zero modulus keeps the stress at the pre-stress throughout."""
-    p = JointParams().with_overrides({"wire": {"prestress_mpa": sigma_mpa, "young_austenite_gpa": 1e-9,
-                                               "young_martensite_gpa": 1e-9}})
+    p = SoftWire(prestress_mpa=sigma_mpa)
     c, s = bundles([p])
     shift = sigma_mpa / 15.0
     temps, xis, _ = run_wires(c, s, 1e-3, 8000, duty=0.5)
@@ -143,8 +157,7 @@ def test_reversals_keep_xi_continuous_bounded_and_monotone(segments):
 def test_minor_loop_reversal_inside_window_is_continuous():
     """Heat into the middle of the window, cool a little, heat again: no jump (a textbook
     anchor xi_M = xi would drop xi at once from 0.5 to 0.25 here)."""
-    p = JointParams().with_overrides({"wire": {"young_austenite_gpa": 1e-9, "young_martensite_gpa": 1e-9,
-                                               "prestress_mpa": 0.0}})
+    p = SoftWire(prestress_mpa=0.0)
     c, s = bundles([p])
     dt = 1e-3
     for _ in range(20000):  # heat until xi ~ 0.5
