@@ -281,7 +281,9 @@ def bounds_text(f: dataclasses.Field) -> str:
     b = f.metadata["bounds"]
     if b is None:
         return "true/false" if f.type in (bool, "bool") else ""
-    return f"[{b[0]:g}, {b[1]:g}]"
+    def num(x):
+        return str(x) if isinstance(x, int) else f"{x:g}"
+    return f"[{num(b[0])}, {num(b[1])}]"
 
 
 def _check_relations(p: JointParams) -> None:
