@@ -62,6 +62,7 @@ def bench(millivolts: float = 2500.0, **plant_kwargs):
         plant = SerialPlant(emu.pty, clock=clock, session_seed=plant_kwargs.pop("session_seed", 1),
                             **plant_kwargs)
         try:
+            plant.open()
             yield emu, clock, plant
         finally:
             plant.close()

@@ -167,7 +167,8 @@ def cmd_hil(args) -> int:
     out = args.out if args.out is not None else new_run_dir(f"hil-{name}")
     _terminate_as_interrupt()
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
-    ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi)
+    # samples_csv: the plant streams every sample there as it comes (memory stays flat; hw branch)
+    ctx, plant = _open(args, params, safety=safety, onboard_pi=onboard_pi, samples_csv=out / "samples.csv")
     # every row on disk as it comes: a run on the bench that dies still leaves its data
     stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
@@ -227,14 +228,9 @@ def cmd_firmware_flash(args) -> int:
 
 
 def _mean_counts(plant, n: int) -> float:
-    start = len(plant.samples)
-    t = 0.0
-    while len(plant.samples) - start < n:
-        t = plant.clock.now() - plant.t0 + plant.period_s
-        plant.write(0.0, 0.0, False)  # keeps the watchdog fed, duties zero
-        plant.wait_until(t)
-    counts = [r.counts for r in plant.samples[start:start + n]]
-    return sum(counts) / len(counts)
+    from .hil import mean_counts  # plant.samples keeps only the newest samples now (hw branch)
+
+    return mean_counts(plant, n)
 
 
 def cmd_calibrate(args) -> int:

@@ -10,13 +10,16 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import math
+import time
 from pathlib import Path
 
 from smajoint_mj.params import JointParams
 
 from . import protocol as P
+from .board import UNO, Board
 from .calibration import Calibration
-from .serial_plant import SerialPlant
+from .serial_plant import SampleRecord, SerialPlant
 
 # The open-loop experiment (Section 4.2) holds one side at full power for 2 s; the
 # firmware's default budget is 1 s, so that run raises it (the firmware caps it at 3 s).
@@ -59,13 +62,38 @@ def pi_gains(experiment: str) -> tuple[float, float, float]:
     return c.left.kp, c.left.ki, c.left.kc
 
 
+def check_params_for_board(params: JointParams, board: Board = UNO) -> None:
+    """Refuse, in one line (ValueError), a setting the board cannot honour.
+
+    The simulation can model any ADC or PWM resolution; the firmware reads a 10-bit ADC on
+    a 5 V reference and writes 8-bit PWM. A run with other values would read nonsense
+    (a 12-bit model on a 10-bit board reads -90 deg at rest) instead of failing.
+    """
+    s, d = params.sensor, params.drive
+    wrong = [(name, have, want) for name, have, want in (
+        ("sensor.adc_bits", s.adc_bits, board.adc_bits),
+        ("sensor.adc_vref_v", s.adc_vref_v, board.adc_vref_v),
+        ("drive.pwm_levels", d.pwm_levels, board.pwm_levels),
+        ("sensor.quantize", s.quantize, True),
+    ) if have != want]
+    if wrong:
+        name, have, want = wrong[0]
+        raise ValueError(f"{name} = {have} cannot be run on the {board.name} (it has {want}); "
+                         f"hil runs need {name} = {want}")
+
+
 @contextlib.contextmanager
 def open_serial_plant(*, emulate: bool = False, port: str | None = None, params: JointParams | None = None,
                       calibration: Calibration | None = None, safety: P.SafetyConfig | None = None,
                       onboard_pi: tuple[float, float, float] | None = None, baud: int = 115200,
-                      session_seed: int | None = None, **kwargs):
-    """A connected SerialPlant (closed, and the emulator stopped, on the way out)."""
+                      session_seed: int | None = None, samples_csv: Path | None = None, **kwargs):
+    """A connected SerialPlant (closed, and the emulator stopped, on the way out).
+
+    Settings the board cannot honour are refused first (ValueError, before any I/O).
+    With ``samples_csv``, every sample goes to that file as it arrives (memory stays flat).
+    """
     params = params or JointParams()
+    check_params_for_board(params, kwargs.get("board", UNO))
     with contextlib.ExitStack() as stack:
         if emulate:
             from .cosim import CoSimClock
@@ -87,6 +115,9 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
                             onboard_pi=onboard_pi, period_s=params.control.period_s,
                             session_seed=session_seed, **kwargs)
         stack.callback(plant.close)  # runs before the emulator stops: BYE gets through
+        plant.open()
+        if samples_csv is not None:
+            plant.set_sample_sink(SampleCSV(samples_csv))
         yield plant
 
 
@@ -123,14 +154,63 @@ SAMPLE_COLUMNS = ("host_time_s", "time_s", "session", "seq", "time_ms", "counts"
                   "duty_left", "duty_right", "flags", "ack_seq", "ref_deg")
 
 
-def write_samples(plant: SerialPlant, path: Path) -> None:
-    """Every sample the board sent, as received (the run's CSV has one row per control tick)."""
-    import math
+def _sample_row(r: SampleRecord) -> list:
+    return [f"{r.host_time_s:.4f}", f"{r.time_s:.4f}", r.session, r.seq, r.time_ms, r.counts,
+            f"{math.degrees(r.theta_rad):.4f}", r.duty_left, r.duty_right, r.flags, r.ack_seq,
+            f"{r.ref_cdeg / 100:.2f}"]
 
-    with path.open("w", newline="") as fh:
+
+class SampleCSV:
+    """samples.csv written as the samples arrive (a plant's sample sink); flushed every 0.5 s of wall time."""
+
+    FLUSH_S = 0.5
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = self.path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(SAMPLE_COLUMNS)
+        self._flushed = time.monotonic()
+        self.rows = 0
+
+    def __call__(self, r: SampleRecord) -> None:
+        if self._fh.closed:
+            return
+        self._w.writerow(_sample_row(r))
+        self.rows += 1
+        if time.monotonic() - self._flushed > self.FLUSH_S:
+            self._fh.flush()
+            self._flushed = time.monotonic()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+
+def write_samples(plant: SerialPlant, path: Path) -> None:
+    """Every sample the board sent, as received (the run's CSV has one row per control tick).
+
+    If the plant streams to ``path`` already (``open_serial_plant(samples_csv=path)``), that
+    file is complete once the plant is closed; otherwise the samples kept in memory are written.
+    """
+    sink = plant.link.sample_sink
+    if isinstance(sink, SampleCSV) and sink.path.resolve() == Path(path).resolve():
+        sink.close()
+        return
+    with Path(path).open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(SAMPLE_COLUMNS)
         for r in plant.samples:
-            w.writerow([f"{r.host_time_s:.4f}", f"{r.time_s:.4f}", r.session, r.seq, r.time_ms, r.counts,
-                        f"{math.degrees(r.theta_rad):.4f}", r.duty_left, r.duty_right, r.flags, r.ack_seq,
-                        f"{r.ref_cdeg / 100:.2f}"])
+            w.writerow(_sample_row(r))
+
+
+def mean_counts(plant: SerialPlant, n: int) -> float:
+    """The mean ADC counts of the next ``n`` samples, duties held at zero (calibration)."""
+    got: list[int] = []
+    start = plant.stats.samples
+    while plant.stats.samples - start < n:
+        plant.write(0.0, 0.0, False)  # keeps the watchdog fed, duties zero
+        plant.wait_until(plant.clock.now() - plant.t0 + plant.period_s)
+    got = [r.counts for r in plant.samples][-(plant.stats.samples - start):][:n]
+    return sum(got) / len(got)

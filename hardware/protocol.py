@@ -12,32 +12,83 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from enum import IntEnum
 
-PROTO_VERSION = 1
+# v2: host sequence numbers 0 and 0xFFFF are refused (BAD_SEQ), PI_CONFIG refuses
+# non-finite values, a decoded body of more than 32 bytes is OVERSIZE, HELLO_ACK also
+# reports the board's PWM levels and ADC bits.
+PROTO_VERSION = 2
 HEADER = 4
 MAX_FRAME = 32  # decoded bytes including the CRC (firmware MAX_FRAME)
-MAX_ENCODED = MAX_FRAME + 2
-NO_SEQ = 0xFFFF
+# COBS adds exactly one byte to a block shorter than 254 bytes: a 32-byte body is 33 on
+# the line (without its delimiter). A longer block is OVERSIZE.
+MAX_ENCODED = MAX_FRAME + 1
+NO_SEQ = 0xFFFF  # "no sequence number": error replies to undecodable blocks
+SEQ_MIN, SEQ_MAX = 1, 0xFFFE  # the host's sequence numbers (0 and 0xFFFF are reserved)
 
-# Host -> device
-HELLO, SET, CONFIG, PI_CONFIG, SETPOINT, MODE, STATUS_REQ, BYE = range(1, 9)
-# Device -> host
-HELLO_ACK, SAMPLE, ACK, CONFIG_ACK, STATUS, ERROR = 0x81, 0x82, 0x83, 0x84, 0x85, 0x8F
 
-TYPE_NAMES = {
-    HELLO: "HELLO", SET: "SET", CONFIG: "CONFIG", PI_CONFIG: "PI_CONFIG", SETPOINT: "SETPOINT",
-    MODE: "MODE", STATUS_REQ: "STATUS_REQ", BYE: "BYE", HELLO_ACK: "HELLO_ACK", SAMPLE: "SAMPLE",
-    ACK: "ACK", CONFIG_ACK: "CONFIG_ACK", STATUS: "STATUS", ERROR: "ERROR",
-}
+class MsgType(IntEnum):
+    """Frame types (firmware: the T_* enum)."""
 
-ERROR_NAMES = {
-    1: "BAD_CRC", 2: "BAD_COBS", 3: "OVERSIZE", 4: "TOO_SHORT", 5: "UNKNOWN_TYPE", 6: "BAD_LENGTH",
-    7: "NOT_CONNECTED", 8: "BAD_SESSION", 9: "BAD_VERSION", 10: "WRONG_MODE", 11: "BAD_VALUE",
-}
+    # host -> board
+    HELLO = 0x01
+    SET = 0x02
+    CONFIG = 0x03
+    PI_CONFIG = 0x04
+    SETPOINT = 0x05
+    MODE = 0x06
+    STATUS_REQ = 0x07
+    BYE = 0x08
+    # board -> host
+    HELLO_ACK = 0x81
+    SAMPLE = 0x82
+    ACK = 0x83
+    CONFIG_ACK = 0x84
+    STATUS = 0x85
+    ERROR = 0x8F
 
-# Sample flag bits
-F_CONNECTED, F_WATCHDOG, F_TRIP_LEFT, F_TRIP_RIGHT = 1, 2, 4, 8
-F_ONBOARD, F_FAN, F_OVERRUN, F_CLAMPED = 16, 32, 64, 128
+
+class ErrorCode(IntEnum):
+    """ERROR frame codes (firmware: the E_* enum)."""
+
+    BAD_CRC = 1
+    BAD_COBS = 2
+    OVERSIZE = 3
+    TOO_SHORT = 4
+    UNKNOWN_TYPE = 5
+    BAD_LENGTH = 6
+    NOT_CONNECTED = 7
+    BAD_SESSION = 8
+    BAD_VERSION = 9
+    WRONG_MODE = 10
+    BAD_VALUE = 11
+    BAD_SEQ = 12
+
+
+class Flag(IntEnum):
+    """SAMPLE flag bits (firmware: the F_* enum)."""
+
+    CONNECTED = 1 << 0
+    WATCHDOG = 1 << 1
+    TRIP_LEFT = 1 << 2
+    TRIP_RIGHT = 1 << 3
+    ONBOARD = 1 << 4
+    FAN = 1 << 5
+    OVERRUN = 1 << 6
+    CLAMPED = 1 << 7
+
+
+# Module-level names (P.SET, P.ERROR, P.F_WATCHDOG ...), the same IntEnum members.
+HELLO, SET, CONFIG, PI_CONFIG, SETPOINT, MODE, STATUS_REQ, BYE = (
+    MsgType.HELLO, MsgType.SET, MsgType.CONFIG, MsgType.PI_CONFIG, MsgType.SETPOINT, MsgType.MODE,
+    MsgType.STATUS_REQ, MsgType.BYE)
+HELLO_ACK, SAMPLE, ACK, CONFIG_ACK, STATUS, ERROR = (
+    MsgType.HELLO_ACK, MsgType.SAMPLE, MsgType.ACK, MsgType.CONFIG_ACK, MsgType.STATUS, MsgType.ERROR)
+F_CONNECTED, F_WATCHDOG, F_TRIP_LEFT, F_TRIP_RIGHT = Flag.CONNECTED, Flag.WATCHDOG, Flag.TRIP_LEFT, Flag.TRIP_RIGHT
+F_ONBOARD, F_FAN, F_OVERRUN, F_CLAMPED = Flag.ONBOARD, Flag.FAN, Flag.OVERRUN, Flag.CLAMPED
+
+TYPE_NAMES = {int(t): t.name for t in MsgType}
+ERROR_NAMES = {int(e): e.name for e in ErrorCode}
 
 STATUS_FIELDS = (
     "rx_frames", "crc_errors", "cobs_errors", "oversize", "too_short", "bad_session",
@@ -173,6 +224,10 @@ class FrameParser:
             st.cobs_errors += 1
             st.garbage_bytes += len(block)
             return None
+        if len(raw) > MAX_FRAME:  # cannot happen with MAX_ENCODED = MAX_FRAME + 1; kept as the rule
+            st.oversize += 1
+            st.garbage_bytes += len(block)
+            return None
         if len(raw) < HEADER + 2:
             st.too_short += 1
             st.garbage_bytes += len(block)
@@ -210,11 +265,18 @@ class HelloAck:
     fw_version: int
     sample_period_ms: int
     watchdog_ms: int
-    rx_buffer: int
+    rx_buffer: int  # the board's serial receive buffer in bytes: sizes the host's command window
+    pwm_levels: int  # analogWrite's full scale (255)
+    adc_bits: int  # analogRead's resolution (10)
+
+    FORMAT = "<BBHHBBB"
 
     @classmethod
     def parse(cls, payload: bytes) -> "HelloAck":
-        return cls(*struct.unpack("<BBHHB", payload))
+        if len(payload) != struct.calcsize(cls.FORMAT):
+            # a v1 firmware's HELLO_ACK is 7 bytes: only its version is read, then refused
+            return cls(payload[0] if payload else 0, *(0,) * 6)
+        return cls(*struct.unpack(cls.FORMAT, payload))
 
 
 @dataclass(frozen=True, slots=True)
@@ -268,6 +330,16 @@ def pi_config_payload(kp: float, ki: float, kc: float, offset_counts: float, cou
 
 def parse_status(payload: bytes) -> dict[str, int]:
     return dict(zip(STATUS_FIELDS, struct.unpack("<10H", payload)))
+
+
+def encoded_size(payload_len: int) -> int:
+    """Bytes on the line for a frame with this payload: COBS adds one, plus the delimiter."""
+    return HEADER + payload_len + 2 + 1 + 1
+
+
+def next_seq(seq: int) -> int:
+    """The host's next sequence number: 1..0xFFFE, wrapping (0 and 0xFFFF are reserved)."""
+    return SEQ_MIN if seq >= SEQ_MAX or seq < SEQ_MIN else seq + 1
 
 
 def seq_delta(new: int, old: int) -> int:

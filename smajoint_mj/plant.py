@@ -14,13 +14,22 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 
-def quantize_duty(duty, levels: int = 255):
-    """The duty a UNO applies: clipped to [0, 1], then ``analogWrite(round(duty * levels))``.
+def duty_level(duty, levels: int = 255):
+    """The ``analogWrite`` value for a duty: ``round(clip(duty, 0, 1) * levels)``; NaN gives 0.
 
-    Takes a float or an array (many joints at once)."""
+    The one rule for every plant: a NaN from a broken controller heats nothing (an infinite
+    duty is a number, clipped like any other). Takes a float or an array (many joints)."""
     if isinstance(duty, np.ndarray):
-        return np.round(np.clip(duty, 0.0, 1.0) * levels) / levels
-    return round(min(max(duty, 0.0), 1.0) * levels) / levels
+        d = np.clip(np.where(np.isnan(duty), 0.0, duty), 0.0, 1.0)
+        return np.round(d * levels)
+    if duty != duty:  # NaN
+        return 0
+    return round(min(max(duty, 0.0), 1.0) * levels)
+
+
+def quantize_duty(duty, levels: int = 255):
+    """The duty a UNO applies, as a fraction: ``duty_level(duty, levels) / levels`` (NaN gives 0)."""
+    return duty_level(duty, levels) / levels
 
 
 @dataclass(frozen=True, slots=True)

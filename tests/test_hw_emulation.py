@@ -22,7 +22,8 @@ pytestmark = pytest.mark.skipif(
 def test_handshake_reports_versions_limits_and_starts_100hz_samples():
     with bench(safety=P.SafetyConfig(watchdog_ms=300, max_duty_left=200)) as (emu, clock, plant):
         h = plant.hello
-        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 1, 10, 64)
+        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 2, 10, 64)
+        assert (h.pwm_levels, h.adc_bits) == (255, 10) and plant.window_bytes == 64 - 16
         assert plant.applied_safety.watchdog_ms == 300 and plant.applied_safety.max_duty_left == 200
         hold(plant, 0.5)
         times = [r.time_ms for r in plant.samples]
@@ -141,7 +142,7 @@ def test_outputs_zero_from_reset_until_handshake_and_after_reset():
         assert all((e.pwm_left, e.pwm_right, e.fan) == (0, 0, False) for e in r.events + [r.outputs])
         clock = BenchClock(emu)
         from hardware.serial_plant import SerialPlant
-        plant = SerialPlant(emu.pty, clock=clock, session_seed=3)
+        plant = SerialPlant(emu.pty, clock=clock, session_seed=3).open()
         hold(plant, 0.1, 0.6, 0.6, fan=True)
         assert clock.outputs.pwm_left == 153
         emu.reset()  # a DTR reset / brown-out mid-run

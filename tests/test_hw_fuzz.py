@@ -57,7 +57,7 @@ action = st.one_of(
 @given(st.lists(action, min_size=1, max_size=12))
 def test_firmware_counts_every_fault_and_the_link_recovers(emu, actions):
     clock = BenchClock(emu)
-    plant = SerialPlant(emu.pty, clock=clock, session_seed=len(actions))
+    plant = SerialPlant(emu.pty, clock=clock, session_seed=len(actions)).open()
     try:
         plant.tx_tap = bytearray()
         for kind, arg in actions:
@@ -97,7 +97,7 @@ def test_firmware_counts_every_fault_and_the_link_recovers(emu, actions):
     # Every rejected frame was reported back to the host (rate-limited reports carry counts).
     assert plant.stats.device_errors == s.rejected
     # No sample silently dropped: sequence numbers contiguous, nothing lost or repeated.
-    seqs = [r.seq for r in plant.samples if r.session == plant._previous_session]
+    seqs = [r.seq for r in plant.samples if r.session == plant.last_session]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert plant.stats.samples_lost == plant.stats.samples_repeated == 0
     for key, value in (("frames_sent_rejected", s.rejected), ("garbage_bytes", s.garbage_bytes),
@@ -111,7 +111,7 @@ def test_pacing_never_overfills_the_uno_buffer(emu):
         peak = 0
         for k in range(200):  # a controller writing far faster than the link can carry
             plant.write(0.1 + (k % 5) / 10, 0.0, False)
-            peak = max(peak, sum(c.size for c in plant._inflight))
+            peak = max(peak, plant.pacer.inflight_bytes)
             if k % 10 == 0:
                 clock.step(plant)
         hold(plant, 0.05, 0.3, 0.0)
@@ -238,7 +238,7 @@ def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
 
     with Emulator() as emu:
         clock = CoSimClock(emu, dtr_reset=False)
-        plant = SerialPlant(emu.pty, clock=clock, session_seed=5, max_reconnects=2, connect_timeout_s=0.2)
+        plant = SerialPlant(emu.pty, clock=clock, session_seed=5, max_reconnects=2, connect_timeout_s=0.2).open()
 
         class Yank:
             k = 0

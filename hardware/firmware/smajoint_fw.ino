@@ -25,8 +25,8 @@ static const uint8_t PIN_ENCODER = A0; // BRT38 0-5 V analog output
 static const uint16_t SAMPLE_PERIOD_MS = 10;
 
 // ---- protocol constants (mirror hardware/protocol.py) -----------------------------------
-static const uint8_t PROTO_VERSION = 1;
-static const uint8_t FW_VERSION = 1;
+static const uint8_t PROTO_VERSION = 2;
+static const uint8_t FW_VERSION = 2;
 enum : uint8_t {
   T_HELLO = 0x01, T_SET = 0x02, T_CONFIG = 0x03, T_PI_CONFIG = 0x04,
   T_SETPOINT = 0x05, T_MODE = 0x06, T_STATUS_REQ = 0x07, T_BYE = 0x08,
@@ -36,7 +36,7 @@ enum : uint8_t {
 enum : uint8_t {
   E_BAD_CRC = 1, E_BAD_COBS = 2, E_OVERSIZE = 3, E_TOO_SHORT = 4, E_UNKNOWN_TYPE = 5,
   E_BAD_LENGTH = 6, E_NOT_CONNECTED = 7, E_BAD_SESSION = 8, E_BAD_VERSION = 9,
-  E_WRONG_MODE = 10, E_BAD_VALUE = 11,
+  E_WRONG_MODE = 10, E_BAD_VALUE = 11, E_BAD_SEQ = 12,
 };
 enum : uint8_t {
   F_CONNECTED = 1 << 0, F_WATCHDOG = 1 << 1, F_TRIP_LEFT = 1 << 2, F_TRIP_RIGHT = 1 << 3,
@@ -44,8 +44,11 @@ enum : uint8_t {
 };
 static const uint8_t HEADER = 4;        // type, session, seq (u16 LE)
 static const uint8_t MAX_FRAME = 32;    // decoded bytes, CRC included
-static const uint8_t MAX_ENCODED = MAX_FRAME + 2;
-static const uint16_t NO_SEQ = 0xFFFF;
+// COBS adds exactly one byte to a block this short: a longer block on the line is OVERSIZE.
+static const uint8_t MAX_ENCODED = MAX_FRAME + 1;
+static const uint16_t NO_SEQ = 0xFFFF;  // reserved, as is 0: host frames carry 1..0xFFFE
+static const uint8_t PWM_LEVELS = 255;   // analogWrite full scale
+static const uint8_t ADC_BITS = 10;      // analogRead resolution
 
 // Hard limits the host cannot configure past.
 static const uint16_t WATCHDOG_MIN_MS = 20, WATCHDOG_MAX_MS = 1000;
@@ -279,15 +282,16 @@ static void start_session(uint8_t sess, uint16_t seq) {
   wdt_tripped = false; tripped[0] = tripped[1] = false; fp_budget[0] = fp_budget[1] = 0;
   sample_seq = 0; t_ms = 0; last_cmd_ms = 0; ack_seq = seq; ref_cdeg = 0;
   err_pending = false; err_dropped = 0;
-  uint8_t p[7];
+  uint8_t p[9];
   p[0] = PROTO_VERSION; p[1] = FW_VERSION; put16(p + 2, SAMPLE_PERIOD_MS);
-  put16(p + 4, cfg.watchdog_ms); p[6] = SERIAL_RX_BUFFER_SIZE;
-  send_frame(T_HELLO_ACK, session, seq, p, 7);
+  put16(p + 4, cfg.watchdog_ms); p[6] = SERIAL_RX_BUFFER_SIZE; p[7] = PWM_LEVELS; p[8] = ADC_BITS;
+  send_frame(T_HELLO_ACK, session, seq, p, 9);
   write_outputs();
 }
 
 static void handle_frame(uint8_t *buf, uint8_t n) {
   int len = cobs_decode(buf, n);
+  if (len > MAX_FRAME) { cnt.oversize++; report_error(E_OVERSIZE, session, NO_SEQ); return; }  // defence: n <= MAX_ENCODED
   if (len < 0) { cnt.cobs_errors++; report_error(E_BAD_COBS, session, NO_SEQ); return; }
   if (len < HEADER + 2) { cnt.too_short++; report_error(E_TOO_SHORT, session, NO_SEQ); return; }
   uint16_t c = crc16(buf, len - 2);
@@ -297,6 +301,9 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
   const uint8_t *p = buf + HEADER;
   uint8_t plen = len - HEADER - 2;
   cnt.rx_frames++;
+  // 0 and 0xFFFF are reserved (0xFFFF means "no sequence" in error replies): a frame
+  // carrying one is not from a host that follows the protocol.
+  if (seq == 0 || seq == NO_SEQ) { report_error(E_BAD_SEQ, sess, seq); return; }
 
   if (type == T_HELLO) {
     if (plen != 1) { report_error(E_BAD_LENGTH, sess, seq); return; }
@@ -337,7 +344,10 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
     case T_PI_CONFIG: {
       float cpd = getf(p + 16);
       int8_t dir = (int8_t)p[20];
-      if (!(cpd > 0) || (dir != 1 && dir != -1)) { report_error(E_BAD_VALUE, sess, seq); return; }
+      // NaN or infinite gains would drive the PI's output (and the wires) to nonsense.
+      bool finite = true;
+      for (uint8_t i = 0; i < 5; i++) finite = finite && isfinite(getf(p + 4 * i));
+      if (!finite || !(cpd > 0) || (dir != 1 && dir != -1)) { report_error(E_BAD_VALUE, sess, seq); return; }
       kp = getf(p); ki = getf(p + 4); kc = getf(p + 8); offset_counts = getf(p + 12);
       counts_per_deg = cpd; direction = dir;
       integ[0] = integ[1] = 0;
