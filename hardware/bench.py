@@ -10,10 +10,12 @@ from __future__ import annotations
 import contextlib
 import math
 import re
+import sys
 import time
+from pathlib import Path
 
 from . import protocol as P
-from .emulator import Emulator, Outputs, build_firmware, make, FIRMWARE_DIR
+from .emulator import FIRMWARE_DIR, Emulator, Outputs, build_firmware, make
 from .serial_plant import SerialPlant
 
 
@@ -120,6 +122,66 @@ def emulation_speed(seconds: float = 5.0) -> dict[str, float]:
     return {"firmware_only": fw, "cosim_with_mujoco": co}
 
 
+def _last_time_s(path: Path) -> float | None:
+    """time_s of the last complete row of a streamed run CSV (None before the first)."""
+    try:
+        with path.open("rb") as fh:
+            header = fh.readline().decode().strip().split(",")
+            fh.seek(0, 2)
+            fh.seek(max(fh.tell() - 8192, 0))
+            lines = fh.read().split(b"\n")
+    except OSError:
+        return None
+    complete = [ln for ln in lines[:-1] if ln]  # the last piece may be a half-written row
+    if "time_s" not in header or len(complete) < 2:
+        return None
+    try:
+        return float(complete[-1].decode().split(",")[header.index("time_s")])
+    except (ValueError, IndexError):
+        return None
+
+
+def _rss_bytes(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError("no VmRSS")
+
+
+def hil_memory(at_s: tuple[float, ...] = (60.0, 300.0), experiment: str = "step") -> dict[float, int]:
+    """RSS (bytes) of a ``smajoint hil --emulate`` process as its emulated time passes each of ``at_s``.
+
+    The run is the CLI itself in a subprocess (``--no-figure``), watched through the rows it
+    streams to ``<experiment>.partial.csv`` (flushed every 0.5 s of emulated time).
+    Issue 13 item 10: the RSS at 60 s and at 300 s must differ by less than 10 %.
+    """
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        duration = max(at_s) + 2.0
+        cmd = [sys.executable, "-m", "smajoint_mj.cli", "hil", "--emulate", experiment, "--duration",
+               f"{duration:g}", "--no-figure", "--out", str(out)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        rss: dict[float, int] = {}
+        try:
+            pending = sorted(at_s)
+            while pending and proc.poll() is None:
+                t = _last_time_s(out / f"{experiment}.partial.csv")
+                if t is not None and t >= pending[0]:
+                    rss[pending.pop(0)] = _rss_bytes(proc.pid)
+                time.sleep(0.05)
+            _, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        if proc.returncode != 0 or len(rss) != len(at_s):
+            raise RuntimeError(f"hil run failed (exit {proc.returncode}): {err.strip().splitlines()[-1:]}")
+    return rss
+
+
 def main() -> None:
     size = firmware_size()
     print(f"firmware: {size['program_bytes']} bytes flash, {size['data_bytes']} bytes RAM (atmega328p)")
@@ -127,6 +189,11 @@ def main() -> None:
     print(f"emulation speed: {speed['firmware_only']:.2f} emulated s / wall s (firmware + serial plant), "
           f"{speed['cosim_with_mujoco']:.2f} (lockstep co-simulation with the MuJoCo joint)")
     print(f"watchdog latency (250 ms watchdog): {watchdog_latency_ms():.1f} ms emulated")
+    if "--memory" in sys.argv:  # about 150 s of wall time (300 s emulated)
+        rss = hil_memory()
+        (t1, r1), (t2, r2) = sorted(rss.items())
+        print(f"hil --emulate step: RSS {r1 / 2**20:.1f} MiB at {t1:g} s, {r2 / 2**20:.1f} MiB at {t2:g} s "
+              f"emulated ({(r2 - r1) / r1:+.1%})")
 
 
 if __name__ == "__main__":

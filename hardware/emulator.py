@@ -8,19 +8,30 @@ line protocol (see hardware/harness/harness.c). ``Emulator.pty`` is the board's
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import os
+import select
 import shutil
+import signal
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 HARDWARE_DIR = Path(__file__).resolve().parent
 FIRMWARE_DIR = HARDWARE_DIR / "firmware"
 HARNESS_DIR = HARDWARE_DIR / "harness"
 FIRMWARE_ELF = FIRMWARE_DIR / "build" / "smajoint_fw.elf"
 HARNESS_BIN = HARNESS_DIR / "build" / "smajoint-avr-harness"
+# A 1 ms step takes well under a millisecond of wall time; a second without a reply is a
+# harness that is stopped or hung (reported within the 2 s the user may wait).
+REPLY_TIMEOUT_S = 1.0
+STARTUP_TIMEOUT_S = 10.0
+QUIT_TIMEOUT_S = 1.0
 
 
 class EmulatorError(RuntimeError):
@@ -87,24 +98,75 @@ class StepResult:
     tx_total: int  # firmware bytes written into the pty so far
     rx_total: int  # host bytes the harness has read from the pty so far
     cpu: str
+    cycles: int  # emulated CPU cycles since the harness started (16 per us)
+
+
+class EmulatorStalled(EmulatorError):
+    """The harness stopped answering (stopped, hung, or the machine starved it); already reported."""
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT/SIGTERM held back for one command/reply exchange with the harness.
+
+    A Ctrl-C that lands between a command and its reply would leave the reply unread and
+    shift every later one; held back here, it is raised as soon as the exchange is complete
+    (bounded by the reply deadline), so one Ctrl-C still ends the run at once.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[tuple[int, object]] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {sig: signal.getsignal(sig) for sig in sigs}
+    for sig in sigs:
+        signal.signal(sig, lambda signum, frame: got.append((signum, frame)))
+    try:
+        yield
+    finally:
+        for sig in sigs:
+            signal.signal(sig, old[sig])
+        if got:
+            signum, frame = got[0]
+            handler = old[signum]
+            if callable(handler):
+                handler(signum, frame)  # Python's default SIGINT handler raises KeyboardInterrupt
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
 
 
 class Emulator:
-    """One emulated UNO. Use as a context manager; ``close()`` is idempotent."""
+    """One emulated UNO. Use as a context manager; ``close()`` is idempotent.
 
-    def __init__(self, firmware: Path | None = None, realtime: bool = False, log=None) -> None:
+    Every reply from the harness has a deadline (``reply_timeout_s``): a stopped or hung
+    harness is reported in one line and raises :class:`EmulatorStalled`; from then on every
+    command fails at once. The harness runs in its own session (process group), so a
+    terminal's Ctrl-C reaches only the host, which sends BYE and then stops the harness:
+    the emulated board ends at duty 0 like a real one. ``final_outputs`` is what it left.
+    """
+
+    def __init__(self, firmware: Path | None = None, realtime: bool = False, log=None,
+                 reply_timeout_s: float = REPLY_TIMEOUT_S) -> None:
         elf = Path(firmware) if firmware else build_firmware()
         harness = build_harness()
         args = [str(harness)] + (["--realtime"] if realtime else []) + [str(elf)]
         self._log = log if log is not None else sys.stderr
-        self._proc = subprocess.Popen(
-            args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True, bufsize=1,
-        )
+        self.reply_timeout_s = reply_timeout_s
+        self._buf = bytearray()
+        self._dead: EmulatorError | None = None
+        self.final_outputs: Outputs | None = None
+        # start_new_session: the terminal's SIGINT goes to the host's process group only.
+        self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      bufsize=0, start_new_session=True)
+        self.pid = self._proc.pid
         # simavr's log goes to our stderr, line by line and flushed, so it is never lost.
         self._stderr_thread = threading.Thread(target=self._pump_stderr, daemon=True)
         self._stderr_thread.start()
-        first = self._readline()
+        try:
+            first = self._readline(STARTUP_TIMEOUT_S, "startup")
+        except EmulatorError:
+            self.close()
+            raise
         if not first.startswith("pty "):
             self.close()
             raise EmulatorError(f"harness did not start: {first!r}")
@@ -112,93 +174,154 @@ class Emulator:
         self.adc_mv = [0] * 8
         self.last: StepResult | None = None
 
+    def _say(self, line: str) -> None:
+        try:
+            self._log.write(line + "\n")
+            self._log.flush()
+        except (ValueError, OSError):  # the log was closed under us at exit
+            pass
+
     def _pump_stderr(self) -> None:
         assert self._proc.stderr is not None
-        for line in self._proc.stderr:
-            try:
-                self._log.write("simavr: " + line)
-                self._log.flush()
-            except (ValueError, OSError):  # the log was closed under us at exit
-                return
+        for raw in self._proc.stderr:
+            self._say("simavr: " + raw.decode(errors="replace").rstrip("\n"))
 
-    def _readline(self) -> str:
-        assert self._proc.stdout is not None
-        line = self._proc.stdout.readline()
-        if not line:
-            code = self._proc.poll()
-            raise EmulatorError(f"harness exited (code {code})")
-        return line.rstrip("\n")
+    def _readline(self, timeout_s: float, what: str) -> str:
+        """One line from the harness within ``timeout_s``, else EmulatorStalled (reported once)."""
+        if self._dead is not None:
+            raise self._dead
+        fd = self._proc.stdout.fileno()
+        deadline = time.monotonic() + timeout_s
+        while b"\n" not in self._buf:
+            left = deadline - time.monotonic()
+            ready = select.select([fd], [], [], max(left, 0.0))[0] if left > 0 else []
+            if not ready:
+                self._dead = EmulatorStalled(f"the emulator stopped answering: no reply to '{what}' "
+                                             f"within {timeout_s:g} s")
+                self._say(f"smajoint: {self._dead}; stopping the run")
+                raise self._dead
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                self._dead = EmulatorError(f"harness exited (code {self._proc.poll()})")
+                raise self._dead
+            self._buf += chunk
+        line, _, rest = self._buf.partition(b"\n")
+        self._buf = bytearray(rest)
+        return line.decode()
 
     def _send(self, line: str) -> None:
+        if self._dead is not None:
+            raise self._dead
         if self._proc.poll() is not None:
             raise EmulatorError(f"harness is not running (exit code {self._proc.returncode})")
-        assert self._proc.stdin is not None
         try:
-            self._proc.stdin.write(line + "\n")
-            self._proc.stdin.flush()
-        except (BrokenPipeError, ValueError):
+            os.write(self._proc.stdin.fileno(), (line + "\n").encode())
+        except (BrokenPipeError, OSError, ValueError):
             raise EmulatorError(f"harness exited (code {self._proc.poll()})") from None
 
-    def _cmd(self, line: str) -> str:
-        self._send(line)
-        reply = self._readline()
+    def _exchange(self, line: str, multi: bool = False) -> tuple[str, list[str]]:
+        """Send one command and read its reply (ev lines first when ``multi``), signals held back."""
+        with _signals_deferred():
+            self._send(line)
+            events = []
+            while True:
+                reply = self._readline(self.reply_timeout_s, line)
+                if multi and reply.startswith("ev "):
+                    events.append(reply)
+                    continue
+                break
         if reply.startswith("err"):
             raise EmulatorError(f"harness: {reply[4:]}")
-        return reply
+        return reply, events
+
+    def _cmd(self, line: str) -> str:
+        return self._exchange(line)[0]
 
     # ---- commands ---------------------------------------------------------------------
     def set_adc_mv(self, channel: int, millivolts: float) -> None:
-        mv = max(0, int(round(millivolts)))
+        mv = max(0, round(millivolts))
         if self.adc_mv[channel] != mv:  # skip the round trip when nothing changed
             self._cmd(f"adc {channel} {mv}")
             self.adc_mv[channel] = mv
 
     def step(self, ms: int, host_tx_total: int | None = None) -> StepResult:
         """Run ``ms`` emulated milliseconds; with host_tx_total, first take exactly that many host bytes."""
-        self._send(f"step {int(ms)}" + ("" if host_tx_total is None else f" {int(host_tx_total)}"))
-        events = []
-        while True:
-            line = self._readline()
-            if line.startswith("ev "):
-                events.append(_outputs(line.split()[1:6]))
-                continue
-            if line.startswith("err"):
-                raise EmulatorError(f"harness: {line[4:]}")
-            break
-        f = line.split()
-        result = StepResult(_outputs(f[1:6]), events, int(f[6]), int(f[7]), f[8])
+        line, events = self._exchange(f"step {int(ms)}" + ("" if host_tx_total is None else f" {int(host_tx_total)}"),
+                                      multi=True)
+        result = _state(line, events)
         if result.cpu != "running":
             raise EmulatorError(f"emulated chip stopped ({result.cpu}) at t = {result.outputs.t_us} us")
         self.last = result
         return result
 
     def state(self) -> StepResult:
-        f = self._cmd("state").split()
-        return StepResult(_outputs(f[1:6]), [], int(f[6]), int(f[7]), f[8])
+        return _state(self._cmd("state"), [])
 
     def reset(self) -> None:
         """The UNO's DTR reset: the chip restarts, the outputs go back to their reset state."""
         self._cmd("reset")
 
     def close(self) -> None:
+        """Stop the harness: 'quit' (it reports the outputs it leaves), killed if it does not go.
+
+        Bounded (about a second at most); a Ctrl-C meanwhile kills it at once, and is not
+        raised: stopping the emulator must never cost the run's data.
+        """
         proc = getattr(self, "_proc", None)
-        if proc is None or proc.poll() is not None:
+        if proc is None or proc.returncode is not None:
             return
         try:
-            assert proc.stdin is not None
-            proc.stdin.write("quit\n")
-            proc.stdin.flush()
-            proc.stdin.close()
-            proc.wait(timeout=2)
-        except (OSError, ValueError, subprocess.TimeoutExpired):
+            if proc.poll() is None:
+                with contextlib.suppress(OSError, ValueError):
+                    os.write(proc.stdin.fileno(), b"quit\n")
+                if self._dead is None:  # it answers: read up to its "bye" (after any unread reply)
+                    with contextlib.suppress(EmulatorError):
+                        while not self._take_bye(self._readline(QUIT_TIMEOUT_S, "quit")):
+                            pass
+                try:
+                    proc.wait(timeout=QUIT_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    proc.kill()  # a stopped (SIGSTOP) process is killed too
+                    proc.wait()
+                if self.final_outputs is None and proc.returncode == 0:
+                    # a stalled harness that was resumed in time: its "bye" is in the pipe
+                    with contextlib.suppress(OSError, ValueError):
+                        rest = self._buf + proc.stdout.read()
+                        for line in rest.decode(errors="replace").splitlines():
+                            self._take_bye(line)
+        except KeyboardInterrupt:
             proc.kill()
             proc.wait()
+        finally:
+            for f in (proc.stdin, proc.stdout):
+                with contextlib.suppress(OSError):
+                    f.close()
+            self._stderr_thread.join(timeout=0.5)
+            if self.final_outputs is not None:
+                self._say_final()
 
-    def __enter__(self) -> "Emulator":
+    def _take_bye(self, line: str) -> bool:
+        if line.startswith("bye "):
+            self.final_outputs = _outputs(line.split()[1:6])
+            return True
+        return False
+
+    def _say_final(self) -> None:
+        o = self.final_outputs
+        self._say(f"simavr: emulated UNO at exit (t = {o.t_us / 1e6:.3f} s): D9 duty {o.pwm_left}, "
+                  f"D10 duty {o.pwm_right}, fan {'on' if o.fan else 'off'}, LED {'on' if o.led else 'off'}")
+
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _state(line: str, events: list[str]) -> StepResult:
+    f = line.split()
+    return StepResult(_outputs(f[1:6]), [_outputs(e.split()[1:6]) for e in events], int(f[6]), int(f[7]), f[8],
+                      int(f[9]))
 
 
 def _outputs(f: list[str]) -> Outputs:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import traceback
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -59,7 +60,10 @@ def run_loop(
     returned (``interrupted`` / ``error`` set) so that it can still be written out.
     """
     n_ticks = tick_count(duration_s, period_s)
-    rows: list[dict[str, float]] = []
+    # Columns of float64 (8 bytes a value), not a dict per row (~3 kB a tick): a long hil run's
+    # memory stays small. A key that appears late is NaN before it appears, and after it stops.
+    cols: dict[str, array] = {}
+    n_rows = 0
     rec = Recording()
     try:
         for k in range(n_ticks):
@@ -76,7 +80,16 @@ def run_loop(
                 "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan),
                 **controller.terms(), **plant.telemetry(),
             }
-            rows.append(row)
+            for name, value in row.items():
+                col = cols.get(name)
+                if col is None:
+                    col = cols[name] = array("d", [math.nan]) * n_rows
+                col.append(value)
+            n_rows += 1
+            if len(cols) != len(row):
+                for col in cols.values():
+                    if len(col) < n_rows:
+                        col.append(math.nan)
             if on_tick is not None:
                 on_tick(k, row)
     except KeyboardInterrupt:
@@ -88,8 +101,13 @@ def run_loop(
         rec.traceback = traceback.format_exc()
     finally:
         plant.close()
-    # A tick cut mid-way never reached rows. Keys that appear late (a plant that reports a
-    # counter only once it is non-zero) are NaN before they appear.
-    names = list(dict.fromkeys(k for row in rows for k in row))
-    rec.columns = {name: np.array([row.get(name, np.nan) for row in rows], dtype=float) for name in names}
+    # A tick cut mid-way (a Ctrl-C between two appends) is dropped: every column gets n_rows.
+    rec.columns = {name: _fit(col, n_rows) for name, col in cols.items()}
     return rec
+
+
+def _fit(col: array, n: int) -> np.ndarray:
+    out = np.full(n, np.nan)
+    m = min(len(col), n)
+    out[:m] = np.frombuffer(col, dtype=float, count=m)
+    return out

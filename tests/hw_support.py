@@ -5,10 +5,33 @@ tests that need to send exactly the bytes they want: wrong versions, garbage, bu
 """
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
+import pytest
 import serial
 
 from hardware import protocol as P
 from hardware.emulator import Emulator
+
+
+def missing_avr_tools() -> list[str]:
+    """What the firmware tests need and this machine lacks (Debian package names in brackets)."""
+    missing = []
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        missing.append("make and a C compiler (make gcc)")
+    if shutil.which("avr-gcc") is None:
+        missing.append("avr-gcc (gcc-avr avr-libc binutils-avr)")
+    if not Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir():
+        missing.append("the Arduino AVR core (arduino-core-avr)")
+    if not Path("/usr/include/simavr/sim_avr.h").exists():
+        missing.append("the simavr headers and library (simavr libsimavr-dev)")
+    return missing
+
+
+_MISSING = missing_avr_tools()
+# The one marker for every test that builds or runs the firmware (CI fails on any skip).
+requires_avr = pytest.mark.skipif(bool(_MISSING), reason="needs " + "; ".join(_MISSING))
 
 
 class RawLink:

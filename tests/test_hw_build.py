@@ -1,20 +1,19 @@
 """The firmware and the harness build from a clean tree with Debian's toolchain; sizes are reported."""
 import re
-import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
 from hardware.emulator import FIRMWARE_DIR, HARNESS_DIR
+from hw_support import requires_avr
 
 UNO_FLASH = 32768 - 512  # optiboot takes the last 512 bytes
 UNO_RAM = 2048
 
-needs_avr = pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="gcc-avr not installed")
 
 
-@needs_avr
+
+@requires_avr
 def test_firmware_builds_from_clean_and_reports_size(tmp_path):
     build = tmp_path / "fw"
     proc = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}"], capture_output=True, text=True)
@@ -28,7 +27,7 @@ def test_firmware_builds_from_clean_and_reports_size(tmp_path):
     assert 0 < data < UNO_RAM // 2
 
 
-@needs_avr
+@requires_avr
 def test_firmware_sketch_compiles_without_warnings(tmp_path):
     build = tmp_path / "fw"
     proc = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}", f"{build}/smajoint_fw.o"],
@@ -37,7 +36,7 @@ def test_firmware_sketch_compiles_without_warnings(tmp_path):
     assert "warning" not in proc.stderr.lower(), proc.stderr
 
 
-@pytest.mark.skipif(not Path("/usr/include/simavr/sim_avr.h").exists(), reason="libsimavr-dev not installed")
+@requires_avr
 def test_harness_builds_from_clean(tmp_path):
     build = tmp_path / "harness"
     proc = subprocess.run(["make", "-C", str(HARNESS_DIR), f"BUILD={build}", "CFLAGS=-O2 -Wall -Wextra -Werror"],

@@ -1,14 +1,10 @@
 """The hardware subcommands: one-line errors for user mistakes, and the commands that need no board."""
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-needs_toolchain = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+from hw_support import requires_avr
 
 
 def smajoint(*args, timeout=120):
@@ -37,14 +33,14 @@ def test_user_errors_are_one_line(args, message):
     assert "Traceback" not in proc.stderr
 
 
-@needs_toolchain
+@requires_avr
 def test_firmware_build_prints_the_size():
     proc = smajoint("firmware", "build")
     assert proc.returncode == 0, proc.stderr
     assert "Program:" in proc.stdout and "smajoint_fw.hex" in proc.stdout
 
 
-@needs_toolchain
+@requires_avr
 def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     proc = smajoint("jog", "--emulate", "--side", "left", "--duty", "1.0", "--seconds", "0.8")
     assert proc.returncode == 0, proc.stderr
@@ -54,7 +50,7 @@ def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     assert "0 watchdog trips" in proc.stdout and "0 full-power trips" in proc.stdout
 
 
-@needs_toolchain
+@requires_avr
 def test_hil_emulate_short_sine_writes_the_output_folder(tmp_path):
     out = tmp_path / "run"
     proc = smajoint("hil", "--emulate", "sine", "--freq", "0.1", "--duration", "2", "--out", str(out), "--no-figure")

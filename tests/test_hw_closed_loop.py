@@ -10,10 +10,8 @@ Tolerance (stated): RMS difference of the joint angle below 1.5 deg, tracking RM
 ~0.25 deg with the PI on the board.
 """
 import json
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,9 +22,9 @@ from smajoint_mj.sim_plant import SimPlant
 
 from hardware.hil import open_serial_plant, pi_gains, run_hil
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+from hw_support import requires_avr
+
+pytestmark = requires_avr
 
 RMS_TOL_DEG = 1.5
 RMSE_TOL_DEG = 0.5

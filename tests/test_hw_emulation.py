@@ -3,8 +3,6 @@
 Everything runs in lockstep (emulated time), so timings are exact to the 1 ms step.
 """
 import math
-import shutil
-from pathlib import Path
 
 import pytest
 
@@ -12,11 +10,9 @@ from hardware import protocol as P
 from hardware.bench import BenchClock, bench, hold, silent
 from hardware.cosim import adc_mv_for_counts
 from hardware.emulator import Emulator
-from hw_support import RawLink
+from hw_support import RawLink, requires_avr
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+pytestmark = requires_avr
 
 
 def test_handshake_reports_versions_limits_and_starts_100hz_samples():

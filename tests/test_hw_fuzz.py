@@ -9,9 +9,7 @@ work afterwards. Against the Python parser: the firmware's real output stream, c
 A port closed mid-run is reconnected; a port gone for good ends the run cleanly.
 """
 import os
-import shutil
 import tty
-from pathlib import Path
 
 import pytest
 import serial
@@ -22,9 +20,9 @@ from hardware.bench import BenchClock, hold
 from hardware.emulator import Emulator
 from hardware.serial_plant import SerialPlant
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+from hw_support import requires_avr
+
+pytestmark = requires_avr
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=25,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

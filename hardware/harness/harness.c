@@ -10,12 +10,16 @@
  *                          -> ev lines (output changes, 1 ms resolution), then the state
  *   state                  -> the state line
  *   reset                  avr_reset (like the UNO's DTR reset); ADC values re-applied -> ok
- *   quit                   -> bye, exit 0
+ *   quit                   -> "bye <t_us> <pwm9> <pwm10> <fan> <led>" (the outputs it leaves), exit 0
  *
- * State line: "ok <t_us> <pwm9> <pwm10> <fan> <led> <tx_total> <rx_total> <cpu>"
+ * State line: "ok <t_us> <pwm9> <pwm10> <fan> <led> <tx_total> <rx_total> <cpu> <cycles>"
  *   pwm9/pwm10 are the effective 0..255 duties of D9 (OC1A) and D10 (OC1B), fan = D7,
  *   led = D13, tx_total = firmware bytes written to the pty so far, rx_total = host bytes
- *   read from the pty so far, cpu = simavr state (running/crashed/done).
+ *   read from the pty so far, cpu = simavr state (running/crashed/done), cycles = emulated
+ *   CPU cycles since start (across resets).
+ * Time: millisecond k ends at cycle k * 16000 exactly (an absolute schedule): avr_run stops
+ * after the instruction that crosses the boundary, and that overshoot is taken off the next
+ * millisecond instead of adding up.
  * Event line: "ev <t_us> <pwm9> <pwm10> <fan> <led>" whenever an output changed.
  *
  * The first stdout line is "pty <path>". simavr's log goes to stderr (stdout is the control
@@ -77,6 +81,7 @@ static size_t txq_len;
 static unsigned long long tx_total, rx_total, tx_dropped;
 
 static unsigned long long t_base;  /* emulated cycles before the last reset: time runs on across resets */
+static unsigned long long next_ms_cycle;  /* absolute cycle at which the running millisecond ends */
 static int out_last[4] = {-1, -1, -1, -1};
 static char events[1 << 16];
 static size_t events_len;
@@ -161,7 +166,8 @@ static void outputs(int o[4]) {
   o[3] = (d[R_DDRB] & 0x20) && (d[R_PORTB] & 0x20);
 }
 
-static unsigned long long now_us(void) { return (t_base + avr->cycle) / (F_CPU / 1000000UL); }
+static unsigned long long now_cycles(void) { return t_base + avr->cycle; }
+static unsigned long long now_us(void) { return now_cycles() / (F_CPU / 1000000UL); }
 
 static avr_cycle_count_t ms_timer(avr_t *a, avr_cycle_count_t when, void *param) {
   (void)a; (void)param;
@@ -194,16 +200,16 @@ static void print_state(void) {
   outputs(o);
   fwrite(events, 1, events_len, stdout);
   events_len = 0;
-  printf("ok %llu %d %d %d %d %llu %llu %s\n", now_us(), o[0], o[1], o[2], o[3], tx_total, rx_total,
-         cpu_state());
+  printf("ok %llu %d %d %d %d %llu %llu %s %llu\n", now_us(), o[0], o[1], o[2], o[3], tx_total, rx_total,
+         cpu_state(), now_cycles());
   fflush(stdout);
 }
 
-/* Runs `ms` milliseconds of emulated time. */
+/* Runs `ms` milliseconds of emulated time, each ending on the absolute 1 ms schedule. */
 static void run_ms(unsigned ms) {
   for (unsigned i = 0; i < ms; i++) {
-    avr_cycle_count_t end = avr->cycle + CYCLES_PER_MS;
-    while (avr->cycle < end) {
+    next_ms_cycle += CYCLES_PER_MS;
+    while (now_cycles() < next_ms_cycle) {
       int st = avr_run(avr);
       if (st == cpu_Done || st == cpu_Crashed) return;
     }
@@ -255,7 +261,7 @@ static void handle_line(char *line, int *quit) {
     printf("ok\n");
   } else if (!strcmp(cmd, "step") && n >= 2) {
     if (n == 3) {
-      if (read_pty(b, 2000) < 0) { printf("err host bytes missing (%llu of %llu)\n", rx_total, b); fflush(stdout); return; }
+      if (read_pty(b, 500) < 0) { printf("err host bytes missing (%llu of %llu)\n", rx_total, b); fflush(stdout); return; }
     } else {
       read_pty(0, 0);
     }
@@ -270,7 +276,9 @@ static void handle_line(char *line, int *quit) {
     do_reset();
     printf("ok\n");
   } else if (!strcmp(cmd, "quit")) {
-    printf("bye\n");
+    int o[4];
+    outputs(o);
+    printf("bye %llu %d %d %d %d\n", now_us(), o[0], o[1], o[2], o[3]);
     *quit = 1;
   } else {
     printf("err unknown command: %s", line);
