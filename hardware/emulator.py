@@ -32,6 +32,8 @@ HARNESS_BIN = HARNESS_DIR / "build" / "smajoint-avr-harness"
 REPLY_TIMEOUT_S = 1.0
 STARTUP_TIMEOUT_S = 10.0
 QUIT_TIMEOUT_S = 1.0
+STALLED_QUIT_TIMEOUT_S = 0.3
+INTERRUPT_GRACE_S = 0.2  # a Ctrl-C during an exchange waits at most this long for the reply
 
 
 class EmulatorError(RuntimeError):
@@ -104,6 +106,8 @@ class StepResult:
 class EmulatorStalled(EmulatorError):
     """The harness stopped answering (stopped, hung, or the machine starved it); already reported."""
 
+    reported = True  # logged in one line when it happened: callers need not log it again
+
 
 @contextlib.contextmanager
 def _signals_deferred():
@@ -113,21 +117,21 @@ def _signals_deferred():
     shift every later one; held back here, it is raised as soon as the exchange is complete
     (bounded by the reply deadline), so one Ctrl-C still ends the run at once.
     """
+    got: list[tuple[int, object, float]] = []  # (signal, frame, when)
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield got
         return
-    got: list[tuple[int, object]] = []
     sigs = (signal.SIGINT, signal.SIGTERM)
     old = {sig: signal.getsignal(sig) for sig in sigs}
     for sig in sigs:
-        signal.signal(sig, lambda signum, frame: got.append((signum, frame)))
+        signal.signal(sig, lambda signum, frame: got.append((signum, frame, time.monotonic())))
     try:
-        yield
+        yield got
     finally:
         for sig in sigs:
             signal.signal(sig, old[sig])
         if got:
-            signum, frame = got[0]
+            signum, frame, _ = got[0]
             handler = old[signum]
             if callable(handler):
                 handler(signum, frame)  # Python's default SIGINT handler raises KeyboardInterrupt
@@ -186,15 +190,24 @@ class Emulator:
         for raw in self._proc.stderr:
             self._say("simavr: " + raw.decode(errors="replace").rstrip("\n"))
 
-    def _readline(self, timeout_s: float, what: str) -> str:
-        """One line from the harness within ``timeout_s``, else EmulatorStalled (reported once)."""
+    def _readline(self, timeout_s: float, what: str, interrupts: list | None = None) -> str:
+        """One line from the harness within ``timeout_s``, else EmulatorStalled (reported once).
+
+        With a Ctrl-C held back in ``interrupts``, it waits at most INTERRUPT_GRACE_S more:
+        the run is ending, a stalled harness must not hold the user up for the whole deadline.
+        """
         if self._dead is not None:
             raise self._dead
         fd = self._proc.stdout.fileno()
         deadline = time.monotonic() + timeout_s
         while b"\n" not in self._buf:
-            left = deadline - time.monotonic()
-            ready = select.select([fd], [], [], max(left, 0.0))[0] if left > 0 else []
+            if interrupts and time.monotonic() > interrupts[0][2] + INTERRUPT_GRACE_S:
+                self._dead = EmulatorError(f"interrupted while waiting for the reply to '{what}'")
+                raise self._dead
+            left = min(deadline - time.monotonic(), 0.05)  # short waits: see a held-back Ctrl-C soon
+            ready = select.select([fd], [], [], left)[0] if left > 0 else []
+            if not ready and time.monotonic() < deadline:
+                continue
             if not ready:
                 self._dead = EmulatorStalled(f"the emulator stopped answering: no reply to '{what}' "
                                              f"within {timeout_s:g} s")
@@ -221,11 +234,11 @@ class Emulator:
 
     def _exchange(self, line: str, multi: bool = False) -> tuple[str, list[str]]:
         """Send one command and read its reply (ev lines first when ``multi``), signals held back."""
-        with _signals_deferred():
+        with _signals_deferred() as interrupts:
             self._send(line)
             events = []
             while True:
-                reply = self._readline(self.reply_timeout_s, line)
+                reply = self._readline(self.reply_timeout_s, line, interrupts)
                 if multi and reply.startswith("ev "):
                     events.append(reply)
                     continue
@@ -272,6 +285,8 @@ class Emulator:
             return
         try:
             if proc.poll() is None:
+                # a stalled harness gets a short grace (enough if it was resumed meanwhile)
+                grace = QUIT_TIMEOUT_S if self._dead is None else STALLED_QUIT_TIMEOUT_S
                 with contextlib.suppress(OSError, ValueError):
                     os.write(proc.stdin.fileno(), b"quit\n")
                 if self._dead is None:  # it answers: read up to its "bye" (after any unread reply)
@@ -279,7 +294,7 @@ class Emulator:
                         while not self._take_bye(self._readline(QUIT_TIMEOUT_S, "quit")):
                             pass
                 try:
-                    proc.wait(timeout=QUIT_TIMEOUT_S)
+                    proc.wait(timeout=grace)
                 except subprocess.TimeoutExpired:
                     proc.kill()  # a stopped (SIGSTOP) process is killed too
                     proc.wait()

@@ -321,6 +321,7 @@ class Session:
         except KeyboardInterrupt:
             self.log("interrupted while closing: the firmware's watchdog zeroes the duties")
         except Exception as err:  # noqa: BLE001 -- an emulator that stopped answering: the same fallback
-            self.log(f"no BYE reply ({one_line(err)}): the firmware's watchdog zeroes the duties")
+            if not getattr(err, "reported", False):  # a stalled emulator has said so already, once
+                self.log(f"no BYE reply ({one_line(err)}): the firmware's watchdog zeroes the duties")
         finally:
             self.session = 0

@@ -18,6 +18,10 @@ def smajoint(*args, timeout=120):
     (["hil", "--emulate", "open-loop", "--onboard"], "--onboard needs a closed-loop experiment"),
     (["hil", "--emulate", "step", "--watchdog-ms", "5000"], "--watchdog-ms must be in 20..1000"),
     (["hil", "--port", "/dev/nonexistent-uno", "step"], "cannot open /dev/nonexistent-uno"),
+    # the model can have a 12-bit ADC, the UNO cannot (it read -90 deg at rest and exited 0)
+    (["hil", "--emulate", "step", "--set", "sensor.adc_bits=12"],
+     "sensor.adc_bits = 12 cannot be run on the Arduino UNO (it has 10)"),
+    (["hil", "--port", "/dev/nonexistent-uno", "step", "--set", "drive.pwm_levels=1023"], "drive.pwm_levels = 1023"),
     (["hil", "--emulate", "step", "--calibration", "/nonexistent/cal.json"], "cannot read calibration file"),
     (["jog", "--emulate", "--side", "left", "--duty", "0.3", "--seconds", "5"], "--seconds must be in"),
     (["jog", "--emulate", "--side", "left", "--duty", "1.5", "--seconds", "0.2"], "--duty must be in"),
