@@ -36,7 +36,7 @@ class Calibration:
             raise CalibrationError(f"direction = {self.direction} must be 1 or -1")
 
     @classmethod
-    def from_sensor(cls, p: SensorParams | None = None) -> "Calibration":
+    def from_sensor(cls, p: SensorParams | None = None) -> Calibration:
         """The calibration the encoder model implies (what the emulated board reads)."""
         p = p or SensorParams()
         full = 2**p.adc_bits
@@ -45,7 +45,7 @@ class Calibration:
 
     @classmethod
     def from_two_points(cls, counts_a: float, angle_a_deg: float, counts_b: float,
-                        angle_b_deg: float) -> "Calibration":
+                        angle_b_deg: float) -> Calibration:
         """From the mean counts read at two known angles (what ``smajoint calibrate`` measures)."""
         if angle_a_deg == angle_b_deg:
             raise CalibrationError("the two calibration angles must differ")
@@ -69,7 +69,7 @@ class Calibration:
         Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Calibration":
+    def load(cls, path: str | Path) -> Calibration:
         path = Path(path)
         try:
             data = json.loads(path.read_text())

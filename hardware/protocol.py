@@ -255,7 +255,7 @@ class SamplePayload:
     FORMAT = "<IHBBBHh"
 
     @classmethod
-    def parse(cls, payload: bytes) -> "SamplePayload":
+    def parse(cls, payload: bytes) -> SamplePayload:
         return cls(*struct.unpack(cls.FORMAT, payload))
 
 
@@ -272,7 +272,7 @@ class HelloAck:
     FORMAT = "<BBHHBBB"
 
     @classmethod
-    def parse(cls, payload: bytes) -> "HelloAck":
+    def parse(cls, payload: bytes) -> HelloAck:
         if len(payload) != struct.calcsize(cls.FORMAT):
             # a v1 firmware's HELLO_ACK is 7 bytes: only its version is read, then refused
             return cls(payload[0] if payload else 0, *(0,) * 6)
@@ -297,7 +297,7 @@ class SafetyConfig:
                            self.fp_threshold, self.max_full_ms, self.cooldown_ms)
 
     @classmethod
-    def parse(cls, payload: bytes) -> "SafetyConfig":
+    def parse(cls, payload: bytes) -> SafetyConfig:
         return cls(*struct.unpack(cls.FORMAT, payload))
 
 
@@ -311,7 +311,7 @@ class ErrorPayload:
         return ERROR_NAMES.get(self.code, f"code {self.code}")
 
     @classmethod
-    def parse(cls, payload: bytes) -> "ErrorPayload":
+    def parse(cls, payload: bytes) -> ErrorPayload:
         return cls(*struct.unpack("<BH", payload))
 
 

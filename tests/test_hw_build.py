@@ -5,15 +5,11 @@ import subprocess
 import pytest
 
 from hardware.emulator import FIRMWARE_DIR, HARNESS_DIR
-from hw_support import requires_avr
 
 UNO_FLASH = 32768 - 512  # optiboot takes the last 512 bytes
 UNO_RAM = 2048
 
-
-
-
-@requires_avr
+@pytest.mark.avr
 def test_firmware_builds_from_clean_and_reports_size(tmp_path):
     build = tmp_path / "fw"
     proc = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}"], capture_output=True, text=True)
@@ -27,7 +23,7 @@ def test_firmware_builds_from_clean_and_reports_size(tmp_path):
     assert 0 < data < UNO_RAM // 2
 
 
-@requires_avr
+@pytest.mark.avr
 def test_firmware_sketch_compiles_without_warnings(tmp_path):
     build = tmp_path / "fw"
     proc = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}", f"{build}/smajoint_fw.o"],
@@ -36,7 +32,7 @@ def test_firmware_sketch_compiles_without_warnings(tmp_path):
     assert "warning" not in proc.stderr.lower(), proc.stderr
 
 
-@requires_avr
+@pytest.mark.avr
 def test_harness_builds_from_clean(tmp_path):
     build = tmp_path / "harness"
     proc = subprocess.run(["make", "-C", str(HARNESS_DIR), f"BUILD={build}", "CFLAGS=-O2 -Wall -Wextra -Werror"],

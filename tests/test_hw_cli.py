@@ -4,8 +4,6 @@ import sys
 
 import pytest
 
-from hw_support import requires_avr
-
 
 def smajoint(*args, timeout=120):
     code = "import sys; from smajoint_mj.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -14,8 +12,8 @@ def smajoint(*args, timeout=120):
 
 @pytest.mark.parametrize("args, message", [
     (["hil", "step"], "one of the arguments --port --emulate is required"),
-    (["hil", "--emulate", "step", "--freq", "0.1"], "--freq only applies to the sine experiment"),
-    (["hil", "--emulate", "open-loop", "--onboard"], "--onboard needs a closed-loop experiment"),
+    (["hil", "--emulate", "step", "--freq", "0.1"], "--freq does not apply to the step experiment"),
+    (["hil", "--emulate", "open-loop", "--onboard"], "--onboard needs an experiment whose controller is the PI"),
     (["hil", "--emulate", "step", "--watchdog-ms", "5000"], "--watchdog-ms must be in 20..1000"),
     (["hil", "--port", "/dev/nonexistent-uno", "step"], "cannot open /dev/nonexistent-uno"),
     # the model can have a 12-bit ADC, the UNO cannot (it read -90 deg at rest and exited 0)
@@ -37,14 +35,14 @@ def test_user_errors_are_one_line(args, message):
     assert "Traceback" not in proc.stderr
 
 
-@requires_avr
+@pytest.mark.avr
 def test_firmware_build_prints_the_size():
     proc = smajoint("firmware", "build")
     assert proc.returncode == 0, proc.stderr
     assert "Program:" in proc.stdout and "smajoint_fw.hex" in proc.stdout
 
 
-@requires_avr
+@pytest.mark.avr
 def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     proc = smajoint("jog", "--emulate", "--side", "left", "--duty", "1.0", "--seconds", "0.8")
     assert proc.returncode == 0, proc.stderr
@@ -54,7 +52,7 @@ def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     assert "0 watchdog trips" in proc.stdout and "0 full-power trips" in proc.stdout
 
 
-@requires_avr
+@pytest.mark.avr
 def test_hil_emulate_short_sine_writes_the_output_folder(tmp_path):
     out = tmp_path / "run"
     proc = smajoint("hil", "--emulate", "sine", "--freq", "0.1", "--duration", "2", "--out", str(out), "--no-figure")

@@ -16,15 +16,12 @@ import sys
 import numpy as np
 import pytest
 
+from hardware.hil import open_serial_plant, pi_gains, run_hil
 from smajoint_mj.experiments import run_experiment
 from smajoint_mj.params import JointParams
 from smajoint_mj.sim_plant import SimPlant
 
-from hardware.hil import open_serial_plant, pi_gains, run_hil
-
-from hw_support import requires_avr
-
-pytestmark = requires_avr
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 RMS_TOL_DEG = 1.5
 RMSE_TOL_DEG = 0.5

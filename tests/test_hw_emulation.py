@@ -5,14 +5,14 @@ Everything runs in lockstep (emulated time), so timings are exact to the 1 ms st
 import math
 
 import pytest
+from hw_support import RawLink
 
 from hardware import protocol as P
 from hardware.bench import BenchClock, bench, hold, silent
 from hardware.cosim import adc_mv_for_counts
 from hardware.emulator import Emulator
-from hw_support import RawLink, requires_avr
 
-pytestmark = requires_avr
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 
 def test_handshake_reports_versions_limits_and_starts_100hz_samples():
@@ -167,9 +167,8 @@ def test_close_sends_bye_and_the_board_drops_to_zero():
 def test_onboard_pi_matches_the_python_pi_sample_by_sample():
     """The firmware's PI (float32) against controllers.pi on the same counts and references."""
     from controllers.pi import AntagonisticPI
-    from smajoint_mj.params import JointParams
-
     from hardware.hil import open_serial_plant
+    from smajoint_mj.params import JointParams
 
     params = JointParams()
     kp, ki = 0.3, 0.1  # the tracking gains: a large integral term exercises the anti-windup

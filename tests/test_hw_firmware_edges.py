@@ -9,13 +9,13 @@ import math
 import struct
 
 import pytest
+from hw_support import RawLink
 
 from hardware import protocol as P
 from hardware.bench import bench, hold
 from hardware.emulator import Emulator
-from hw_support import RawLink, requires_avr
 
-pytestmark = requires_avr
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 SESSION = 9
 

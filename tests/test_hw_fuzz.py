@@ -13,16 +13,15 @@ import tty
 
 import pytest
 import serial
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hardware import protocol as P
 from hardware.bench import BenchClock, hold
 from hardware.emulator import Emulator
 from hardware.serial_plant import SerialPlant
 
-from hw_support import requires_avr
-
-pytestmark = requires_avr
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=25,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -195,10 +194,9 @@ def test_python_parser_on_corrupted_firmware_stream_over_a_pty(device_stream, da
 # ---- lost ports ---------------------------------------------------------------------------------
 def test_port_closed_mid_run_reconnects_and_keeps_counting():
     from controllers.pi import AntagonisticPI
+    from hardware.hil import open_serial_plant
     from smajoint_mj.loop import run_loop
     from smajoint_mj.params import JointParams
-
-    from hardware.hil import open_serial_plant
 
     params = JointParams()
     with open_serial_plant(emulate=True, params=params) as plant:
@@ -231,8 +229,8 @@ def test_port_closed_mid_run_reconnects_and_keeps_counting():
 
 
 def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
-    from smajoint_mj.loop import run_loop
     from hardware.cosim import CoSimClock
+    from smajoint_mj.loop import run_loop
 
     with Emulator() as emu:
         clock = CoSimClock(emu, dtr_reset=False)
@@ -261,10 +259,9 @@ def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
 
 
 def test_emulator_dying_mid_run_is_an_error_not_a_crash():
+    from hardware.hil import open_serial_plant
     from smajoint_mj.loop import run_loop
     from smajoint_mj.params import JointParams
-
-    from hardware.hil import open_serial_plant
 
     with open_serial_plant(emulate=True, params=JointParams()) as plant:
         emu = plant.clock.emu

@@ -21,9 +21,8 @@ import numpy as np
 import pytest
 
 from hardware.emulator import Emulator, EmulatorStalled
-from hw_support import requires_avr
 
-pytestmark = requires_avr
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 HARNESS_COMM = "smajoint-avr-ha"  # /proc/<pid>/comm keeps 15 characters
 
