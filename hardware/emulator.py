@@ -109,34 +109,71 @@ class EmulatorStalled(EmulatorError):
     reported = True  # logged in one line when it happened: callers need not log it again
 
 
-@contextlib.contextmanager
-def _signals_deferred():
-    """SIGINT/SIGTERM held back for one command/reply exchange with the harness.
+class _SignalGate:
+    """SIGINT/SIGTERM held back while a command/reply exchange with the harness is under way.
 
     A Ctrl-C that lands between a command and its reply would leave the reply unread and
-    shift every later one; held back here, it is raised as soon as the exchange is complete
-    (bounded by the reply deadline), so one Ctrl-C still ends the run at once.
+    shift every later one; held back here, it is delivered (to the handler that was there
+    before) as soon as the exchange is complete, and a reply waits at most
+    INTERRUPT_GRACE_S once one is pending, so one Ctrl-C still ends the run at once.
+    Installed once while any emulator is open (a handler swap per exchange cost ~60 us).
     """
-    got: list[tuple[int, object, float]] = []  # (signal, frame, when)
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-    sigs = (signal.SIGINT, signal.SIGTERM)
-    old = {sig: signal.getsignal(sig) for sig in sigs}
-    for sig in sigs:
-        signal.signal(sig, lambda signum, frame: got.append((signum, frame, time.monotonic())))
-    try:
-        yield got
-    finally:
-        for sig in sigs:
-            signal.signal(sig, old[sig])
-        if got:
-            signum, frame, _ = got[0]
-            handler = old[signum]
-            if callable(handler):
-                handler(signum, frame)  # Python's default SIGINT handler raises KeyboardInterrupt
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(signum)
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.users = 0
+        self.active = 0
+        self.pending: list[tuple[int, object, float]] = []  # (signal, frame, when)
+        self.previous: dict[int, object] = {}
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if self.users == 0:
+            for sig in self.SIGNALS:
+                self.previous[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._handler)
+        self.users += 1
+
+    def uninstall(self) -> None:
+        if threading.current_thread() is not threading.main_thread() or self.users == 0:
+            return
+        self.users -= 1
+        if self.users == 0:
+            for sig, prev in self.previous.items():
+                if signal.getsignal(sig) == self._handler:  # nobody replaced it meanwhile
+                    signal.signal(sig, prev)
+            self.previous.clear()
+
+    def _handler(self, signum, frame) -> None:
+        if self.active:
+            self.pending.append((signum, frame, time.monotonic()))
+        else:
+            self._deliver(signum, frame)
+
+    def _deliver(self, signum, frame) -> None:
+        prev = self.previous.get(signum, signal.SIG_DFL)
+        if callable(prev):
+            prev(signum, frame)  # Python's default SIGINT handler raises KeyboardInterrupt
+        elif prev == signal.SIG_DFL:
+            signal.signal(signum, signal.SIG_DFL)
+            signal.raise_signal(signum)
+
+    @contextlib.contextmanager
+    def hold(self):
+        self.active += 1
+        try:
+            yield self.pending
+        finally:
+            self.active -= 1
+            if not self.active and self.pending:
+                signum, frame, _ = self.pending[0]
+                self.pending.clear()
+                self._deliver(signum, frame)
+
+
+_GATE = _SignalGate()
 
 
 class Emulator:
@@ -163,6 +200,8 @@ class Emulator:
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       bufsize=0, start_new_session=True)
         self.pid = self._proc.pid
+        _GATE.install()
+        self._gate = True
         # simavr's log goes to our stderr, line by line and flushed, so it is never lost.
         self._stderr_thread = threading.Thread(target=self._pump_stderr, daemon=True)
         self._stderr_thread.start()
@@ -234,7 +273,7 @@ class Emulator:
 
     def _exchange(self, line: str, multi: bool = False) -> tuple[str, list[str]]:
         """Send one command and read its reply (ev lines first when ``multi``), signals held back."""
-        with _signals_deferred() as interrupts:
+        with _GATE.hold() as interrupts:
             self._send(line)
             events = []
             while True:
@@ -282,6 +321,7 @@ class Emulator:
         """
         proc = getattr(self, "_proc", None)
         if proc is None or proc.returncode is not None:
+            self._release_gate()
             return
         try:
             if proc.poll() is None:
@@ -312,8 +352,14 @@ class Emulator:
                 with contextlib.suppress(OSError):
                     f.close()
             self._stderr_thread.join(timeout=0.5)
+            self._release_gate()
             if self.final_outputs is not None:
                 self._say_final()
+
+    def _release_gate(self) -> None:
+        if getattr(self, "_gate", False):
+            self._gate = False
+            _GATE.uninstall()
 
     def _take_bye(self, line: str) -> bool:
         if line.startswith("bye "):

@@ -147,6 +147,7 @@ def hil_summary(plant: SerialPlant, onboard: bool) -> dict:
         "port": plant.port,
         "control": "onboard" if onboard else "pc",
         "firmware": dataclasses.asdict(plant.hello) if plant.hello else None,
+        "board": dataclasses.asdict(plant.board),
         "safety": dataclasses.asdict(plant.applied_safety) if plant.applied_safety else None,
         "calibration": dataclasses.asdict(plant.calibration),
         "link": stats,

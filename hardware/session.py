@@ -256,8 +256,13 @@ class Session:
         self._session_first_ms = None
         ack = self._hello(session)
         self.hello = ack
-        self.board = self.board.with_hello(ack)
-        self.pacer.window_bytes = self.board.window_bytes  # sized from the buffer the board reports
+        board = self.board.with_hello(ack)
+        biggest = P.encoded_size(max(len(P.set_payload(0, 0, False)), len(P.setpoint_payload(0, False))))
+        if board.window_bytes < biggest:
+            raise ProtocolError(f"{self.transport.port}: the board reports a {ack.rx_buffer}-byte receive buffer: "
+                                f"too small for one command ({biggest} bytes + {Board.RX_HEADROOM} spare)")
+        self.board = board
+        self.pacer.window_bytes = board.window_bytes  # sized from the buffer the board reports
         self.session = session
         self._opening = -1
         self.transport.last_rx_s = self.clock.now()

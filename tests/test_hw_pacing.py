@@ -126,6 +126,14 @@ def test_one_nan_rule_for_every_plant():
     np.testing.assert_array_equal(quantize_duty(arr), np.array([0, 76, 255, 0, 255]) / 255)
 
 
+def test_the_simulated_plant_applies_the_same_rule():
+    from smajoint_mj.sim_plant import SimPlant
+
+    plant = SimPlant(JointParams())
+    plant.write(math.nan, 0.3, False)
+    assert list(plant.joint.wires.duty[:2]) == [0.0, 76 / 255]
+
+
 def test_constructor_does_no_io_and_open_connects():
     master, slave = os.openpty()
     tty.setraw(slave)
