@@ -32,6 +32,11 @@ class Board:
         """The most unacknowledged command bytes the host may have in flight."""
         return max(self.rx_buffer - self.RX_HEADROOM, 0)
 
+    def avrdude_args(self, port: str, hexfile: str) -> list[str]:
+        """The avrdude command that flashes ``hexfile`` through the board's bootloader."""
+        return ["avrdude", "-p", self.mcu, "-c", self.programmer, "-P", port, "-b", str(self.baud), "-D",
+                "-U", f"flash:w:{hexfile}:i"]
+
     def with_hello(self, hello) -> Board:
         """This board as its firmware describes itself (a HELLO_ACK)."""
         return dataclasses.replace(self, rx_buffer=hello.rx_buffer, pwm_levels=hello.pwm_levels,

@@ -71,3 +71,16 @@ def test_protocol_md_lists_every_error_code():
     for e in P.ErrorCode:
         assert f"{e.value} {e.name}" in text, e
     assert f"version {P.PROTO_VERSION}" in text.splitlines()[0]
+
+
+def test_board_record_matches_the_firmware_build_and_the_harness():
+    make = (FIRMWARE_DIR / "Makefile").read_text()
+    assert re.search(r"^MCU\s*:=\s*(\S+)", make, re.M).group(1) == UNO.mcu
+    assert int(re.search(r"^F_CPU\s*:=\s*(\d+)", make, re.M).group(1)) == UNO.f_cpu_hz
+    assert f"-c {UNO.programmer}" in make and f"-b {UNO.baud}" in make
+    harness = (FIRMWARE_DIR.parent / "harness" / "harness.c").read_text()
+    assert int(re.search(r"#define F_CPU (\d+)UL", harness).group(1)) == UNO.f_cpu_hz
+    assert f'avr_make_mcu_by_name("{UNO.mcu}")' in harness
+    assert f"Serial.begin({UNO.baud})" in SOURCE
+    cmd = UNO.avrdude_args("/dev/ttyACM0", "fw.hex")
+    assert cmd[:5] == ["avrdude", "-p", "atmega328p", "-c", "arduino"]
