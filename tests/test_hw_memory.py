@@ -1,7 +1,8 @@
 """Host memory of hil runs (issue 13, item 10): samples go to disk as they arrive, memory stays flat.
 
 Measured on the loaded 2-core machine (`python -m hardware.bench --memory`): RSS 245.8 MiB at
-60 s and 256.8 MiB at 300 s of emulated time (+4.5 %); the run's own columns are ~0.4 kB a tick.
+60 s and 256.8 MiB at 300 s of emulated time (+4.5 %); before this change 279.0 and 353.2 MiB
+(+26.6 %, 3.2 kB a tick). What still grows is the run's own columns, ~0.4 kB a tick.
 """
 import numpy as np
 import pytest
