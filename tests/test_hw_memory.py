@@ -7,7 +7,7 @@ Measured on the loaded 2-core machine (`python -m hardware.bench --memory`): RSS
 import numpy as np
 import pytest
 
-from hardware.bench import hil_memory, hold
+from hardware.bench import hold
 from hardware.hil import SAMPLE_COLUMNS, open_serial_plant, write_samples
 from smajoint_mj.params import JointParams
 
@@ -27,10 +27,4 @@ def test_samples_stream_to_disk_and_only_the_newest_stay_in_memory(tmp_path):
     assert len(kept) == 50 and [r.seq for r in kept] == list(rows["seq"][-50:].astype(int))
     assert np.all(np.diff(rows["seq"]) == 1)  # none lost on the way to disk
 
-
-@pytest.mark.slow
-def test_rss_at_300_s_is_within_10_percent_of_60_s():
-    rss = hil_memory(at_s=(60.0, 300.0))
-    r60, r300 = rss[60.0], rss[300.0]
-    print(f"RSS {r60 / 2**20:.1f} MiB at 60 s, {r300 / 2**20:.1f} MiB at 300 s")
-    assert abs(r300 - r60) / r60 < 0.10
+# RSS at 60 s against 300 s is measured by the bench, not a test (issue 13): python -m hardware.bench --memory
