@@ -5,12 +5,12 @@ Everything runs in lockstep (emulated time), so timings are exact to the 1 ms st
 import math
 
 import pytest
+from hw_support import RawLink
 
 from hardware import protocol as P
 from hardware.bench import BenchClock, bench, hold, silent
 from hardware.cosim import adc_mv_for_counts
 from hardware.emulator import Emulator
-from hw_support import RawLink
 
 pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
@@ -18,7 +18,8 @@ pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 def test_handshake_reports_versions_limits_and_starts_100hz_samples():
     with bench(safety=P.SafetyConfig(watchdog_ms=300, max_duty_left=200)) as (emu, clock, plant):
         h = plant.hello
-        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 1, 10, 64)
+        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 2, 10, 64)
+        assert (h.pwm_levels, h.adc_bits) == (255, 10) and plant.window_bytes == 64 - 16
         assert plant.applied_safety.watchdog_ms == 300 and plant.applied_safety.max_duty_left == 200
         hold(plant, 0.5)
         times = [r.time_ms for r in plant.samples]
@@ -137,7 +138,7 @@ def test_outputs_zero_from_reset_until_handshake_and_after_reset():
         assert all((e.pwm_left, e.pwm_right, e.fan) == (0, 0, False) for e in r.events + [r.outputs])
         clock = BenchClock(emu)
         from hardware.serial_plant import SerialPlant
-        plant = SerialPlant(emu.pty, clock=clock, session_seed=3)
+        plant = SerialPlant(emu.pty, clock=clock, session_seed=3).open()
         hold(plant, 0.1, 0.6, 0.6, fan=True)
         assert clock.outputs.pwm_left == 153
         emu.reset()  # a DTR reset / brown-out mid-run
@@ -166,9 +167,8 @@ def test_close_sends_bye_and_the_board_drops_to_zero():
 def test_onboard_pi_matches_the_python_pi_sample_by_sample():
     """The firmware's PI (float32) against controllers.pi on the same counts and references."""
     from controllers.pi import AntagonisticPI
-    from smajoint_mj.params import JointParams
-
     from hardware.hil import open_serial_plant
+    from smajoint_mj.params import JointParams
 
     params = JointParams()
     kp, ki = 0.3, 0.1  # the tracking gains: a large integral term exercises the anti-windup
