@@ -1,0 +1,178 @@
+"""``smajoint/Joint-v0``: one simulated joint as a gymnasium environment.
+
+One step is one control period: the two duties (and, with ``fan_action=True``, the fan) are
+quantised to the UNO's 8-bit PWM, held for the period's physics steps, and the angle is read
+through the encoder and 10-bit ADC model, exactly as the experiments' loop does
+(:mod:`smajoint_mj.loop`). What is observed, rewarded and randomised: :mod:`.core`.
+
+    import gymnasium as gym
+    import smajoint_mj.envs  # registers smajoint/Joint-v0 (gymnasium 1.x loads no plugins itself)
+    env = gym.make("smajoint/Joint-v0", reference="staircase", randomize=True)
+    obs, info = env.reset(seed=0)
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from ..joint import SimJoint
+from ..model import load_model
+from ..params import ZERO_C_K, JointParams
+from ..sim_plant import SimPlant
+from .core import EnvConfig, Episodes, bundle_power_w, observation_names
+
+RENDER_SIZE = (320, 240)
+
+
+def _model_key(p: JointParams):
+    """What the compiled model depends on (model.apply_params): equal keys share one model."""
+    return (p.joint, p.wire.length_mm, p.wire.damping_n_s_per_m, p.sim)
+
+
+def rrd_path(pattern: str | Path, episode: int) -> Path:
+    """``runs/env.rrd`` -> ``runs/env-003.rrd``; a pattern with ``{episode}`` is formatted."""
+    s = str(pattern)
+    if "{episode" in s:
+        return Path(s.format(episode=episode))
+    p = Path(s)
+    return p.with_name(f"{p.stem}-{episode:03d}{p.suffix or '.rrd'}")
+
+
+class JointEnv(gym.Env):
+    """The SMA joint under a learned (or any) policy. Keyword arguments: see :class:`.core.EnvConfig`.
+
+    ``render_mode="rgb_array"``: ``render()`` returns a (240, 320, 3) uint8 frame from MuJoCo's
+    offscreen renderer (EGL or OSMesa, headless). ``rrd="runs/env.rrd"`` writes every episode as a
+    rerun recording (``runs/env-000.rrd``, ...), the same recording as ``smajoint step --rrd``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode: str | None = None, rrd: str | Path | None = None, rrd_video: bool = False,
+                 **config) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.cfg = EnvConfig.make(**config)
+        self.render_mode = render_mode
+        self.episodes = Episodes(self.cfg, 1)
+        self.observation_names = observation_names(self.cfg)
+        self.observation_space = gym.spaces.Box(self.episodes.low, self.episodes.high, dtype=np.float32)
+        self.action_space = gym.spaces.Box(0.0, 1.0, (3 if self.cfg.fan_action else 2,), dtype=np.float32)
+        self.rrd, self.rrd_video = rrd, bool(rrd_video)
+        self.plant: SimPlant | None = None
+        self.params = self.cfg.params
+        self._models: dict = {}
+        self._theta_deg = 0.0
+        self._substeps = 1
+        self._rows: list[dict] = []
+        self._episode = -1
+        self._return = 0.0
+        self._renderer = None
+
+    # --- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._write_recording()
+        params, noise_seed = self.episodes.draw(0, self.np_random, options, vector=False)
+        key = _model_key(params)
+        if key not in self._models:  # a new geometry: compile it once (~5 ms), reuse it after
+            self._models = {key: load_model(params)}
+        self.params = params
+        self.plant = SimPlant(params, SimJoint(params, model=self._models[key]))
+        self.plant.encoder._rng = np.random.default_rng(noise_seed)  # noise from the episode's seed
+        self._substeps = self.cfg.substeps(params)
+        self._theta_deg = math.degrees(self.plant.read().theta_rad)
+        self.episodes.start(0, self._theta_deg)
+        self._episode += 1
+        self._return = 0.0
+        return self._observe(), {"reference": self.episodes.kinds[0], "randomized": dict(self.episodes.overrides[0])}
+
+    def step(self, action):
+        if self.plant is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=float).reshape(-1)
+        fan = bool(a[2] >= 0.5) if self.cfg.fan_action else True
+        ep, plant, joint = self.episodes, self.plant, self.plant.joint
+        if self.rrd is not None:
+            self._record(a, fan)
+        plant.write(float(a[0]), float(a[1]), fan)  # clipped to [0, 1] and quantised to 8 bits
+        duties = joint.wires.duty.copy()
+        energy = float(bundle_power_w(joint.wires.constants.array, duties).sum()) * ep.period[0]
+        joint.run(self._substeps)
+        theta_prev = self._theta_deg
+        self._theta_deg = math.degrees(plant.read().theta_rad)
+        ep.advance(np.array([True]), np.array([theta_prev]), duties[None, :])
+        temps = joint.state.temp - ZERO_C_K
+        theta_true = math.degrees(joint.theta_rad)
+        r, term, trunc, err = ep.outcome(np.array([True]), np.array([self._theta_deg]), np.array([energy]),
+                                         temps[None, :], np.array([theta_true]))
+        self._return += float(r[0])
+        info = {"error_deg": float(err[0]), "energy_j": energy, "theta_true_deg": theta_true,
+                "temp_left_c": float(temps[0]), "temp_right_c": float(temps[1])}
+        if term[0] or trunc[0]:
+            self._write_recording()
+        return self._observe(), float(r[0]), bool(term[0]), bool(trunc[0]), info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.plant is None:
+            return None
+        from ..render import CameraFrames, make_renderer
+
+        joint = self.plant.joint
+        if self._renderer is None or self._renderer[0] is not joint.model:
+            self._close_renderer()
+            r = make_renderer(joint.model, *RENDER_SIZE)
+            cam = CameraFrames(joint.model, RENDER_SIZE).camera  # the docs' free camera on the joint
+            self._renderer = (joint.model, r, cam)
+        _, r, cam = self._renderer
+        r.update_scene(joint.data, camera=cam)
+        return r.render().copy()
+
+    def close(self) -> None:
+        self._write_recording()
+        self._close_renderer()
+        if self.plant is not None:
+            self.plant.close()  # zero duty
+        super().close()
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _observe(self) -> np.ndarray:
+        priv = None
+        if self.cfg.privileged:
+            s, j = self.plant.joint.state, self.plant.joint
+            priv = np.array([[s.temp[0] - ZERO_C_K, s.temp[1] - ZERO_C_K, s.xi[0], s.xi[1],
+                              s.sigma[0] * 1e-6, s.sigma[1] * 1e-6, math.degrees(j.theta_rad)]])
+        return self.episodes.observe(np.array([self._theta_deg]), priv)[0]
+
+    def _record(self, a, fan) -> None:
+        """The row the experiments' loop records for this tick (before the step), for rerun."""
+        ep = self.episodes
+        t = float(ep.k[0] * ep.period[0])
+        ref = float(ep.ref_now[0])
+        self._rows.append({"time_s": t, "plant_time_s": self.plant.joint.time_s, "theta_deg": self._theta_deg,
+                           "theta_ref_deg": ref, "error_deg": ref - self._theta_deg,
+                           "duty_left": float(np.clip(a[0], 0, 1)), "duty_right": float(np.clip(a[1], 0, 1)),
+                           "fan": float(fan), **self.plant.telemetry()})
+
+    def _write_recording(self) -> None:
+        if self.rrd is None or not self._rows:
+            return
+        from ..experiments import RunResult
+        from ..loop import Recording
+        from ..rerun_log import RerunSink
+
+        rows, self._rows = self._rows, []
+        cols = {k: np.array([r.get(k, np.nan) for r in rows], float) for k in dict.fromkeys(k for r in rows for k in r)}
+        err = cols["error_deg"]
+        run = RunResult(f"Joint-v0 episode {self._episode}", Recording(cols),
+                        {"return": self._return, "rmse_deg": float(np.sqrt(np.mean(err**2)))},
+                        {"period_s": float(self.episodes.period[0]), "reference": self.episodes.kinds[0]})
+        RerunSink(self.params, name=run.name, rrd=rrd_path(self.rrd, self._episode), video=self.rrd_video).finish(run)
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer[1].close()
+            self._renderer = None

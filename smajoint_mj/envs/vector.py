@@ -1,0 +1,157 @@
+"""N joints in one batched MuJoCo model, as a ``gymnasium.vector.VectorEnv``.
+
+    envs = gymnasium.make_vec("smajoint/Joint-v0", num_envs=64, vectorization_mode="vector_entry_point")
+
+Sub-environment ``i`` behaves as ``JointEnv`` would with seed ``seed + i`` (gymnasium's
+convention for an int seed), and autoresets on the step after its episode ended (gymnasium's
+default ``NEXT_STEP`` mode), so its rollout equals a ``SyncVectorEnv`` of N single envs
+(tests/test_env.py checks it). All N step together in one :class:`~smajoint_mj.batch.BatchJoint`:
+one compiled call per control period for all of them. A sub-environment that resets alone
+gets its joint's coordinates and its wires' constants and state rewritten in place; what all
+share (the model's geometry, the time step, the sensor, the control period:
+:data:`.core.SHARED_SECTIONS`) cannot be randomised here (a one-line ParamError).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from ..batch import BatchJoint
+from ..params import ZERO_C_K
+from ..plant import quantize_duty
+from ..sensor import Encoder
+from ..sma import S_STRESS, WireConstants, WireState
+from .core import EnvConfig, Episodes, bundle_power_w, observation_names
+
+
+class JointVectorEnv(VectorEnv):
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 8, **config) -> None:
+        if not (isinstance(num_envs, int) and num_envs >= 1):
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        config.pop("render_mode", None)  # make_vec passes it; frames come from JointEnv
+        self.cfg = EnvConfig.make(**config, vector=True)
+        self.num_envs = n = num_envs
+        self.episodes = Episodes(self.cfg, n)
+        self.observation_names = observation_names(self.cfg)
+        self.single_observation_space = gym.spaces.Box(self.episodes.low, self.episodes.high, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(0.0, 1.0, (3 if self.cfg.fan_action else 2,), dtype=np.float32)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
+        base = self.cfg.params
+        self.joint = BatchJoint([base] * n)
+        m = self.joint.model
+        self._substeps = self.cfg.substeps(base)
+        self._levels = base.drive.pwm_levels
+        self._encoders = [Encoder(base.sensor) for _ in range(n)]
+        self._batched_encoder = Encoder(base.sensor) if base.sensor.noise_v_rms == 0 else None
+        # Each sub-env's coordinates in the one model, to reset it alone.
+        self._qpos, self._dofs = [], []
+        for i in range(n):
+            ids = [j for j in range(m.njnt) if m.joint(j).name.startswith(f"j{i}_")]
+            self._qpos.append(np.concatenate([np.arange(m.jnt_qposadr[j], m.jnt_qposadr[j] + _nq(m, j)) for j in ids]))
+            self._dofs.append(np.concatenate([np.arange(m.jnt_dofadr[j], m.jnt_dofadr[j] + _nv(m, j)) for j in ids]))
+        self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._theta_deg = np.zeros(n)
+        self.render_mode = None
+        self.closed = False
+
+    # --- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        n = self.num_envs
+        seeds = [seed + i for i in range(n)] if isinstance(seed, int) else (seed or [None] * n)
+        if len(seeds) != n:
+            raise ValueError(f"seed list must have {n} entries, got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", np.ones(n, dtype=bool))
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        infos = self._reset_envs(mask, options)
+        self._autoreset[mask] = False
+        return self._observe(), infos
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+        ep, joint, n = self.episodes, self.joint, self.num_envs
+        resetting = self._autoreset.copy()
+        stepping = ~resetting
+        fan = (a[:, 2] >= 0.5) if self.cfg.fan_action else np.ones(n, dtype=bool)
+        duties = quantize_duty(np.clip(a[:, :2], 0.0, 1.0), self._levels)
+        duties[resetting] = 0.0  # a sub-env that resets this step is not driven
+        joint.set_drive(duties[:, 0], duties[:, 1], fan.astype(float))
+        power = bundle_power_w(joint.wires.constants.array, joint.wires.duty).reshape(n, 2).sum(axis=1)
+        energy = power * ep.period
+        joint.run(self._substeps)
+        theta_prev = self._theta_deg.copy()
+        theta_true = joint.theta_rad
+        self._theta_deg = np.degrees(self._measure(theta_true))
+        ep.advance(stepping, theta_prev, duties)
+        temps = joint.wires.state.temp.reshape(n, 2) - ZERO_C_K
+        r, term, trunc, err = ep.outcome(stepping, self._theta_deg, energy, temps, np.degrees(theta_true))
+        infos = {"error_deg": err, "energy_j": energy, "theta_true_deg": np.degrees(theta_true),
+                 "temp_left_c": temps[:, 0].copy(), "temp_right_c": temps[:, 1].copy()}
+        infos.update({f"_{k}": stepping.copy() for k in list(infos)})
+        if resetting.any():
+            self._reset_envs(resetting, {})  # NEXT_STEP autoreset: reward 0, not terminated
+        self._autoreset = term | trunc
+        return self._observe(), r, term, trunc, infos
+
+    def close_extras(self, **kwargs) -> None:
+        self.joint.set_drive(0.0, 0.0, True)  # zero duty
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _reset_envs(self, mask: np.ndarray, options: dict) -> dict:
+        joint, ep, m, d = self.joint, self.episodes, self.joint.model, self.joint.data
+        w = joint.wires
+        idx = np.flatnonzero(mask)
+        kinds = np.array([""] * self.num_envs, dtype=object)
+        for i in idx:
+            params, noise_seed = ep.draw(i, self._rngs[i], options, vector=True)
+            d.qpos[self._qpos[i]] = m.qpos0[self._qpos[i]]
+            d.qvel[self._dofs[i]] = 0.0
+            d.qacc_warmstart[self._dofs[i]] = 0.0
+            cols = slice(2 * i, 2 * i + 2)
+            si = params.si()
+            c = WireConstants.from_si([si, si])
+            w.constants.array[:, cols] = c.array
+            w.strain0[cols] = si.initial_strain
+            w.state.array[:, cols] = WireState.initial(c, si.prestress, si.initial_strain).array
+            w.duty[cols] = 0.0
+            w.tension[cols] = c.n_wires * c.area * np.maximum(w.state.array[S_STRESS, cols], 0.0)
+            d.ctrl[w.actuator_ids[cols]] = w.tension[cols]
+            self._encoders[i] = Encoder(params.sensor)
+            self._encoders[i]._rng = np.random.default_rng(noise_seed)
+            kinds[i] = ep.kinds[i]
+        mujoco.mj_forward(m, d)  # positions of the sub-envs just reset
+        theta = self._measure(joint.theta_rad)
+        for i in idx:
+            self._theta_deg[i] = np.degrees(theta[i])
+            ep.start(i, self._theta_deg[i])
+        return {"reference": kinds, "_reference": mask.copy()}
+
+    def _measure(self, theta_rad: np.ndarray) -> np.ndarray:
+        if self._batched_encoder is not None:  # no noise: one call for all
+            return self._batched_encoder.measure(theta_rad)
+        return np.array([e.measure(float(t)) for e, t in zip(self._encoders, theta_rad)])
+
+    def _observe(self) -> np.ndarray:
+        priv = None
+        if self.cfg.privileged:
+            n, s = self.num_envs, self.joint.wires.state
+            priv = np.column_stack([s.temp.reshape(n, 2) - ZERO_C_K, s.xi.reshape(n, 2),
+                                    s.sigma.reshape(n, 2) * 1e-6, np.degrees(self.joint.theta_rad)])
+        return self.episodes.observe(self._theta_deg, priv)
+
+
+def _nq(m, j) -> int:
+    return {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(m.jnt_type[j], 1)
+
+
+def _nv(m, j) -> int:
+    return {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(m.jnt_type[j], 1)
