@@ -17,6 +17,8 @@ from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 
+from . import env_cli  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+
 from .cli_common import (UserError, add_common, add_param_options, add_run_options, command_group,
                          controller_from_args, finish, load_params, make_sink, out_dir, print_paper_table,
                          run_main, run_options, run_with_progress, number)
@@ -44,7 +46,10 @@ def register(sub) -> None:
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
                    help="a parameter and its values (repeatable; the sweep is every combination)")
     p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
-                   help="worker processes (default: all cores)")
+                   help="worker processes, and the number of chunks the variants are split into (default: all cores)")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="run the chunks as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
+                        "auto), on a running cluster")
     p.add_argument("--metric", help="metric to plot (default: the experiment's)")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     add_param_options(p)
@@ -160,6 +165,7 @@ def cmd_sweep(args) -> int:
 
     from tqdm import tqdm
 
+    from .parallel import ClusterError
     from .sweep import common_stable_timestep, make_variants, parse_axis, plot_sweep, run_sweep
 
     if not args.vary:
@@ -180,8 +186,11 @@ def cmd_sweep(args) -> int:
     t0 = time.perf_counter()
     with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
               file=sys.stderr) as bar:
-        metrics = run_sweep(args.experiment, variants, duration=args.duration, freq=opts["freq"],
-                            jobs=args.jobs, progress=bar.update, seed=opts["seed"])
+        try:
+            metrics = run_sweep(args.experiment, variants, duration=args.duration, freq=opts["freq"],
+                                jobs=args.jobs, progress=bar.update, seed=opts["seed"], ray=args.ray)
+        except ClusterError as err:
+            raise UserError(str(err)) from None
     wall = time.perf_counter() - t0
     if metric not in metrics[0]:
         raise UserError(f"--metric {metric}: not a metric of {args.experiment} ({', '.join(metrics[0])})")
@@ -194,13 +203,14 @@ def cmd_sweep(args) -> int:
             w.writerow([s_[k] for k in keys] + [f"{m.get(k, math.nan):.6g}" for k in metrics[0]])
     (out / "summary.json").write_text(json.dumps({
         "experiment": args.experiment, "vary": {a.key: a.values for a in axes}, "variants": len(variants),
-        "wall_s": wall, "metric": metric}, indent=2) + "\n")
+        "wall_s": wall, "metric": metric, "backend": metrics.backend, "retries": metrics.retries}, indent=2) + "\n")
     plot_sweep(settings, metrics, axes, metric, out / "sweep.png", f"{args.experiment}: {metric}")
     width = max(len(k) for k in keys) + 2
     print("  ".join(f"{k:>{width}s}" for k in keys) + f"  {metric:>16s}")
     for s_, m in zip(settings, metrics):
         print("  ".join(f"{s_[k]!s:>{width}s}" for k in keys) + f"  {m.get(metric, math.nan):16.3f}")
-    print(f"{len(variants)} variants in {wall:.1f} s; wrote {out}/")
+    retried = f", {metrics.retries} chunk(s) retried after a worker died" if metrics.retries else ""
+    print(f"{len(variants)} variants in {wall:.1f} s on {metrics.backend}{retried}; wrote {out}/")
     return 0
 
 

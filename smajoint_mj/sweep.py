@@ -2,14 +2,14 @@
 
 ``smajoint sweep open-loop --vary wire.length_mm=50:120:8 --vary joint.r2_mm=8.2:12.2:5``
 is Fig. 3 as a dynamic open-loop sweep. The variants are split over worker processes;
-each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.batch`).
+each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.batch`);
+``--ray`` sends the same chunks to a Ray runtime or cluster (:mod:`smajoint_mj.parallel`).
 """
 from __future__ import annotations
 
 import itertools
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,25 +87,25 @@ def _run_chunk(args):
 
 
 def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-              progress=None, seed: int | None = None) -> list[dict]:
-    """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish."""
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
-    per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
+              progress=None, seed: int | None = None, ray: str | None = None) -> list[dict]:
+    """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish.
+
+    The variants go out in chunks (each batched in one MuJoCo model) through
+    :func:`smajoint_mj.parallel.map_chunks`: local worker processes, or Ray tasks with
+    ``ray`` ("local", "auto" or "HOST:PORT"). The chunks are the same either way, so the
+    metrics are too. The returned list's ``retries`` says how many chunks were resubmitted.
+    """
+    from .parallel import Results, map_chunks
+
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
+    per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / workers)))
     chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
     tasks = [(name, c, duration, freq, seed) for c in chunks]
-    out: list[list[dict]] = []
-    if jobs == 1:
-        for t in tasks:
-            out.append(_run_chunk(t))
-            if progress:
-                progress(len(t[1]))
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for t, metrics in zip(tasks, pool.map(_run_chunk, tasks)):
-                out.append(metrics)
-                if progress:
-                    progress(len(t[1]))
-    return [m for chunk in out for m in chunk]
+    done = map_chunks(_run_chunk, tasks, jobs=workers, ray=ray,
+                      progress=(lambda i: progress(len(chunks[i]))) if progress else None)
+    out = Results(m for chunk in done for m in chunk)
+    out.backend, out.retries = done.backend, done.retries
+    return out
 
 
 def plot_sweep(settings: list[dict], metrics: list[dict], axes: list[Axis], metric: str, path, title: str):

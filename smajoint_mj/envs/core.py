@@ -153,7 +153,10 @@ def check_ranges(base: JointParams, ranges: Mapping[str, Any] | None, vector: bo
                 raise ParamError(f"{where}: no integer in the range")
         for v in (lo, hi):
             variant = base.with_overrides({key: kind(v)}, origin=where)
-            check_timestep(variant)
+            try:
+                check_timestep(variant)
+            except ParamError as err:
+                raise ParamError(f"{where} = {kind(v)!r}: {err}") from None
         out[key] = (kind(lo), kind(hi))
     return out
 
