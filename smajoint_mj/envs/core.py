@@ -217,6 +217,8 @@ class EnvConfig:
         return max(1, round(p.control.period_s / p.sim.timestep_s))
 
 
+TEMP_OBS_MAX_C = 1000.0
+STRESS_OBS_MAX_MPA = 2000.0
 PRIVILEGED = ("temp_left_c", "temp_right_c", "xi_left", "xi_right", "stress_left_mpa", "stress_right_mpa",
               "theta_true_deg")
 
@@ -235,12 +237,12 @@ def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     for name in observation_names(cfg):
         if name.startswith(("theta", "duty")):  # the encoder's one turn; duties
             a, b = (0.0, 1.0) if name.startswith("duty") else (-180.0, 180.0)
-        elif name.startswith("temp"):
-            a, b = -ZERO_C_K, np.inf
+        elif name.startswith("temp"):  # far beyond the safety limit: an episode ends long before
+            a, b = -ZERO_C_K, TEMP_OBS_MAX_C
         elif name.startswith("xi"):
             a, b = 0.0, 1.0
-        else:  # stress: the wires carry no compression
-            a, b = 0.0, np.inf
+        else:  # stress: no compression; NiTi breaks near 1.5 GPa
+            a, b = 0.0, STRESS_OBS_MAX_MPA
         lo.append(a)
         hi.append(b)
     return np.array(lo, np.float32), np.array(hi, np.float32)
