@@ -1,0 +1,109 @@
+"""map_chunks and `smajoint sweep --ray`: a local Ray runtime gives the local path's sweep.csv, and a
+worker killed mid-sweep has its chunk retried without losing or duplicating a variant."""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from smajoint_mj.cli import main
+from smajoint_mj.parallel import ClusterError, map_chunks
+
+SWEEP = ["sweep", "open-loop", "--vary", "wire.length_mm=70,80,90", "--vary", "joint.r2_mm=10.2,11.2",
+         "--duration", "2", "--jobs", "2"]
+
+
+def _square(x):
+    return x * x
+
+
+def _fails(x):
+    raise ValueError(f"bad chunk {x}")
+
+
+def test_local_map_keeps_order_and_reports_progress():
+    seen = []
+    assert map_chunks(_square, [3, 1, 2], jobs=2, progress=seen.append) == [9, 1, 4]
+    assert sorted(seen) == [0, 1, 2]
+    assert map_chunks(_square, [5], jobs=1) == [25]
+    with pytest.raises(ValueError, match="bad chunk"):
+        map_chunks(_fails, [1, 2], jobs=2)
+
+
+def test_unreachable_ray_address_is_one_line(tmp_path, capsys):
+    t0 = time.perf_counter()
+    assert main([*SWEEP, "--out", str(tmp_path), "--ray", "127.0.0.1:1"]) == 2  # nothing listens on port 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("smajoint: error: --ray 127.0.0.1:1: no Ray cluster reachable")
+    assert len([line for line in err if line.startswith("smajoint: error")]) == 1
+    assert time.perf_counter() - t0 < 60
+    with pytest.raises(ClusterError, match="HOST:PORT"):
+        map_chunks(_square, [1], ray="nonsense")
+
+
+def _descendants(root: int) -> set[int]:
+    """Processes below ``root`` (from /proc): the Ray workers this test's runtime started."""
+    parent = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    out, frontier = set(), {root}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _kill_first_chunk_worker(stop: threading.Event, killed: list) -> None:
+    """Kill (SIGKILL, by pid) the first of our Ray workers seen running a sweep chunk."""
+    while not stop.is_set() and not killed:
+        for pid in _descendants(os.getpid()):
+            try:
+                title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
+            except OSError:
+                continue
+            if title.startswith(b"ray::_run_chunk"):
+                time.sleep(0.3)  # mid-chunk
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_ray_sweep_equals_local_and_survives_a_killed_worker(tmp_path, capsys):
+    import ray
+
+    assert main([*SWEEP, "--out", str(tmp_path / "local")]) == 0
+    local = (tmp_path / "local" / "sweep.csv").read_text()
+    assert len(local.splitlines()) == 7  # header + 3 x 2 variants
+    ray.init(num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
+    try:
+        assert main([*SWEEP, "--out", str(tmp_path / "ray"), "--ray"]) == 0
+        assert (tmp_path / "ray" / "sweep.csv").read_text() == local
+        assert "on ray (local)" in capsys.readouterr().out
+
+        stop, killed = threading.Event(), []
+        killer = threading.Thread(target=_kill_first_chunk_worker, args=(stop, killed), daemon=True)
+        killer.start()
+        try:
+            assert main([*SWEEP, "--out", str(tmp_path / "killed"), "--ray"]) == 0
+        finally:
+            stop.set()
+            killer.join()
+        assert killed, "no Ray worker was seen running a chunk"
+        out = capsys.readouterr().out
+        assert "1 chunk(s) retried after a worker died" in out
+        assert (tmp_path / "killed" / "sweep.csv").read_text() == local  # complete, nothing twice
+        import json
+        assert json.loads((tmp_path / "killed" / "summary.json").read_text())["retries"] == 1
+    finally:
+        ray.shutdown()
