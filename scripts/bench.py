@@ -95,6 +95,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
+    ap.add_argument("--only", choices=("all", "learning"), default="all",
+                    help="'learning': only the environment and Ray figures (section 8)")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
@@ -102,6 +104,9 @@ def main() -> int:
     dt = base.sim.timestep_s
     stair_s = 20.0 if quick else 60.0
     r = {}
+    if args.only == "learning":
+        r.update(learning_and_cluster(quick, log))
+        return report(r, args, rows=LEARNING_ROWS)
 
     # 1. the limit: bare mj_step
     n_bare = 20_000 if quick else 200_000
@@ -217,30 +222,103 @@ def main() -> int:
     r["loop_ratio"] = r["loop_steps_per_s"] / r["bare_steps_per_s"]
     log(f"bare mj_step again: {again:.0f} steps/s; closed loop / best bare = {r['loop_ratio']:.2f}")
 
+    r.update(learning_and_cluster(quick, log))
+    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS)
+
+
+def report(r: dict, args, rows) -> int:
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
     print()
     print(f"{'measure':44s} {'value':>12s}  target")
-    rows = [
-        ("bare mj_step, steps/s", r["bare_steps_per_s"], ""),
-        ("closed loop, steps/s", r["loop_steps_per_s"], ""),
-        ("closed loop / bare", r["loop_ratio"], ">= 0.8"),
-        ("staircase, x real time", r["staircase_realtime_factor"], ">= 100"),
-        ("open-loop RMS error vs dt/20, deg", r["open_loop_rms_err_deg"], "<= 0.1"),
-        ("staircase RMS error vs dt/20, deg", r["staircase_rms_err_deg"], ""),
-        ("preset fast: staircase, x real time", r["fast_staircase_realtime_factor"], ">= 100"),
-        ("preset fast: open-loop error vs literal dt/20", r["fast_open_loop_rms_err_deg"], "<= 0.1"),
-        ("smajoint paper, wall s (all cores)", r["paper_wall_s"], "<= 5"),
-        ("smajoint paper --jobs 1, wall s", r["paper_wall_1core_s"], "<= 5"),
-        ("smajoint paper --preset fast, wall s", r["paper_fast_preset_wall_s"], ""),
-        ("vs reduced ODE at equal accuracy, x", r["reduced_ode_speedup"], ">= 2"),
-        ("batch N=64 / N=1 throughput, 1 core", r["batch_speedup_64"], ">= 3"),
-        ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),
-    ]
-    for name, value, target in rows:
-        print(f"{name:44s} {value:12.3f}  {target}")
+    for name, key, target in rows:
+        if key in r:
+            print(f"{name:44s} {r[key]:12.3f}  {target}")
     return 0
+
+
+def learning_and_cluster(quick: bool, log) -> dict:
+    """8. The gymnasium environment (one env step = one control period) and sweeps on Ray."""
+    import logging
+
+    from smajoint_mj.envs.env import JointEnv
+    from smajoint_mj.envs.vector import JointVectorEnv
+
+    r = {}
+    steps = 500 if quick else 2000
+    env = JointEnv(reference="sine-0.1")
+    env.reset(seed=0)
+    a = np.array([0.3, 0.3], np.float32)
+
+    def single():
+        env.reset(seed=0)
+        for _ in range(steps):
+            env.step(a)
+    _, wall = timed(single, 2)
+    r["env_steps_per_s"] = steps / wall
+    n = 64
+    vec = JointVectorEnv(n, reference="sine-0.1")
+    actions = np.tile(a, (n, 1))
+    vsteps = steps // 4
+
+    def vector():
+        vec.reset(seed=0)
+        for _ in range(vsteps):
+            vec.step(actions)
+    _, wall = timed(vector, 2)
+    r["vector_env_steps_per_s_64"] = n * vsteps / wall
+    r["vector_env_speedup_64"] = r["vector_env_steps_per_s_64"] / r["env_steps_per_s"]
+    log(f"env: {r['env_steps_per_s']:.0f} env steps/s alone, {r['vector_env_steps_per_s_64']:.0f} in the "
+        f"vector env at N = 64 ({r['vector_env_speedup_64']:.1f}x)")
+
+    import ray
+
+    base = JointParams()
+    variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(32 if quick else 128)]
+    dur = 1.0 if quick else 3.0
+    _, w_local = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2), 2)
+    t0 = time.perf_counter()
+    ray.init(num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
+    r["ray_start_s"] = time.perf_counter() - t0
+    try:
+        _, w_ray = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2, ray="local"), 2)
+    finally:
+        ray.shutdown()
+    r["sweep_variants_per_s_local"] = len(variants) / w_local
+    r["sweep_variants_per_s_ray"] = len(variants) / w_ray
+    r["ray_overhead_ratio"] = w_ray / w_local
+    log(f"sweep of {len(variants)} variants x {dur:g} s on 2 workers: local processes {w_local:.2f} s, Ray "
+        f"{w_ray:.2f} s -> Ray / local = {r['ray_overhead_ratio']:.2f} (runtime start {r['ray_start_s']:.1f} s, "
+        "not included)")
+    return r
+
+
+LEARNING_ROWS = [
+    ("env steps/s, one env", "env_steps_per_s", ""),
+    ("env steps/s, vector env N=64", "vector_env_steps_per_s_64", ""),
+    ("vector env N=64 / one env", "vector_env_speedup_64", ""),
+    ("sweep variants/s, local processes (2)", "sweep_variants_per_s_local", ""),
+    ("sweep variants/s, Ray local runtime (2)", "sweep_variants_per_s_ray", ""),
+    ("Ray / local sweep wall time", "ray_overhead_ratio", ""),
+    ("Ray local runtime start, s", "ray_start_s", ""),
+]
+MAIN_ROWS = [
+    ("bare mj_step, steps/s", "bare_steps_per_s", ""),
+    ("closed loop, steps/s", "loop_steps_per_s", ""),
+    ("closed loop / bare", "loop_ratio", ">= 0.8"),
+    ("staircase, x real time", "staircase_realtime_factor", ">= 100"),
+    ("open-loop RMS error vs dt/20, deg", "open_loop_rms_err_deg", "<= 0.1"),
+    ("staircase RMS error vs dt/20, deg", "staircase_rms_err_deg", ""),
+    ("preset fast: staircase, x real time", "fast_staircase_realtime_factor", ">= 100"),
+    ("preset fast: open-loop error vs literal dt/20", "fast_open_loop_rms_err_deg", "<= 0.1"),
+    ("smajoint paper, wall s (all cores)", "paper_wall_s", "<= 5"),
+    ("smajoint paper --jobs 1, wall s", "paper_wall_1core_s", "<= 5"),
+    ("smajoint paper --preset fast, wall s", "paper_fast_preset_wall_s", ""),
+    ("vs reduced ODE at equal accuracy, x", "reduced_ode_speedup", ">= 2"),
+    ("batch N=64 / N=1 throughput, 1 core", "batch_speedup_64", ">= 3"),
+    ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
+]
 
 
 if __name__ == "__main__":

@@ -7,18 +7,18 @@ compare it with the paper's PI on the environment's own reward.
 
 The policy is :class:`smajoint_mj.envs.policies.FeedbackPolicy`: the paper's antagonistic PI
 (Section 3.3) plus a derivative gain and a common bias duty, four numbers (kp, ki, kd, bias).
-CMA-ES starts from the paper's tracking gains (Section 4.4: kP = 0.3, kI = 0.1, kd = bias = 0).
-Every generation evaluates its whole population on the same random references (steps, sines,
-smooth curves, with the default domain randomisation), all candidates x references stepping
-together in ONE vector env (one batched MuJoCo model), the population split over ``--jobs``
-worker processes. The result is compared, on held-out random references and on the paper's
+CMA-ES starts from the paper's tracking gains (Section 4.4: kP = 0.3, kI = 0.1, kd = bias = 0),
+which are also evaluated in the first generation. The objective is the mean return on a fixed
+training set of random references (steps, sines, smooth curves, each with the default domain
+randomisation, drawn from ``--seed``), so it is deterministic and the best candidate is never
+worse than the paper's PI there. Each generation steps all candidates x references together in
+ONE vector env (one batched MuJoCo model), the population split over ``--jobs`` processes. The result is compared, on held-out random references and on the paper's
 own references (staircase, 0.05 and 0.1 Hz sines), with the paper's PI under the gains the
 paper uses for each (Section 4.3 for the staircase, 4.4 otherwise). Writes ``policy.toml``
 (``smajoint env --policy-params policy.toml``) and ``learn.json``.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -37,7 +37,7 @@ from smajoint_mj.envs.vector import JointVectorEnv  # noqa: E402
 NAMES = ("kp", "ki", "kd", "bias")
 LOW = np.array([0.02, 0.0, 0.0, 0.0])  # kp > 0: back-calculation kC = kI / kP stays stable (dt kC < 1)
 HIGH = np.array([2.0, 1.0, 0.05, 0.5])  # kp 1/deg, ki 1/(deg s), kd s/deg, bias duty
-HELD_OUT_SEED = 10_000  # training seeds are generation * 100 + m, far below
+HELD_OUT_SEED = 10_000  # training references are seeds seed * 1000 + m (m < 1000), apart from these
 
 _ENVS: dict = {}  # one vector env per worker process and shape, reused across generations
 
@@ -86,12 +86,13 @@ def main(argv=None) -> int:
     ap = Parser(prog="learn_policy.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--generations", type=int, default=12)
     ap.add_argument("--popsize", type=int, default=8)
-    ap.add_argument("--references", type=int, default=2, help="random references per candidate per generation")
-    ap.add_argument("--episode-s", type=float, default=10.0, help="length of a training episode, s")
+    ap.add_argument("--references", type=int, default=4, help="random references in the training set")
+    ap.add_argument("--episode-s", type=float, default=8.0, help="length of a training episode, s")
     ap.add_argument("--held-out", type=int, default=8, help="random references of the final comparison")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="3 generations of short episodes (a smoke test)")
+    ap.add_argument("--skip-paper", action="store_true", help="no comparison on the paper's references")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default runs/learn-policy)")
     try:
         args = ap.parse_args(argv)
@@ -106,7 +107,7 @@ def main(argv=None) -> int:
     import cma
 
     if args.quick:
-        args.generations, args.episode_s, args.held_out = 3, 3.0, 2
+        args.generations, args.episode_s, args.references, args.held_out = 3, 3.0, 2, 2
     out = args.out or ROOT / "runs" / "learn-policy"
     out.mkdir(parents=True, exist_ok=True)
     train = {"reference": "random", "episode_s": args.episode_s, "randomize": True}
@@ -116,28 +117,32 @@ def main(argv=None) -> int:
         z0 = (np.array(paper_gains("random")) - LOW) / (HIGH - LOW)
         es = cma.CMAEvolutionStrategy(z0.tolist(), 0.2, {"bounds": [0, 1], "popsize": args.popsize,
                                                          "seed": args.seed + 1, "verbose": -9})
+        es.inject([z0.tolist()])  # the paper's PI is a candidate of the first generation
+        seeds = [args.seed * 1000 + m for m in range(args.references)]
         history = []
         for gen in range(args.generations):
             zs = es.ask()
-            seeds = [args.seed * 1_000_000 + gen * 100 + m for m in range(args.references)]
             returns = evaluate_all(pool, [to_gains(z) for z in zs], seeds, train, args.jobs).mean(axis=1)
             es.tell(zs, (-returns).tolist())  # CMA-ES minimises
-            best = to_gains(es.result.xfavorite)
+            best = to_gains(es.result.xbest)
             history.append({"generation": gen, "best_return": float(returns.max()),
-                            "mean_return": float(returns.mean()), "mean_gains": best.tolist()})
+                            "mean_return": float(returns.mean()), "best_gains": best.tolist()})
             print(f"generation {gen:2d}: return best {returns.max():8.2f}  mean {returns.mean():8.2f}  "
-                  f"mean gains {', '.join(f'{k}={v:.4g}' for k, v in zip(NAMES, best))}  "
+                  f"best so far {-es.result.fbest:8.2f} at {', '.join(f'{k}={v:.4g}' for k, v in zip(NAMES, best))}  "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
-        learned = to_gains(es.result.xfavorite)
+        learned = to_gains(es.result.xbest)
         train_s = time.perf_counter() - t0
 
         # The comparison: held-out random references, then the paper's own references.
         rows = []
+        r = evaluate_all(pool, [paper_gains("random"), learned], seeds, train, args.jobs)
+        rows.append({"reference": f"random x{len(seeds)} (training set)", "paper_pi": float(r[0].mean()),
+                     "learned": float(r[1].mean())})
         held = [HELD_OUT_SEED + args.seed * 1000 + m for m in range(args.held_out)]
         r = evaluate_all(pool, [paper_gains("random"), learned], held, train, args.jobs)
         rows.append({"reference": f"random x{len(held)} (held out, randomised)", "paper_pi": float(r[0].mean()),
                      "learned": float(r[1].mean())})
-        for ref in ("staircase", "sine-0.05", "sine-0.1"):
+        for ref in () if args.skip_paper else ("staircase", "sine-0.05", "sine-0.1"):
             r = evaluate_all(None, [paper_gains(ref), learned], [0], {"reference": ref}, 1)
             rows.append({"reference": ref, "paper_pi": float(r[0, 0]), "learned": float(r[1, 0])})
     finally:

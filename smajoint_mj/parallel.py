@@ -47,9 +47,10 @@ def map_chunks(fn: Callable[[Any], Any], chunks: Sequence[Any], jobs: int | None
       ``"auto"`` (join the running cluster, as ``ray start`` set up) or ``"HOST:PORT"`` (a cluster's
       head). If Ray is already initialised in this process it is used as it is.
     - ``progress(i)`` is called in this process as chunk ``i`` finishes (in completion order).
-    - A chunk whose worker dies (killed, out of memory, a lost node) is resubmitted, up to
-      ``retries`` times per chunk, and counted in ``Results.retries``; each chunk's result is
-      kept exactly once. An exception raised by ``fn`` itself is re-raised here, unretried.
+    - On Ray, a chunk whose worker dies (killed, out of memory, a lost node) is resubmitted, up
+      to ``retries`` times per chunk, and counted in ``Results.retries``; each chunk's result is
+      kept exactly once. Locally a dead worker process breaks the pool (``BrokenProcessPool``).
+      An exception raised by ``fn`` itself is re-raised here, unretried, on either backend.
     - Raises :class:`ClusterError` (one line) when Ray is missing, or the address is unreachable.
     """
     chunks = list(chunks)

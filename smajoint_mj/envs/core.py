@@ -278,6 +278,8 @@ class Episodes:
             ranges = check_ranges(cfg.params, DEFAULT_RANDOMIZATION if r is True else (r or {}), vector)
         name = check_name(options.get("reference", cfg.reference))
         length = options.get("episode_s", cfg.episode_s) or default_length_s(name)
+        if not (isinstance(length, (int, float)) and math.isfinite(length) and length > 0):
+            raise ParamError(f"reset options: episode_s must be a positive number of seconds, got {length!r}")
         params, self.overrides[i] = sample_params(cfg.params, ranges, rng)
         self.kinds[i], self.refs[i] = make_reference(name, rng, length, cfg.amp_deg)
         noise_seed = int(rng.integers(2**32))  # drawn always: the stream does not depend on the noise level
