@@ -94,6 +94,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="3 generations of short episodes (a smoke test)")
     ap.add_argument("--skip-paper", action="store_true", help="no comparison on the paper's references")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default runs/learn-policy)")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--quick" in argv:  # shorter defaults; flags given explicitly still win
+        ap.set_defaults(generations=3, episode_s=3.0, references=2, held_out=2)
     try:
         args = ap.parse_args(argv)
         for name in ("generations", "popsize", "references", "held_out", "jobs"):
@@ -106,8 +109,6 @@ def main(argv=None) -> int:
         return 2
     import cma
 
-    if args.quick:
-        args.generations, args.episode_s, args.references, args.held_out = 3, 3.0, 2, 2
     out = args.out or ROOT / "runs" / "learn-policy"
     out.mkdir(parents=True, exist_ok=True)
     train = {"reference": "random", "episode_s": args.episode_s, "randomize": True}
