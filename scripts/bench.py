@@ -279,7 +279,7 @@ def learning_and_cluster(quick: bool, log) -> dict:
     dur = 1.0 if quick else 3.0
     _, w_local = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2), 2)
     t0 = time.perf_counter()
-    ray.init(num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
+    ray.init(address="local", num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
     r["ray_start_s"] = time.perf_counter() - t0
     try:
         _, w_ray = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2, ray="local"), 2)

@@ -105,7 +105,8 @@ def start_ray(ray_address: str, jobs: int | None = None) -> bool:
     os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")  # no GPU-env warning
     try:
         if ray_address == "local":
-            ray.init(num_cpus=jobs or os.cpu_count() or 1, **quiet)
+            # address="local": always a new runtime, never a cluster that `ray start` left on this machine
+            ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **quiet)
         else:
             ray.init(address=ray_address, **quiet)
     except (ConnectionError, RuntimeError, ValueError) as err:

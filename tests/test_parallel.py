@@ -15,7 +15,7 @@ from smajoint_mj.cli import main
 from smajoint_mj.parallel import ClusterError, map_chunks
 
 SWEEP = ["sweep", "open-loop", "--vary", "wire.length_mm=70,80,90", "--vary", "joint.r2_mm=10.2,11.2",
-         "--duration", "2", "--jobs", "2"]
+         "--duration", "4", "--jobs", "2"]
 
 
 def _square(x):
@@ -70,12 +70,11 @@ def _kill_first_chunk_worker(stop: threading.Event, killed: list) -> None:
                 title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
             except OSError:
                 continue
-            if title.startswith(b"ray::_run_chunk"):
-                time.sleep(0.3)  # mid-chunk
+            if title.startswith(b"ray::_run_chunk"):  # the title is set as the task starts: kill mid-chunk
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
                 return
-        time.sleep(0.05)
+        time.sleep(0.01)
 
 
 @pytest.mark.slow
@@ -85,7 +84,7 @@ def test_ray_sweep_equals_local_and_survives_a_killed_worker(tmp_path, capsys):
     assert main([*SWEEP, "--out", str(tmp_path / "local")]) == 0
     local = (tmp_path / "local" / "sweep.csv").read_text()
     assert len(local.splitlines()) == 7  # header + 3 x 2 variants
-    ray.init(num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
+    ray.init(address="local", num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
     try:
         assert main([*SWEEP, "--out", str(tmp_path / "ray"), "--ray"]) == 0
         assert (tmp_path / "ray" / "sweep.csv").read_text() == local
