@@ -100,7 +100,7 @@ class JointEnv(gym.Env):
             self._record(a, fan)
         plant.write(float(a[0]), float(a[1]), fan)  # clipped to [0, 1] and quantised to 8 bits
         duties = joint.wires.duty.copy()
-        energy = float(bundle_power_w(joint.wires.constants.array, duties).sum()) * ep.period[0]
+        energy = float(bundle_power_w(joint.wires.constants.array, duties).sum() * ep.period[0])
         joint.run(self._substeps)
         theta_prev = self._theta_deg
         self._theta_deg = math.degrees(plant.read().theta_rad)
