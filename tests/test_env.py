@@ -94,7 +94,7 @@ def test_domain_randomisation_changes_the_plant_in_range():
 
 
 @pytest.mark.parametrize("ranges, match", [
-    ({"wire.prestress_mpa": (-10.0, 50.0)}, "must be >= 0"),
+    ({"wire.prestress_mpa": (-10.0, 50.0)}, "must be >= 0|outside the parameter.s bounds"),
     ({"wire.length_mm": (20.0, 80.0)}, "stable limit"),  # a 20 mm wire needs a smaller time step
     ({"wire.nonsense": (0.0, 1.0)}, "unknown key"),
     ({"wire.prestress_mpa": (60.0, 40.0)}, "lo <= hi"),
@@ -103,6 +103,22 @@ def test_domain_randomisation_changes_the_plant_in_range():
 def test_bad_randomisation_ranges(ranges, match):
     with pytest.raises(ParamError, match=match):
         JointEnv(randomize=ranges)
+
+
+def test_range_outside_declared_bounds_is_one_line(tmp_path, capsys):
+    """Where params.py declares a parameter's physical bounds (``bounds`` metadata), a range that leaves them
+    is refused before anything runs."""
+    import dataclasses
+
+    field = {f.name: f for f in dataclasses.fields(JointParams().wire)}["prestress_mpa"]
+    bounds = field.metadata.get("bounds")
+    if bounds is None:
+        pytest.skip("params.py declares no bounds for wire.prestress_mpa on this branch")
+    hi = bounds[1] * 2 + 1
+    with pytest.raises(ParamError, match="bounds|outside"):
+        JointEnv(randomize={"wire.prestress_mpa": (bounds[0], hi)})
+    assert main(["env", "--randomize", f"wire.prestress_mpa={bounds[0]}:{hi}", "--out", str(tmp_path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
 def test_vector_env_refuses_shared_parameters():
