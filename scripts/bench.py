@@ -4,6 +4,7 @@
     python scripts/bench.py            # the table
     python scripts/bench.py --json     # one JSON object (the keys of issue 5)
     python scripts/bench.py --quick    # shorter runs, for a smoke test
+    python scripts/bench.py --only learning   # only the gymnasium env and Ray sweep figures
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
@@ -272,8 +273,11 @@ def learning_and_cluster(quick: bool, log) -> dict:
     log(f"env: {r['env_steps_per_s']:.0f} env steps/s alone, {r['vector_env_steps_per_s_64']:.0f} in the "
         f"vector env at N = 64 ({r['vector_env_speedup_64']:.1f}x)")
 
-    import ray
-
+    try:
+        import ray
+    except ImportError:
+        log("sweep on Ray: skipped (pip install '.[ray]')")
+        return r
     base = JointParams()
     variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(32 if quick else 128)]
     dur = 1.0 if quick else 3.0
