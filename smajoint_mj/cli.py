@@ -16,6 +16,7 @@ from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 
+from . import env_cli  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
 from . import signals
 from .cli_checks import check_viewer, path_arg
 from .cli_common import (MAX_DURATION_S, MAX_JOBS, UserError, add_common, add_param_options, add_run_options,
@@ -45,7 +46,10 @@ def register(sub) -> None:
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
                    help="a parameter and its values (repeatable; the sweep is every combination)")
     p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
-                   help="worker processes (default: all cores)")
+                   help="worker processes, and the number of chunks the variants are split into (default: all cores)")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="run the chunks as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
+                        "auto), on a running cluster")
     p.add_argument("--metric", help="metric to plot (default: the experiment's)")
     p.add_argument("--out", type=path_arg("--out"), help="output folder (default: a new folder under runs/)")
     add_param_options(p)
@@ -195,8 +199,9 @@ def cmd_sweep(args) -> int:
     from tqdm import tqdm
 
     from .output import atomic_path, write_text_atomic
-    from .sweep import (common_stable_timestep, make_variants, metric_names, parse_axis, plot_sweep,
-                        run_sweep_kept, MAX_VARIANT_TICKS)
+    from .parallel import ClusterError
+    from .sweep import (MAX_VARIANT_TICKS, common_stable_timestep, make_variants, metric_names, parse_axis,
+                        plot_sweep, run_sweep_kept)
 
     if not args.vary:
         raise UserError("sweep needs at least one --vary section.key=values")
@@ -222,8 +227,12 @@ def cmd_sweep(args) -> int:
     t0 = time.perf_counter()
     with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
               file=sys.stderr) as bar:
-        results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration, freq=opts["freq"],
-                                             jobs=args.jobs, progress=bar.update, seed=opts["seed"])
+        try:
+            results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration,
+                                                 freq=opts["freq"], jobs=args.jobs, progress=bar.update,
+                                                 seed=opts["seed"], ray=args.ray)
+        except ClusterError as err:
+            raise UserError(str(err)) from None
     wall = time.perf_counter() - t0
     keys = [a.key for a in axes]
     empty = {n: math.nan for n in names}
@@ -245,13 +254,15 @@ def cmd_sweep(args) -> int:
                "variants_done": done, "variants_non_finite": len(problems)}
         write_text_atomic(out / "summary.json", json.dumps({
             "experiment": args.experiment, **cut, "vary": {a.key: a.values for a in axes},
-            "variants": len(variants), "wall_s": wall, "metric": metric,
+            "variants": len(variants), "wall_s": wall, "metric": metric, "backend": results.backend,
+            "retries": results.retries,
             "non_finite": {str(i): p for i, p in problems.items()}}, indent=2) + "\n")
     width = max(len(k) for k in keys) + 2
     print("  ".join(f"{k:>{width}s}" for k in keys) + f"  {metric:>16s}")
     for s_, m in zip(settings, metrics):
         print("  ".join(f"{s_[k]!s:>{width}s}" for k in keys) + f"  {m.get(metric, math.nan):16.3f}")
-    print(f"{done} of {len(variants)} variants in {wall:.1f} s; wrote {out}/")
+    retried = f", {results.retries} chunk(s) retried after a worker died" if results.retries else ""
+    print(f"{done} of {len(variants)} variants in {wall:.1f} s on {results.backend}{retried}; wrote {out}/")
     if stopped_by:
         print(f"smajoint: interrupted ({stopped_by}) after {done} of {len(variants)} variants; "
               f"they are in {out}/sweep.csv", file=sys.stderr)

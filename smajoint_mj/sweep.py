@@ -2,14 +2,14 @@
 
 ``smajoint sweep open-loop --vary wire.length_mm=50:120:8 --vary joint.r2_mm=8.2:12.2:5``
 is Fig. 3 as a dynamic open-loop sweep. The variants are split over worker processes;
-each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.batch`).
+each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.batch`);
+``--ray`` sends the same chunks to a Ray runtime or cluster (:mod:`smajoint_mj.parallel`).
 """
 from __future__ import annotations
 
 import itertools
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,22 +138,34 @@ def _run_chunk(args):
 
 
 def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-              progress=None, seed: int | None = None) -> list[dict]:
-    """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish."""
-    results, stopped_by = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed)
+              progress=None, seed: int | None = None, ray: str | None = None) -> list[dict]:
+    """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish.
+
+    The variants go out in chunks (each batched in one MuJoCo model): local worker processes,
+    or Ray tasks through :func:`smajoint_mj.parallel.map_chunks` with ``ray`` ("local", "auto" or
+    "HOST:PORT"). The chunks are the same either way, so the metrics are too. The returned list's
+    ``retries`` says how many chunks were resubmitted. A signal raises ``KeyboardInterrupt``
+    (:func:`run_sweep_kept` keeps the variants done instead).
+    """
+    from .parallel import Results
+
+    results, stopped_by = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed, ray)
     if stopped_by:
         raise KeyboardInterrupt(stopped_by)
-    return [m for m, _ in results]
+    out = Results(m for m, _ in results)
+    out.backend, out.retries = results.backend, results.retries
+    return out
 
 
 def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-                   progress=None, seed: int | None = None) -> tuple[list, str]:
+                   progress=None, seed: int | None = None, ray: str | None = None) -> tuple[list, str]:
     """``([(metrics, problem) or None per variant], stopped_by)``: a signal (``stopped_by``, e.g.
     "SIGTERM") ends the sweep and keeps the variants done so far (None for the others); ``problem``
     names a variant's first non-finite quantity ("" if none)."""
     from concurrent.futures import wait
 
     from . import signals
+    from .parallel import Results, map_chunks
 
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
     per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
@@ -161,7 +173,15 @@ def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=N
     tasks = [(name, c, duration, freq, seed) for c in chunks]
     out: list = [None] * len(tasks)
     stopped_by = ""
-    if jobs == 1:
+    backend, retries = "local", 0
+    if ray is not None:  # Ray tasks: a signal ends the sweep (Ray's workers are Ray's), nothing kept
+        try:
+            done = map_chunks(_run_chunk, tasks, jobs=jobs, ray=ray,
+                              progress=(lambda i: progress(len(chunks[i]))) if progress else None)
+            out, backend, retries = list(done), done.backend, done.retries
+        except KeyboardInterrupt as err:
+            stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+    elif jobs == 1:
         for i, t in enumerate(tasks):
             try:
                 out[i] = _run_chunk(t)
@@ -193,9 +213,10 @@ def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=N
                 import signal as _signal
 
                 stopped_by = _signal.Signals(stop.value).name
-    flat: list = []
+    flat = Results()
     for t, chunk in zip(tasks, out):
         flat.extend(chunk if chunk is not None else [None] * len(t[1]))
+    flat.backend, flat.retries = backend, retries
     return flat, stopped_by
 
 
