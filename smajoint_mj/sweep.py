@@ -162,7 +162,7 @@ def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=N
     """``([(metrics, problem) or None per variant], stopped_by)``: a signal (``stopped_by``, e.g.
     "SIGTERM") ends the sweep and keeps the variants done so far (None for the others); ``problem``
     names a variant's first non-finite quantity ("" if none)."""
-    from concurrent.futures import wait
+    from concurrent.futures import ProcessPoolExecutor, wait
 
     from . import signals
     from .parallel import Results, map_chunks
