@@ -15,7 +15,6 @@ import json
 import os
 import pty
 import re
-import shutil
 import signal
 import struct
 import subprocess
@@ -30,8 +29,6 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SIGNALS = ["SIGINT", "SIGTERM", "SIGHUP"]
 PNG_END = b"IEND\xaeB`\x82"
-needs_simavr = pytest.mark.skipif(shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-                                  reason="gcc-avr or libsimavr-dev not installed")
 
 
 class Run:
@@ -200,16 +197,13 @@ def test_sweep_keeps_whole_files_on_every_signal(tmp_path, sig, moment):
         assert (r["status"] == "ok") == (r["rmse_deg"] != "nan"), r
 
 
-@needs_simavr
+@pytest.mark.avr
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", SIGNALS)
 @pytest.mark.parametrize("moment", ["mid-run", "final-write"])
 def test_hil_emulate_keeps_whole_files_on_every_signal(tmp_path, sig, moment):
-    """The firmware in simavr: the run's CSV and samples.csv whole, the summary interrupted.
-
-    For the lead (branch ``hw``): that the emulated board's duties end at 0 is not asserted here;
-    it needs the harness to report the duties after the host's exit path (issue 13, item 7-8).
-    """
+    """The firmware in simavr: the run's CSV and samples.csv whole, the summary interrupted, and the
+    emulated board left at zero duty (the harness reports its outputs after the host's BYE)."""
     folder = tmp_path / "out"
     run = Run(["hil", "--emulate", "step", "--duration", "3", "--out", str(folder)], tmp_path)
     signal_at(run, sig, moment, folder, 100)
@@ -218,3 +212,5 @@ def test_hil_emulate_keeps_whole_files_on_every_signal(tmp_path, sig, moment):
     check_folder(folder, "step", sig, complete=(moment == "final-write"))
     samples = read_csv(folder / "samples.csv")
     assert samples and all(float(r["theta_deg"]) == float(r["theta_deg"]) for r in samples)
+    assert "emulated UNO at exit" in run.text, run.text[-800:]
+    assert "D9 duty 0, D10 duty 0, fan off, LED off" in run.text, run.text[-800:]
