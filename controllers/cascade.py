@@ -1,0 +1,116 @@
+"""A model-based controller: angle loop in temperature, temperature loop through the inverted heat law.
+
+Why this structure (the PI's three limits, Section 3.3 of the paper, and what answers each):
+
+* **Slow, nonlinear heating** (the duty sets a power, the power a temperature through a
+  4.8 s thermal time constant, and the angle only follows the temperature inside the
+  transformation window): the outer loop commands *temperatures*, and an inner loop
+  inverts the heat law (Eq. 9, 19) to find the duty that reaches the commanded
+  temperature by the next tick (dead-beat, within the duty's 0..1). The temperature it
+  starts from is a model estimate: the heat law run on the duties the controller itself
+  sent, quantised as the board quantises them. Nothing else is needed from the plant.
+* **Dead zone below A_s**: both wires are held at a bias just below their stress-shifted
+  A_s (A_s + sigma_0 / C_A - margin), so any command moves the joint at once. The cost
+  is the holding power, reported as the run's electrical energy.
+* **Hysteresis**: the antagonist is the fast way back. A wire that must let go does not
+  wait to cool through its M window: the other wire, already at the edge of its own A
+  window, heats by a few kelvin and pulls. The integral (in kelvin) takes up the offset
+  the hysteresis leaves; the reference's rate feeds forward.
+
+The outer law, with e = theta_ref - theta in degrees (left = flexion = +theta)::
+
+    w    = kP e + I + kFF d(theta_ref)/dt           (K; clipped to +-w_max)
+    dI/dt = kI e + (w_s - w) kI / kP                 (back-calculation, like the PI's)
+    T*_left  = T_bias + max(w_s, 0),  T*_right = T_bias + max(-w_s, 0)   (capped at T_max)
+    duty = heat-law inverse (T_est -> T* in one period)
+
+Works on floats or on numpy arrays of gains (a batch of variants), like the PI.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from smajoint_mj.params import ZERO_C_K, JointParams
+
+from smajoint_mj.sma import WireConstants, WireState, wire_step
+
+from .thermal import HeatLaw
+
+
+class ThermalCascade:
+    """See the module docstring. ``params`` is the design model (nominal unless told otherwise)."""
+
+    def __init__(self, params: JointParams | None = None, kp: float = 0.5, ki: float = 1.0, kff: float = 0.0,
+                 margin_k: float = 2.0, t_max_c: float = 115.0, w_max_k: float = 30.0,
+                 stress_comp: float = 1.0) -> None:
+        params = params or JointParams()
+        self.heat = HeatLaw.from_params(params)
+        self.si = si = params.si()
+        self.margin = np.asarray(margin_k, float)
+        self.stress_comp = np.asarray(stress_comp, float)
+        # Eq. 10-12: a wire's strain changes by (r1 - r2)/2 theta / l (Eq. 11's transmission)
+        self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
+        self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
+        self.kc = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1.0), 0.0)
+        self.t_max = np.asarray(t_max_c, float) + ZERO_C_K
+        self.w_max = np.asarray(w_max_k, float)
+        self.fan = None  # the experiment's fan (on)
+        self.reset()
+
+    def _observer(self, n: int) -> None:
+        self._n = n
+        self.wire_c = WireConstants.from_si([self.si] * (2 * n))
+        self.wire = WireState.initial(self.wire_c, self.si.prestress, self.si.initial_strain)
+        self.fan_on = np.ones(2 * n)
+
+    def reset(self) -> None:
+        self._n = 0
+        self.integral = 0.0
+        self.prev_ref = None
+        self._terms = {"w_k": 0.0, "i_k": 0.0, "t_est_left_c": 0.0, "t_est_right_c": 0.0,
+                       "t_set_left_c": 0.0, "t_set_right_c": 0.0}
+
+    def update(self, theta_ref_deg, theta_deg, dt: float):
+        e = np.asarray(theta_ref_deg, float) - np.asarray(theta_deg, float)
+        rate = 0.0 if self.prev_ref is None else (theta_ref_deg - self.prev_ref) / dt
+        self.prev_ref = theta_ref_deg
+        w = self.kp * e + self.integral + self.kff * rate
+        w_s = np.clip(w, -self.w_max, self.w_max)
+        self.integral = self.integral + dt * (self.ki * e + self.kc * (w_s - w))
+        n = int(np.size(e)) if np.ndim(e) else 1
+        if self._n != n:
+            self._observer(n)
+        st = self.wire
+        temp = st.temp.reshape(n, 2)
+        sigma = st.sigma.reshape(n, 2)
+        # the edge of each wire's A window at its present (estimated) stress, minus a margin
+        edge = self.si.As + self.stress_comp * (sigma - self.si.prestress) / self.si.C_A \
+            + self.si.prestress / self.si.C_A
+        bias = edge - self.margin[..., None] if self.margin.ndim else edge - self.margin
+        w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
+        t_left = np.minimum(bias[:, 0] + np.maximum(w_col, 0.0), self.t_max)
+        t_right = np.minimum(bias[:, 1] + np.maximum(-w_col, 0.0), self.t_max)
+        d_left = self.heat.quantize(self.heat.duty_to_reach(temp[:, 0], t_left, dt))
+        d_right = self.heat.quantize(self.heat.duty_to_reach(temp[:, 1], t_right, dt))
+        self._terms = {"w_k": w_s, "i_k": self.integral, "t_est_left_c": temp[:, 0] - ZERO_C_K,
+                       "t_est_right_c": temp[:, 1] - ZERO_C_K, "t_set_left_c": t_left - ZERO_C_K,
+                       "t_set_right_c": t_right - ZERO_C_K, "sigma_est_left_mpa": sigma[:, 0] * 1e-6,
+                       "sigma_est_right_mpa": sigma[:, 1] * 1e-6}
+        # the observer: the wire model on the duties sent (the board applies exactly these 8-bit
+        # duties) and the strains the measured angle implies (Eq. 10-12)
+        theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
+        strain = np.empty(2 * n)
+        strain[0::2] = self.si.initial_strain - self.strain_per_rad * theta
+        strain[1::2] = self.si.initial_strain + self.strain_per_rad * theta
+        duty = np.empty(2 * n)
+        duty[0::2], duty[1::2] = d_left, d_right
+        wire_step(st, self.wire_c, dt, strain, duty, self.fan_on)
+        if n == 1 and np.ndim(e) == 0:
+            d_left, d_right = d_left[0], d_right[0]
+            self._terms = {k: v[0] if np.ndim(v) else v for k, v in self._terms.items()}
+        if np.ndim(d_left) == 0:
+            return float(d_left), float(d_right)
+        return d_left, d_right
+
+    def terms(self) -> dict[str, float]:
+        return {k: float(v) if np.ndim(v) == 0 else v for k, v in self._terms.items()}

@@ -1,0 +1,64 @@
+"""The heat law of the wires (Eq. 9, 19) as a controller's model: forward and inverted.
+
+A controller can run this on the duties it sends (it knows them exactly: it quantises them
+like the board does) to estimate each wire's temperature, and invert it to find the duty
+that brings a wire to a wanted temperature by the next tick. Everything is numpy over any
+shape, so one object serves one joint or a batch of variants.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from smajoint_mj.params import ZERO_C_K, JointParams
+
+
+@dataclass(frozen=True)
+class HeatLaw:
+    """One wire's lumped heat balance m c_p dT/dt = P(duty) - h(T) S (T - T_amb), h = h0 + h2 T^2."""
+
+    heat_capacity: float  # m c_p, J/K
+    surface: float  # S, m^2
+    h0: float  # W/(m^2 K), fan on (Table 2)
+    h2: float  # W/(m^2 K^3), T in deg C (Eq. 9)
+    t_ambient: float  # K
+    full_power: float  # W in one wire at duty 1
+    pwm_power: bool  # P = duty P_full (pwm) or duty^2 P_full (Eq. 19, average voltage)
+    levels: int  # PWM levels the board applies (8 bit: 255)
+
+    @classmethod
+    def from_params(cls, params: JointParams) -> "HeatLaw":
+        s = params.si()
+        v = s.supply_voltage / (s.n_wires if s.series else 1)  # series wires share the supply
+        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, v * v / s.resistance,
+                   s.pwm_power, params.drive.pwm_levels)
+
+    def conductance(self, temp_k):
+        t_c = temp_k - ZERO_C_K
+        return (self.h0 + self.h2 * t_c * t_c) * self.surface  # W/K
+
+    def power(self, duty):
+        d = np.clip(duty, 0.0, 1.0)
+        return self.full_power * (d if self.pwm_power else d * d)
+
+    def duty_for_power(self, power):
+        x = np.clip(power / self.full_power, 0.0, 1.0)
+        return x if self.pwm_power else np.sqrt(x)
+
+    def quantize(self, duty):
+        return np.round(np.clip(duty, 0.0, 1.0) * self.levels) / self.levels
+
+    def step(self, temp_k, duty, dt: float):
+        """The temperature after ``dt`` at ``duty``, h frozen at the start (exact for constant h)."""
+        hs = self.conductance(temp_k)
+        decay = np.exp(-dt * hs / self.heat_capacity)
+        t_inf = self.t_ambient + self.power(duty) / hs
+        return t_inf + (temp_k - t_inf) * decay
+
+    def duty_to_reach(self, temp_k, target_k, dt: float):
+        """The duty (clipped to [0, 1]) that takes a wire from ``temp_k`` to ``target_k`` in ``dt``."""
+        hs = self.conductance(temp_k)
+        decay = np.exp(-dt * hs / self.heat_capacity)
+        t_inf = (target_k - temp_k * decay) / (1.0 - decay)
+        return self.duty_for_power(hs * (t_inf - self.t_ambient))
