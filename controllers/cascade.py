@@ -37,12 +37,17 @@ from smajoint_mj.sma import WireConstants, WireState, wire_step
 from .thermal import HeatLaw
 
 
+def _col(gain: np.ndarray) -> np.ndarray:
+    """A per-variant gain as a column against (variants, 2 wires) arrays."""
+    return gain[:, None] if gain.ndim else gain
+
+
 class ThermalCascade:
     """See the module docstring. ``params`` is the design model (nominal unless told otherwise)."""
 
-    def __init__(self, params: JointParams | None = None, kp: float = 0.5, ki: float = 1.0, kff: float = 0.0,
+    def __init__(self, params: JointParams | None = None, kp: float = 3.0, ki: float = 10.0, kff: float = 0.0,
                  margin_k: float = 2.0, t_max_c: float = 115.0, w_max_k: float = 30.0,
-                 stress_comp: float = 1.0) -> None:
+                 stress_comp: float = 0.8) -> None:
         params = params or JointParams()
         self.heat = HeatLaw.from_params(params)
         self.si = si = params.si()
@@ -84,9 +89,9 @@ class ThermalCascade:
         temp = st.temp.reshape(n, 2)
         sigma = st.sigma.reshape(n, 2)
         # the edge of each wire's A window at its present (estimated) stress, minus a margin
-        edge = self.si.As + self.stress_comp * (sigma - self.si.prestress) / self.si.C_A \
+        edge = self.si.As + _col(self.stress_comp) * (sigma - self.si.prestress) / self.si.C_A \
             + self.si.prestress / self.si.C_A
-        bias = edge - self.margin[..., None] if self.margin.ndim else edge - self.margin
+        bias = edge - _col(self.margin)
         w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
         t_left = np.minimum(bias[:, 0] + np.maximum(w_col, 0.0), self.t_max)
         t_right = np.minimum(bias[:, 1] + np.maximum(-w_col, 0.0), self.t_max)

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+import numpy as np
+
+from .cascade import ThermalCascade
 from .open_loop import OpenLoopPulse
 from .pi import AntagonisticPI
 
@@ -27,6 +30,7 @@ class Gain:
     hi: float
     unit: str = ""
     doc: str = ""
+    search: tuple[float, float] | None = None  # the range `smajoint tune` searches (None: not tuned)
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,8 @@ class ControllerSpec:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ControllerParamError(f"{where}'{k}' must be a number, got {v!r}")
             g = self.gains[k]
+            if math.isnan(v) and math.isnan(g.default):  # "not set": the controller's own rule
+                continue
             if not (math.isfinite(v) and g.lo <= v <= g.hi):
                 raise ControllerParamError(f"{where}'{k}' = {v!r} is outside [{g.lo:g}, {g.hi:g}]")
             out[k] = float(v)
@@ -55,7 +61,15 @@ class ControllerSpec:
 
 
 def _make_pi(params=None, kp: float = 0.3, ki: float = 0.1, kc: float = math.nan) -> AntagonisticPI:
+    if np.ndim(kp) or np.ndim(ki) or np.ndim(kc):  # one gain per batched variant (smajoint tune)
+        kp, ki, kc = np.broadcast_arrays(*(np.asarray(g, float) for g in (kp, ki, kc)))
+        safe_kp = np.where(kp > 0, kp, 1.0)
+        return AntagonisticPI(kp, ki, np.where(np.isnan(kc), np.where(kp > 0, ki / safe_kp, 0.0), kc))
     return AntagonisticPI(kp, ki, None if math.isnan(kc) else kc)
+
+
+def _make_cascade(params=None, **gains) -> ThermalCascade:
+    return ThermalCascade(params, **gains)
 
 
 def _make_pulse(params=None, on_time_s: float = 2.0, duty: float = 1.0, side: float = 0.0) -> OpenLoopPulse:
@@ -74,9 +88,20 @@ def register(spec: ControllerSpec) -> ControllerSpec:
 
 register(ControllerSpec(
     "pi", "the paper's PI per side with back-calculation anti-windup (Section 3.3, Eq. 16-19)", _make_pi,
-    {"kp": Gain(0.3, 0.0, 100.0, "1/deg", "proportional gain"),
-     "ki": Gain(0.1, 0.0, 100.0, "1/(deg s)", "integral gain"),
+    {"kp": Gain(0.3, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
+     "ki": Gain(0.1, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
      "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)")}))
+register(ControllerSpec(
+    "cascade", "model-based: angle loop in kelvin over wires biased below A_s, heat-law inverse, wire-model "
+               "observer on the sent duties and the measured angle (controllers/cascade.py)", _make_cascade,
+    {"kp": Gain(3.0, 0.0, 100.0, "K/deg", "temperature command per degree of error", search=(0.3, 20.0)),
+     "ki": Gain(10.0, 0.0, 1000.0, "K/(deg s)", "integral gain", search=(0.3, 100.0)),
+     "kff": Gain(0.0, 0.0, 10.0, "K s/deg", "feed-forward of the reference's rate", search=(0.0, 1.0)),
+     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
+     "stress_comp": Gain(0.8, 0.0, 1.0, "", "share of the estimated stress shift the bias follows",
+                         search=(0.0, 0.95)),
+     "w_max_k": Gain(30.0, 1.0, 80.0, "K", "largest temperature command above the bias"),
+     "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is commanded above this")}))
 register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),
@@ -98,6 +123,12 @@ def make_controller(name: str, gains: Mapping[str, Any] | None = None, params=No
 
 def load_gains(path: Path) -> dict[str, float]:
     """A controller parameter file: a flat TOML table of numbers (``kp = 0.6``)."""
+    return load_controller_file(path)[1]
+
+
+def load_controller_file(path: Path) -> tuple[str | None, dict[str, float]]:
+    """(the controller the file names, or None; its gains). ``smajoint tune`` writes a [controller]
+    table with ``name``; a hand-written file may be a flat table of numbers."""
     import tomllib
 
     try:
@@ -109,5 +140,9 @@ def load_gains(path: Path) -> dict[str, float]:
     except OSError as err:
         raise ControllerParamError(f"{path}: {err.strerror or err}") from None
     if isinstance(data.get("controller"), dict):  # [controller] table, as `smajoint tune` writes it
-        data = {k: v for k, v in data["controller"].items() if k != "name"}
-    return data
+        table = data["controller"]
+        name = table.get("name")
+        if name is not None and not isinstance(name, str):
+            raise ControllerParamError(f"{path}: 'name' must be a controller name, got {name!r}")
+        return name, {k: v for k, v in table.items() if k != "name"}
+    return None, data

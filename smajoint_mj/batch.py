@@ -88,20 +88,31 @@ class BatchJoint:
 
 
 def run_batch(name: str, variants: list[JointParams], duration: float | None = None,
-              freq: float | None = None, on_tick=None, seed: int | None = None) -> list[RunResult]:
+              freq: float | None = None, on_tick=None, seed: int | None = None,
+              controller=None) -> list[RunResult]:
     """Run experiment ``name`` on every variant at once; one RunResult per variant.
 
     The same controller law and sensor model as a single run, vectorised: the PI state,
-    the ADC quantisation and the 8-bit duty are arrays over the variants.
+    the ADC quantisation and the 8-bit duty are arrays over the variants. ``controller``
+    (default: the experiment's own) must take arrays of angles, one per variant; its gains
+    may be arrays too (one set per variant: how ``smajoint tune`` evaluates candidates).
+    Variants whose sensors differ (noise, resolution) are each measured through their own.
     """
     exp = EXPERIMENTS[name]
     opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
     duration = duration if duration is not None else exp.duration_s(opts)
     joint = BatchJoint(variants)
     period = variants[0].control.period_s
-    encoder = Encoder(variants[0].sensor)
+    sensors = [p.sensor for p in variants]
+    if all(sp == sensors[0] for sp in sensors):
+        measure = Encoder(sensors[0]).measure
+    else:
+        encoders = [Encoder(sp) for sp in sensors]
+
+        def measure(theta):
+            return np.array([enc.measure(float(x)) for enc, x in zip(encoders, theta)])
     levels = variants[0].drive.pwm_levels
-    controller = make_controller(name)
+    controller = controller if controller is not None else make_controller(name)
     reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
     n = joint.n
@@ -114,7 +125,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         t = k * period
         joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
         theta_true = joint.theta_rad
-        theta_deg = np.degrees(encoder.measure(theta_true))
+        theta_deg = np.degrees(measure(theta_true))
         ref = reference(t)
         left, right = controller.update(ref, theta_deg, period)
         left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)

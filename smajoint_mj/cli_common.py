@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-from controllers.registry import CONTROLLERS, ControllerParamError, load_gains
+from controllers.registry import CONTROLLERS, ControllerParamError, load_controller_file
 
 from .experiments import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
 from .params import PRESETS, JointParams, ParamError
@@ -123,6 +123,9 @@ def add_run_options(p: argparse.ArgumentParser, experiment: str | None = None) -
                             f"{', '.join(n for n, c in CONTROLLERS.items() if c.closed_loop)})")
         p.add_argument("--controller-params", type=Path, metavar="FILE.toml",
                        help="the controller's parameters (e.g. as `smajoint tune` writes them)")
+        p.add_argument("--design-params", type=Path, metavar="FILE.toml",
+                       help="the joint model a model-based controller is designed on (default: the run's "
+                            "parameters; e.g. a fitted parameter file)")
 
 
 def run_options(args, experiment: str) -> dict:
@@ -141,11 +144,19 @@ def controller_from_args(args, experiment: str, params: JointParams):
     """The controller ``--controller`` / ``--controller-params`` ask for, or None (the experiment's own)."""
     name = getattr(args, "controller", None)
     path = getattr(args, "controller_params", None)
+    design = getattr(args, "design_params", None)
     if name is None and path is None:
+        if design is not None:
+            raise UserError("--design-params needs --controller (the experiment's PI has no model)")
         return None
+    if design is not None:
+        params = JointParams.from_toml(design)
     exp = EXPERIMENTS[experiment]
     try:
-        gains = load_gains(path) if path is not None else {}
+        named, gains = load_controller_file(path) if path is not None else (None, {})
+        if name is not None and named is not None and named != name:
+            raise ControllerParamError(f"{path}: the file is for controller '{named}', not '{name}'")
+        name = name or named
         if name is not None and not CONTROLLERS.get(name, CONTROLLERS[exp.controller]).closed_loop:
             raise ControllerParamError(f"'{name}' is an open-loop controller")
         return make_controller(experiment, name, gains, params=params)
