@@ -31,7 +31,6 @@ from __future__ import annotations
 import numpy as np
 
 from smajoint_mj.params import ZERO_C_K, JointParams
-
 from smajoint_mj.sma import WireConstants, WireState, wire_step
 
 from .thermal import HeatLaw

@@ -88,7 +88,7 @@ class AntagonisticPI:
         self.right = PIController(kp, ki, kc)
 
     @classmethod
-    def preset(cls, name: str) -> "AntagonisticPI":
+    def preset(cls, name: str) -> AntagonisticPI:
         g = PI_PRESETS[name]
         return cls(g.kp, g.ki)
 

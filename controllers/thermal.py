@@ -28,7 +28,7 @@ class HeatLaw:
     levels: int  # PWM levels the board applies (8 bit: 255)
 
     @classmethod
-    def from_params(cls, params: JointParams) -> "HeatLaw":
+    def from_params(cls, params: JointParams) -> HeatLaw:
         s = params.si()
         v = s.supply_voltage / (s.n_wires if s.series else 1)  # series wires share the supply
         return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, v * v / s.resistance,

@@ -11,8 +11,8 @@ import argparse
 import math
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from controllers.registry import CONTROLLERS, ControllerParamError, load_controller_file
 

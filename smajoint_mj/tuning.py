@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from controllers.registry import ControllerSpec, spec as controller_spec
+from controllers.registry import ControllerSpec
+from controllers.registry import spec as controller_spec
 
 from .control_metrics import control_metrics
 from .params import JointParams

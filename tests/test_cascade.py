@@ -1,0 +1,110 @@
+"""The model-based controller's law on hand-computed cases, and the heat law it inverts."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.cascade import ThermalCascade
+from controllers.registry import make_controller
+from controllers.thermal import HeatLaw
+from smajoint_mj.params import ZERO_C_K, JointParams
+
+P = JointParams()
+DT = 0.01
+
+
+def _by_hand_wire():
+    """Table 2 by hand: one 0.31 mm x 80 mm wire, two in series on 4.5 V (Section 2, 4.1)."""
+    d, length = 0.31e-3, 0.08
+    area = math.pi * d * d / 4
+    heat_capacity = area * length * 6450 * 837  # m c_p, J/K
+    surface = math.pi * d * length
+    full_power = (4.5 / 2) ** 2 / (12.2 * length)  # (V/2)^2 / R, W
+    return heat_capacity, surface, full_power
+
+
+def test_heat_law_constants_and_holding_duty_by_hand():
+    law = HeatLaw.from_params(P)
+    c, s, full = _by_hand_wire()
+    assert law.heat_capacity == pytest.approx(c, rel=1e-12)
+    assert law.full_power == pytest.approx(full, rel=1e-12)  # 5.19 W
+    # holding 90 C: P = h S (T - T0), h = 80 + 0.001 * 90^2 (Eq. 9); Eq. 19: P = duty^2 P_full
+    hold = (80 + 0.001 * 90**2) * s * (90 - 20)
+    t90 = 90 + ZERO_C_K
+    assert law.duty_to_reach(t90, t90, DT) == pytest.approx(math.sqrt(hold / full), rel=1e-9)
+    # the inverse round-trips through the forward law while the duty is not saturated
+    t0, target = 70 + ZERO_C_K, 71 + ZERO_C_K
+    duty = law.duty_to_reach(t0, target, DT)
+    assert 0 < duty < 1 and law.step(t0, duty, DT) == pytest.approx(target, abs=1e-9)
+    # and saturates: 10 K in 10 ms needs 1000 K/s, the wire gets at most P_full / (m c_p) = 159 K/s
+    assert law.duty_to_reach(t0, t0 + 10, DT) == 1.0
+    assert law.duty_to_reach(t0, t0 - 10, DT) == 0.0  # cooling faster than convection: off
+
+
+def test_cold_start_heats_both_wires_at_full_duty_and_the_observer_follows_the_heat_law():
+    c = ThermalCascade(P)
+    left, right = c.update(0.0, 0.0, DT)
+    assert (left, right) == (1.0, 1.0)  # both far below the bias (A_s + 50 MPa / C_A - margin = 81.3 C)
+    _, _, full = _by_hand_wire()
+    heat_capacity = _by_hand_wire()[0]
+    c.update(0.0, 0.0, DT)
+    # after one period at full duty: 20 C + P dt / (m c_p), convection 20 C -> h S (T - T0) ~ 0 at the start
+    assert c.terms()["t_est_left_c"] == pytest.approx(20 + full * DT / heat_capacity, abs=0.01)
+
+
+def test_error_sign_picks_the_side_and_the_bias_holds_the_other():
+    c = ThermalCascade(P, kp=2.0, ki=0.0, margin_k=2.0, stress_comp=0.0)
+    for _ in range(100):  # 1 s at zero error: both wires settle at the bias
+        c.update(0.0, 0.0, DT)
+    bias_c = 80 + 50 / 15 - 2.0  # A_s + sigma_0 / C_A - margin (Table 2, pre-stress 50 MPa)
+    assert c.terms()["t_est_left_c"] == pytest.approx(bias_c, abs=0.05)
+    c.update(3.0, 0.0, DT)  # 3 deg below the reference: flex (left) by kP e = 6 K
+    terms = c.terms()
+    assert terms["w_k"] == pytest.approx(6.0)
+    assert terms["t_set_left_c"] == pytest.approx(bias_c + 6.0, abs=1e-9)
+    assert terms["t_set_right_c"] == pytest.approx(bias_c, abs=1e-9)
+    c.update(-3.0, 0.0, DT)
+    assert c.terms()["t_set_right_c"] == pytest.approx(bias_c + 6.0, abs=1e-9)
+
+
+def test_saturation_caps_the_command_and_back_calculation_bounds_the_integral():
+    c = ThermalCascade(P, kp=2.0, ki=4.0, w_max_k=10.0, t_max_c=85.0, stress_comp=0.0)
+    for _ in range(6000):  # 60 s of a 20 deg error: w = 40 + I, clipped to 10 K
+        c.update(20.0, 0.0, DT)
+    t = c.terms()
+    assert t["w_k"] == pytest.approx(10.0)
+    # dI/dt = kI e + (kI / kP)(w_max - kP e - I) = (kI / kP)(w_max - I): I settles at w_max
+    assert t["i_k"] == pytest.approx(10.0, abs=1e-3)
+    assert t["t_set_left_c"] == pytest.approx(85.0)  # bias + 10 K = 91.3 C, capped at t_max
+    # without back-calculation it would be kI e t = 4800 K; it recovers at once when the error reverses
+    c.update(-20.0, 0.0, DT)
+    assert c.terms()["w_k"] == pytest.approx(-10.0)  # -40 + 10: saturated on the other side at once
+
+
+def test_batched_gains_match_scalar_controllers():
+    """One controller over arrays of gains (smajoint tune) = one controller per gain set."""
+    kps, kis = np.array([0.5, 3.0]), np.array([2.0, 10.0])
+    batch = ThermalCascade(P, kp=kps, ki=kis)
+    singles = [ThermalCascade(P, kp=a, ki=b) for a, b in zip(kps, kis)]
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        theta = rng.normal(0, 3, 2)
+        ref = 10 * math.sin(0.05 * k)
+        bl, br = batch.update(ref, theta, DT)
+        for i, s in enumerate(singles):
+            sl, sr = s.update(ref, float(theta[i]), DT)
+            assert (bl[i], br[i]) == pytest.approx((sl, sr), abs=1e-12)
+
+
+def test_pi_takes_arrays_of_gains():
+    pis = make_controller("pi", {"kp": 0.6, "ki": 0.5})
+    from controllers.registry import spec
+
+    arr = spec("pi").make(None, kp=np.array([0.6, 0.125]), ki=np.array([0.5, 0.0004]), kc=np.array([math.nan] * 2))
+    step = make_controller("pi", {"kp": 0.125, "ki": 0.0004})
+    for e in (5.0, -2.0, 20.0, 0.3):
+        a = arr.update(e, np.zeros(2), DT)
+        assert a[0][0] == pytest.approx(pis.update(e, 0.0, DT)[0], abs=1e-12)
+        assert a[0][1] == pytest.approx(step.update(e, 0.0, DT)[0], abs=1e-12)
