@@ -44,9 +44,9 @@ def _col(gain: np.ndarray) -> np.ndarray:
 class ThermalCascade:
     """See the module docstring. ``params`` is the design model (nominal unless told otherwise)."""
 
-    def __init__(self, params: JointParams | None = None, kp: float = 3.0, ki: float = 10.0, kff: float = 0.0,
+    def __init__(self, params: JointParams | None = None, kp: float = 2.0, ki: float = 5.0, kff: float = 0.0,
                  margin_k: float = 2.0, t_max_c: float = 115.0, w_max_k: float = 30.0,
-                 stress_comp: float = 0.8) -> None:
+                 stress_comp: float = 0.0, ff_gain: float = 1.0) -> None:
         params = params or JointParams()
         self.heat = HeatLaw.from_params(params)
         self.si = si = params.si()
@@ -55,6 +55,7 @@ class ThermalCascade:
         # Eq. 10-12: a wire's strain changes by (r1 - r2)/2 theta / l (Eq. 11's transmission)
         self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
         self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
+        self.ff_gain = np.asarray(ff_gain, float)
         self.kc = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1.0), 0.0)
         self.t_max = np.asarray(t_max_c, float) + ZERO_C_K
         self.w_max = np.asarray(w_max_k, float)
@@ -87,13 +88,16 @@ class ThermalCascade:
         st = self.wire
         temp = st.temp.reshape(n, 2)
         sigma = st.sigma.reshape(n, 2)
-        # the edge of each wire's A window at its present (estimated) stress, minus a margin
-        edge = self.si.As + _col(self.stress_comp) * (sigma - self.si.prestress) / self.si.C_A \
-            + self.si.prestress / self.si.C_A
-        bias = edge - _col(self.margin)
+        # the edge of each wire's A window at the stress the static model expects at the reference
+        # (plus a share of the estimated stress's departure from it), minus a margin
+        sigma_ff, rise = self.static_model(theta_ref_deg)
+        sigma_bias = sigma_ff + _col(self.stress_comp) * (sigma - sigma_ff)
+        bias = self.si.As + sigma_bias / self.si.C_A - _col(self.margin)
         w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
-        t_left = np.minimum(bias[:, 0] + np.maximum(w_col, 0.0), self.t_max)
-        t_right = np.minimum(bias[:, 1] + np.maximum(-w_col, 0.0), self.t_max)
+        ff = self.ff_gain * rise
+        ff_left, ff_right = (ff, 0.0) if theta_ref_deg > 0 else (0.0, ff)
+        t_left = np.minimum(bias[:, 0] + np.maximum(ff_left + w_col, 0.0), self.t_max)
+        t_right = np.minimum(bias[:, 1] + np.maximum(ff_right - w_col, 0.0), self.t_max)
         d_left = self.heat.quantize(self.heat.duty_to_reach(temp[:, 0], t_left, dt))
         d_right = self.heat.quantize(self.heat.duty_to_reach(temp[:, 1], t_right, dt))
         self._terms = {"w_k": w_s, "i_k": self.integral, "t_est_left_c": temp[:, 0] - ZERO_C_K,
@@ -115,6 +119,23 @@ class ThermalCascade:
         if np.ndim(d_left) == 0:
             return float(d_left), float(d_right)
         return d_left, d_right
+
+    def static_model(self, theta_deg: float) -> tuple[float, float]:
+        """The quasi-static inverse of the nominal model at ``theta_deg``: (stress, K above A_s).
+
+        The other wire is cold martensite stretched elastically (E_M) by the joint's strain change
+        a = (r1 - r2)/2 |theta| / l (Eq. 10-12), so both carry sigma = sigma_0 + E_M a; the
+        contracting wire has shortened by a at that stress, so its martensite fraction is
+        xi = 1 - (a + (sigma - sigma_0) / E_A) / eps_L (Eq. 4); Eq. 8 on the major heating branch
+        gives its reduced temperature A_s + (A_f - A_s) acos(2 xi - 1) / pi. Returned: sigma (Pa)
+        and how far that reduced temperature is above A_s (K).
+        """
+        si = self.si
+        a = self.strain_per_rad * abs(np.radians(theta_deg))
+        sigma = si.prestress + si.E_M * a
+        xi = np.clip(1.0 - (a + (sigma - si.prestress) / si.E_A) / si.eps_L, 0.0, 1.0)
+        rise = (si.Af - si.As) * np.arccos(2.0 * xi - 1.0) / np.pi
+        return float(sigma), float(rise)
 
     def terms(self) -> dict[str, float]:
         return {k: float(v) if np.ndim(v) == 0 else v for k, v in self._terms.items()}

@@ -95,12 +95,13 @@ register(ControllerSpec(
 register(ControllerSpec(
     "cascade", "model-based: angle loop in kelvin over wires biased below A_s, heat-law inverse, wire-model "
                "observer on the sent duties and the measured angle (controllers/cascade.py)", _make_cascade,
-    {"kp": Gain(3.0, 0.0, 100.0, "K/deg", "temperature command per degree of error", search=(0.3, 20.0)),
-     "ki": Gain(10.0, 0.0, 1000.0, "K/(deg s)", "integral gain", search=(0.3, 100.0)),
+    {"kp": Gain(2.0, 0.0, 100.0, "K/deg", "temperature command per degree of error", search=(0.3, 20.0)),
+     "ki": Gain(5.0, 0.0, 1000.0, "K/(deg s)", "integral gain", search=(0.3, 100.0)),
      "kff": Gain(0.0, 0.0, 10.0, "K s/deg", "feed-forward of the reference's rate", search=(0.0, 1.0)),
      "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
-     "stress_comp": Gain(0.8, 0.0, 1.0, "", "share of the estimated stress shift the bias follows",
-                         search=(0.0, 0.95)),
+     "stress_comp": Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the "
+                         "static model's stress at the reference)", search=(0.0, 0.6)),
+     "ff_gain": Gain(1.0, 0.0, 3.0, "", "scale of the static-inverse feed-forward", search=(0.0, 1.5)),
      "w_max_k": Gain(30.0, 1.0, 80.0, "K", "largest temperature command above the bias"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is commanded above this")}))
 register(ControllerSpec(

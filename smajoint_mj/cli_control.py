@@ -117,12 +117,12 @@ def cmd_tune(args) -> int:
     return 0
 
 
-def _entries(args):
+def _entries(args, runs):
     from controllers.registry import ControllerParamError, load_gains, spec
 
     from .compare import Entry, default_entries
 
-    entries = default_entries()
+    entries = default_entries(runs)
     for item in args.add:
         if "=" not in item:
             raise UserError(f"--add expects LABEL=NAME[:FILE.toml], got '{item}'")
@@ -174,7 +174,7 @@ def cmd_compare(args) -> int:
             raise UserError(f"--plants: unknown plant '{bad[0]}' (known: {', '.join(known)})")
         if "nominal" not in which:
             which = ["nominal"] + which  # the ratios need it
-    entries = _entries(args)
+    entries = _entries(args, runs)
     out = out_dir(args, "compare-controllers")
     out.mkdir(parents=True, exist_ok=True)
     n_tasks = len(entries) * len(runs)
@@ -193,7 +193,8 @@ def cmd_compare(args) -> int:
         w.writeheader()
         w.writerows(rows)
     (out / "summary.json").write_text(json.dumps({
-        "entries": [{"label": e.label, "controller": e.controller, "gains": e.gains, "source": e.source}
+        "entries": [{"label": e.label, "controller": e.controller, "gains": e.gains, "per_run": e.per_run,
+                     "source": e.source}
                     for e in entries],
         "plants": result["plants"], "runs": [list(r) for r in runs], "update_time_us": result["timing"],
         "wall_s": wall}, indent=2, default=lambda v: None) + "\n")

@@ -59,27 +59,47 @@ class Entry:
     controller: str
     gains: dict | None = None
     source: str = ""
+    per_run: dict | None = None  # run key ("step", "sine-0.1") -> gains, where a run has its own
+
+    def gains_for(self, run: str) -> dict | None:
+        return (self.per_run or {}).get(run, self.gains)
 
 
-def default_entries() -> list[Entry]:
+def tuned_entry(label: str, name: str, runs=RUNS) -> Entry:
+    """``name`` with the gains `smajoint tune` wrote to controllers/tuned/: NAME-RUN.toml for one run
+    (e.g. pi-step.toml), else NAME.toml for all, else the registry's defaults."""
     from controllers.registry import load_gains
 
-    out = [Entry("pi-paper", "pi", None, "the paper's gains (Section 4.3 for the staircase, 4.4 for the sines)")]
-    for label, name in (("pi-tuned", "pi"), ("cascade", "cascade")):
-        path = TUNED_DIR / f"{name}.toml"
-        out.append(Entry(label, name, load_gains(path) if path.exists() else {},
-                         str(path.relative_to(TUNED_DIR.parent.parent)) if path.exists() else "defaults"))
-    return out
+    def rel(p: Path) -> str:
+        return str(p.relative_to(TUNED_DIR.parent.parent))
+
+    common = TUNED_DIR / f"{name}.toml"
+    per_run, sources = {}, []
+    for exp, f in runs:
+        path = TUNED_DIR / f"{name}-{run_key(exp, f)}.toml"
+        if path.exists():
+            per_run[run_key(exp, f)] = load_gains(path)
+            sources.append(rel(path))
+    if common.exists():
+        sources.append(rel(common))
+    return Entry(label, name, load_gains(common) if common.exists() else {}, ", ".join(sources) or "defaults",
+                 per_run or None)
+
+
+def default_entries(runs=RUNS) -> list[Entry]:
+    return [Entry("pi-paper", "pi", None, "the paper's gains (Section 4.3 for the staircase, 4.4 for the sines)"),
+            tuned_entry("pi-tuned", "pi", runs), tuned_entry("cascade", "cascade", runs)]
 
 
 def run_key(experiment: str, freq: float | None) -> str:
     return f"{experiment}-{freq:g}" if freq is not None else experiment
 
 
-def make(entry: Entry, experiment: str, design: JointParams):
+def make(entry: Entry, experiment: str, freq: float | None, design: JointParams):
     from .experiments import make_controller
 
-    return make_controller(experiment, entry.controller, entry.gains, params=design) if entry.gains is not None \
+    gains = entry.gains_for(run_key(experiment, freq))
+    return make_controller(experiment, entry.controller, gains, params=design) if gains is not None \
         else make_controller(experiment, params=design)
 
 
@@ -88,7 +108,7 @@ def _task(task) -> dict:
     from .batch import run_batch
 
     entry, experiment, freq, labels, variants, design, duration = task
-    controller = make(entry, experiment, design)
+    controller = make(entry, experiment, freq, design)
     runs = run_batch(experiment, variants, duration=duration, freq=freq, controller=controller)
     rows, traces = [], {}
     step = 5.0 if experiment == "step" else None
@@ -101,14 +121,15 @@ def _task(task) -> dict:
     theta = runs[0].recording["theta_deg"].copy()
     ref = runs[0].recording["theta_ref_deg"].copy()
     return {"rows": rows, "time_s": t, "errors": traces, "entry": entry.label, "run": run_key(experiment, freq),
+            "experiment": experiment, "freq": freq,
             "nominal_theta": theta, "nominal_ref": ref}
 
 
-def update_time_us(entry: Entry, experiment: str, design: JointParams, ref, theta, repeat: int = 3) -> dict:
+def update_time_us(entry: Entry, experiment: str, freq, design: JointParams, ref, theta, repeat: int = 3) -> dict:
     """Per-update wall time of a fresh scalar controller replaying a recorded run (median, worst)."""
     best = None
     for _ in range(repeat):
-        c = make(entry, experiment, design)
+        c = make(entry, experiment, freq, design)
         dt = design.control.period_s
         times = np.empty(len(ref))
         for k, (r, th) in enumerate(zip(ref, theta)):
@@ -138,8 +159,8 @@ def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=R
     for e in entries:  # on the nominal 0.1 Hz sine (or the first run), in this process
         res = next((r for r in results if r["entry"] == e.label and r["run"] == "sine-0.1"),
                    next(r for r in results if r["entry"] == e.label))
-        exp = res["run"].split("-")[0]
-        timing[e.label] = update_time_us(e, exp, design, res["nominal_ref"], res["nominal_theta"])
+        timing[e.label] = update_time_us(e, res["experiment"], res["freq"], design, res["nominal_ref"],
+                                         res["nominal_theta"])
     return {"rows": rows, "results": results, "timing": timing, "plants": labels}
 
 

@@ -54,23 +54,42 @@ def test_cold_start_heats_both_wires_at_full_duty_and_the_observer_follows_the_h
     assert c.terms()["t_est_left_c"] == pytest.approx(20 + full * DT / heat_capacity, abs=0.01)
 
 
+def test_static_inverse_by_hand():
+    """10 deg: strain change a = (r1 - r2)/2 theta / l, stress sigma_0 + E_M a, xi from Eq. 4, T from Eq. 8."""
+    c = ThermalCascade(P)
+    a = 0.5 * (13.2 - 11.2) / 80 * math.radians(10.0)  # 2.18e-3
+    sigma = 50e6 + 23e9 * a  # 100.2 MPa
+    xi = 1 - (a + (sigma - 50e6) / 78e9) / 0.02  # 0.859
+    rise = (98 - 80) * math.acos(2 * xi - 1) / math.pi  # 4.43 K above A_s
+    assert c.static_model(10.0) == pytest.approx((sigma, rise), rel=1e-9)
+    assert c.static_model(-10.0) == c.static_model(10.0)  # mirror image: the other wire
+    assert c.static_model(0.0) == pytest.approx((50e6, 0.0))
+
+
 def test_error_sign_picks_the_side_and_the_bias_holds_the_other():
-    c = ThermalCascade(P, kp=2.0, ki=0.0, margin_k=2.0, stress_comp=0.0)
+    c = ThermalCascade(P, kp=2.0, ki=0.0, margin_k=2.0, ff_gain=0.0)
     for _ in range(100):  # 1 s at zero error: both wires settle at the bias
         c.update(0.0, 0.0, DT)
     bias_c = 80 + 50 / 15 - 2.0  # A_s + sigma_0 / C_A - margin (Table 2, pre-stress 50 MPa)
     assert c.terms()["t_est_left_c"] == pytest.approx(bias_c, abs=0.05)
     c.update(3.0, 0.0, DT)  # 3 deg below the reference: flex (left) by kP e = 6 K
     terms = c.terms()
+    bias_3 = 80 + c.static_model(3.0)[0] / 15e6 - 2.0  # the edge moves with the stress expected at 3 deg
     assert terms["w_k"] == pytest.approx(6.0)
-    assert terms["t_set_left_c"] == pytest.approx(bias_c + 6.0, abs=1e-9)
-    assert terms["t_set_right_c"] == pytest.approx(bias_c, abs=1e-9)
+    assert terms["t_set_left_c"] == pytest.approx(bias_3 + 6.0, abs=1e-9)
+    assert terms["t_set_right_c"] == pytest.approx(bias_3, abs=1e-9)
     c.update(-3.0, 0.0, DT)
-    assert c.terms()["t_set_right_c"] == pytest.approx(bias_c + 6.0, abs=1e-9)
+    assert c.terms()["t_set_right_c"] == pytest.approx(bias_3 + 6.0, abs=1e-9)
+    # with the feed-forward the contracting side also gets the static rise; the other side does not
+    f = ThermalCascade(P, kp=0.0, ki=0.0, margin_k=2.0, ff_gain=1.0)
+    f.update(10.0, 10.0, DT)
+    sigma, rise = f.static_model(10.0)
+    assert f.terms()["t_set_left_c"] == pytest.approx(80 + sigma / 15e6 - 2.0 + rise, abs=1e-9)
+    assert f.terms()["t_set_right_c"] == pytest.approx(80 + sigma / 15e6 - 2.0, abs=1e-9)
 
 
 def test_saturation_caps_the_command_and_back_calculation_bounds_the_integral():
-    c = ThermalCascade(P, kp=2.0, ki=4.0, w_max_k=10.0, t_max_c=85.0, stress_comp=0.0)
+    c = ThermalCascade(P, kp=2.0, ki=4.0, w_max_k=10.0, t_max_c=85.0, ff_gain=0.0)
     for _ in range(6000):  # 60 s of a 20 deg error: w = 40 + I, clipped to 10 K
         c.update(20.0, 0.0, DT)
     t = c.terms()
