@@ -77,11 +77,6 @@ class ThermalCascade:
 
     def update(self, theta_ref_deg, theta_deg, dt: float):
         e = np.asarray(theta_ref_deg, float) - np.asarray(theta_deg, float)
-        rate = 0.0 if self.prev_ref is None else (theta_ref_deg - self.prev_ref) / dt
-        self.prev_ref = theta_ref_deg
-        w = self.kp * e + self.integral + self.kff * rate
-        w_s = np.clip(w, -self.w_max, self.w_max)
-        self.integral = self.integral + dt * (self.ki * e + self.kc * (w_s - w))
         n = int(np.size(e)) if np.ndim(e) else 1
         if self._n != n:
             self._observer(n)
@@ -93,17 +88,11 @@ class ThermalCascade:
         sigma_ff, rise = self.static_model(theta_ref_deg)
         sigma_bias = sigma_ff + _col(self.stress_comp) * (sigma - sigma_ff)
         bias = self.si.As + sigma_bias / self.si.C_A - _col(self.margin)
-        w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
-        ff = self.ff_gain * rise
-        ff_left, ff_right = (ff, 0.0) if theta_ref_deg > 0 else (0.0, ff)
-        t_left = np.minimum(bias[:, 0] + np.maximum(ff_left + w_col, 0.0), self.t_max)
-        t_right = np.minimum(bias[:, 1] + np.maximum(ff_right - w_col, 0.0), self.t_max)
-        d_left = self.heat.quantize(self.heat.duty_to_reach(temp[:, 0], t_left, dt))
-        d_right = self.heat.quantize(self.heat.duty_to_reach(temp[:, 1], t_right, dt))
-        self._terms = {"w_k": w_s, "i_k": self.integral, "t_est_left_c": temp[:, 0] - ZERO_C_K,
-                       "t_est_right_c": temp[:, 1] - ZERO_C_K, "t_set_left_c": t_left - ZERO_C_K,
-                       "t_set_right_c": t_right - ZERO_C_K, "sigma_est_left_mpa": sigma[:, 0] * 1e-6,
-                       "sigma_est_right_mpa": sigma[:, 1] * 1e-6}
+        d_left, d_right = self._duties(e, theta_ref_deg, dt, temp, bias, rise)
+        d_left, d_right = self.heat.quantize(d_left), self.heat.quantize(d_right)
+        self._terms.update({"t_est_left_c": temp[:, 0] - ZERO_C_K, "t_est_right_c": temp[:, 1] - ZERO_C_K,
+                            "t_bias_left_c": bias[:, 0] - ZERO_C_K, "t_bias_right_c": bias[:, 1] - ZERO_C_K,
+                            "sigma_est_left_mpa": sigma[:, 0] * 1e-6, "sigma_est_right_mpa": sigma[:, 1] * 1e-6})
         # the observer: the wire model on the duties sent (the board applies exactly these 8-bit
         # duties) and the strains the measured angle implies (Eq. 10-12)
         theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
@@ -114,11 +103,25 @@ class ThermalCascade:
         duty[0::2], duty[1::2] = d_left, d_right
         wire_step(st, self.wire_c, dt, strain, duty, self.fan_on)
         if n == 1 and np.ndim(e) == 0:
-            d_left, d_right = d_left[0], d_right[0]
             self._terms = {k: v[0] if np.ndim(v) else v for k, v in self._terms.items()}
-        if np.ndim(d_left) == 0:
-            return float(d_left), float(d_right)
+            return float(d_left[0]), float(d_right[0])
         return d_left, d_right
+
+    def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
+        """The outer law in kelvin and the heat-law inverse (see the module docstring)."""
+        rate = 0.0 if self.prev_ref is None else (theta_ref_deg - self.prev_ref) / dt
+        self.prev_ref = theta_ref_deg
+        w = self.kp * e + self.integral + self.kff * rate
+        w_s = np.clip(w, -self.w_max, self.w_max)
+        self.integral = self.integral + dt * (self.ki * e + self.kc * (w_s - w))
+        w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
+        ff = self.ff_gain * rise
+        ff_left, ff_right = (ff, 0.0) if theta_ref_deg > 0 else (0.0, ff)
+        t_left = np.minimum(bias[:, 0] + np.maximum(ff_left + w_col, 0.0), self.t_max)
+        t_right = np.minimum(bias[:, 1] + np.maximum(ff_right - w_col, 0.0), self.t_max)
+        self._terms = {"w_k": w_s, "i_k": self.integral, "t_set_left_c": t_left - ZERO_C_K,
+                       "t_set_right_c": t_right - ZERO_C_K}
+        return (self.heat.duty_to_reach(temp[:, 0], t_left, dt), self.heat.duty_to_reach(temp[:, 1], t_right, dt))
 
     def static_model(self, theta_deg: float) -> tuple[float, float]:
         """The quasi-static inverse of the nominal model at ``theta_deg``: (stress, K above A_s).
@@ -139,3 +142,40 @@ class ThermalCascade:
 
     def terms(self) -> dict[str, float]:
         return {k: float(v) if np.ndim(v) == 0 else v for k, v in self._terms.items()}
+
+
+class BiasedPI(ThermalCascade):
+    """The paper's PI (duty per degree, back-calculation) on wires that are never let cool below a bias.
+
+    Each wire gets the larger of its PI duty and the duty that holds it at its bias just below the
+    stress-shifted A_s (heat-law inverse from the observer's temperature, as in
+    :class:`ThermalCascade`). The working wire runs above the bias, so there the PI is unchanged;
+    the idle wire waits at the edge of its window instead of cooling to ambient, so the cold start
+    heats both at once and a change of direction meets no dead zone. Optional feed-forward of the
+    static inverse's rise, converted to duty by the loop's own gain ``ff_duty_per_k``.
+    """
+
+    def __init__(self, params: JointParams | None = None, kp: float = 0.8, ki: float = 0.5, kc: float = np.nan,
+                 margin_k: float = 2.0, stress_comp: float = 0.0, t_max_c: float = 115.0) -> None:
+        super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c, stress_comp=stress_comp)
+        from .pi import AntagonisticPI
+
+        kp_a, ki_a, kc_a = (np.asarray(g, float) for g in (kp, ki, kc))
+        kc_a = np.where(np.isnan(kc_a), np.where(kp_a > 0, ki_a / np.where(kp_a > 0, kp_a, 1.0), 0.0), kc_a)
+        scalar = not (np.ndim(kp_a) or np.ndim(ki_a) or np.ndim(kc_a))
+        self.pi = AntagonisticPI(float(kp_a), float(ki_a), float(kc_a)) if scalar else AntagonisticPI(kp_a, ki_a, kc_a)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "pi"):
+            self.pi.reset()
+
+    def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
+        pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
+        hold_l = self.heat.duty_to_reach(temp[:, 0], np.minimum(bias[:, 0], self.t_max), dt)
+        hold_r = self.heat.duty_to_reach(temp[:, 1], np.minimum(bias[:, 1], self.t_max), dt)
+        # no PI push on a wire already at the temperature cap
+        pl = np.where(temp[:, 0] >= self.t_max, 0.0, pl)
+        pr = np.where(temp[:, 1] >= self.t_max, 0.0, pr)
+        self._terms = {k: v for k, v in self.pi.terms().items()}
+        return np.maximum(pl, hold_l), np.maximum(pr, hold_r)

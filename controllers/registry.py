@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .cascade import ThermalCascade
+from .cascade import BiasedPI, ThermalCascade
 from .open_loop import OpenLoopPulse
 from .pi import AntagonisticPI
 
@@ -73,6 +73,10 @@ def _make_cascade(params=None, **gains) -> ThermalCascade:
     return ThermalCascade(params, **gains)
 
 
+def _make_biased_pi(params=None, **gains) -> BiasedPI:
+    return BiasedPI(params, **gains)
+
+
 def _make_pulse(params=None, on_time_s: float = 2.0, duty: float = 1.0, side: float = 0.0) -> OpenLoopPulse:
     return OpenLoopPulse(on_time_s=on_time_s, duty=duty, side="left" if side == 0 else "right")
 
@@ -104,6 +108,16 @@ register(ControllerSpec(
      "ff_gain": Gain(1.0, 0.0, 3.0, "", "scale of the static-inverse feed-forward", search=(0.0, 1.5)),
      "w_max_k": Gain(30.0, 1.0, 80.0, "K", "largest temperature command above the bias"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is commanded above this")}))
+register(ControllerSpec(
+    "bias-pi", "model-based: the paper's PI on wires held just below their stress-shifted A_s by the heat-law "
+               "inverse and a wire-model observer (controllers/cascade.py)", _make_biased_pi,
+    {"kp": Gain(0.8, 0.0, 100.0, "1/deg", "proportional gain", search=(0.1, 5.0)),
+     "ki": Gain(0.5, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.01, 5.0)),
+     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
+     "stress_comp": Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the "
+                         "static model's stress at the reference)", search=(0.0, 0.6)),
+     "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is pushed above this")}))
 register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),

@@ -121,18 +121,21 @@ class _Space:
         self.hi = np.array([s.gains[k].search[1] for k in self.names])
         self.log = (self.lo > 0) & (self.hi / np.where(self.lo > 0, self.lo, 1) > 10)
 
+    def _logs(self):
+        lo = np.where(self.log, self.lo, 1.0)  # placeholders where the axis is linear
+        return np.log(lo), np.log(np.where(self.log, self.hi, np.e))
+
     def to_unit(self, gains: dict) -> np.ndarray:
-        x = np.array([gains[k] for k in self.names], float)
-        x = np.clip(x, self.lo, self.hi)
+        x = np.clip(np.array([gains[k] for k in self.names], float), self.lo, self.hi)
         lin = (x - self.lo) / (self.hi - self.lo)
-        lg = (np.log(x) - np.log(np.where(self.lo > 0, self.lo, 1))) / np.log(np.where(self.log, self.hi / self.lo, 2))
+        l0, l1 = self._logs()
+        lg = (np.log(np.where(self.log, x, 1.0)) - l0) / (l1 - l0)
         return np.where(self.log, lg, lin)
 
     def from_unit(self, u: np.ndarray) -> dict:
         u = np.clip(u, 0.0, 1.0)
-        lin = self.lo + u * (self.hi - self.lo)
-        lg = np.exp(np.log(np.where(self.lo > 0, self.lo, 1)) + u * np.log(np.where(self.log, self.hi / self.lo, 2)))
-        x = np.where(self.log, lg, lin)
+        l0, l1 = self._logs()
+        x = np.where(self.log, np.exp(l0 + u * (l1 - l0)), self.lo + u * (self.hi - self.lo))
         return {k: float(f"{v:.4g}") for k, v in zip(self.names, x)}
 
 
