@@ -127,3 +127,25 @@ def test_pi_takes_arrays_of_gains():
         a = arr.update(e, np.zeros(2), DT)
         assert a[0][0] == pytest.approx(pis.update(e, 0.0, DT)[0], abs=1e-12)
         assert a[0][1] == pytest.approx(step.update(e, 0.0, DT)[0], abs=1e-12)
+
+
+def test_biased_pi_is_the_pi_on_the_working_wire_and_holds_the_idle_one_at_its_bias():
+    from controllers.cascade import BiasedPI
+
+    c = BiasedPI(P, kp=0.8, ki=0.0, margin_k=2.0)
+    assert c.update(0.0, 0.0, DT) == (1.0, 1.0)  # cold start: both heat at once towards the bias
+    for _ in range(200):
+        c.update(0.0, 0.0, DT)
+    bias_c = 80 + 50 / 15 - 2.0
+    t = c.terms()
+    assert t["t_est_left_c"] == pytest.approx(bias_c, abs=0.05)
+    assert t["t_est_right_c"] == pytest.approx(bias_c, abs=0.05)
+    law = HeatLaw.from_params(P)
+    t_left, t_right = c.wire.temp  # the observer's estimate the next update starts from
+    left, right = c.update(1.0, 0.0, DT)  # 1 deg low: PI left 0.8 duty, right PI 0
+    bias_1 = 80 + c.static_model(1.0)[0] / 15e6 - 2.0 + ZERO_C_K
+    hold_l, hold_r = (float(law.quantize(law.duty_to_reach(t, bias_1, DT))) for t in (t_left, t_right))
+    assert hold_l < 0.8 and left == pytest.approx(law.quantize(0.8), abs=1e-12)  # the PI wins
+    # ~0.3 holds 81 C (Eq. 9); here a little more: the bias rises 0.33 K with the stress expected at 1 deg
+    assert 0.25 < hold_r < 0.7 and right == pytest.approx(hold_r, abs=1e-12)
+    assert c.terms()["p_left"] == pytest.approx(0.8) and c.terms()["p_right"] == pytest.approx(-0.8)
