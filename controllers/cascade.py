@@ -1,30 +1,38 @@
-"""A model-based controller: angle loop in temperature, temperature loop through the inverted heat law.
+"""Model-based controllers: an observer of the wire model, the heat law inverted, wires biased below A_s.
 
-Why this structure (the PI's three limits, Section 3.3 of the paper, and what answers each):
+The PI's three limits (Section 3.3 of the paper) and what answers each:
 
 * **Slow, nonlinear heating** (the duty sets a power, the power a temperature through a
-  4.8 s thermal time constant, and the angle only follows the temperature inside the
-  transformation window): the outer loop commands *temperatures*, and an inner loop
-  inverts the heat law (Eq. 9, 19) to find the duty that reaches the commanded
-  temperature by the next tick (dead-beat, within the duty's 0..1). The temperature it
-  starts from is a model estimate: the heat law run on the duties the controller itself
-  sent, quantised as the board quantises them. Nothing else is needed from the plant.
-* **Dead zone below A_s**: both wires are held at a bias just below their stress-shifted
-  A_s (A_s + sigma_0 / C_A - margin), so any command moves the joint at once. The cost
-  is the holding power, reported as the run's electrical energy.
-* **Hysteresis**: the antagonist is the fast way back. A wire that must let go does not
-  wait to cool through its M window: the other wire, already at the edge of its own A
-  window, heats by a few kelvin and pulls. The integral (in kelvin) takes up the offset
-  the hysteresis leaves; the reference's rate feeds forward.
+  4.8 s thermal time constant, and the angle follows the temperature only inside the
+  transformation window): the controller knows each wire's temperature from an observer,
+  a copy of the wire model (``smajoint_mj.sma``) fed only with what a board has: the 8-bit
+  duties it sent and the strains the measured angle implies (Eq. 10-12). The heat law
+  (Eq. 9, 19) inverted gives the duty that reaches a wanted temperature by the next tick.
+* **Dead zone below A_s**: each wire is held at a bias just below its stress-shifted A_s,
+  A_s + sigma / C_A - margin, with sigma the stress a quasi-static inverse of the nominal model
+  expects at the reference (:meth:`ThermalCascade.static_model`), plus a tuned share
+  ``stress_comp`` of the observer's departure from it. (Following the observer's stress fully
+  is unstable: as both wires co-contract the stress rises, the bias follows it, and the stress
+  ratchets; measured: 430 MPa and 115 C within 10 s.) The cost is the holding power, reported
+  as the run's electrical energy.
+* **Hysteresis**: the antagonist is the fast way back. A wire that must let go does not wait
+  to cool through its M window: the other wire, already at the edge of its own A window,
+  heats by a few kelvin and pulls.
 
-The outer law, with e = theta_ref - theta in degrees (left = flexion = +theta)::
+Two laws use these parts:
 
-    w    = kP e + I + kFF d(theta_ref)/dt           (K; clipped to +-w_max)
-    dI/dt = kI e + (w_s - w) kI / kP                 (back-calculation, like the PI's)
-    T*_left  = T_bias + max(w_s, 0),  T*_right = T_bias + max(-w_s, 0)   (capped at T_max)
-    duty = heat-law inverse (T_est -> T* in one period)
+:class:`ThermalCascade` commands temperatures (e = theta_ref - theta in degrees; left = flexion)::
 
-Works on floats or on numpy arrays of gains (a batch of variants), like the PI.
+    w     = kP e + I + kFF d(theta_ref)/dt                  (K; clipped to +-w_max)
+    dI/dt = kI e + (w_s - w) kI / kP                        (back-calculation, like the PI's)
+    T*_work = bias + max(ff_gain rise(theta_ref) + w, 0),  T*_idle = bias + max(-w, 0)
+    duty  = heat-law inverse (T_est -> T* in one period), T* capped at T_max
+
+with rise(theta_ref) the static inverse's reduced temperature above A_s (reference -> phase
+fraction -> temperature). :class:`BiasedPI` keeps the paper's PI law on both wires and only
+raises each duty to at least the one that holds the wire at its bias.
+
+Both work on floats or on numpy arrays of gains (a batch of variants), like the PI.
 """
 from __future__ import annotations
 

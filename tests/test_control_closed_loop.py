@@ -43,19 +43,20 @@ def test_cascade_steps_fast_without_overshoot():
 
 
 @pytest.mark.avr
-def test_cascade_through_the_emulated_board_matches_its_simulated_run():
-    """The same controller object type, unchanged, on the firmware in simavr (PC-side control)."""
+@pytest.mark.parametrize("name", ["bias-pi", "cascade"])
+def test_model_based_controller_through_the_emulated_board_matches_its_simulated_run(name):
+    """The same controller, unchanged, on the firmware in simavr (PC-side control)."""
     from hardware.hil import open_serial_plant, run_hil
 
     duration = 6.0
-    sim, _ = _run("sine", make_controller("sine", "cascade", params=P), duration, 0.1)
+    sim, _ = _run("sine", make_controller("sine", name, params=P), duration, 0.1)
     with open_serial_plant(emulate=True, params=P) as plant:
         hil = run_hil("sine", plant, P, duration=duration, freq=0.1,
-                      controller=make_controller("sine", "cascade", params=P))
+                      controller=make_controller("sine", name, params=P))
     a, b = sim.recording, hil.recording
     assert len(a) == len(b) and not b.interrupted, b.error
     rms = float(np.sqrt(np.mean((a["theta_deg"] - b["theta_deg"]) ** 2)))
-    print(f"cascade, hil --emulate vs simulation, 0.1 Hz for {duration:g} s: RMS {rms:.3f} deg; "
+    print(f"{name}, hil --emulate vs simulation, 0.1 Hz for {duration:g} s: RMS {rms:.3f} deg; "
           f"rmse {hil.metrics['rmse_deg']:.3f} vs {sim.metrics['rmse_deg']:.3f}")
     assert rms < 1.0
     assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < 0.3
