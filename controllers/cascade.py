@@ -130,6 +130,12 @@ class ThermalCascade:
         only upwards (1 to 3 times the design's h): where the real wire keeps *more* heat than the
         model, the joint lags as both wires co-contract, the angle reads as a cold working wire and
         a downward correction ran away (measured: 261 C on the h0 x 0.5 plant).
+
+        Off by default: at 0.5 /s it cured the h0 x 2 plant (bias-pi on the 0.1 Hz sine: RMSE
+        17.9 -> 0.81 deg) but, across the whole comparison matrix, the upward correction also
+        ran away (an estimate colder than the wire, more power, co-contraction, a lagging angle
+        read as a hot working wire): cascade 18 deg RMSE on the nominal plant, bias-pi up to
+        262 C on four perturbed plants. A correction needs a signal co-contraction cannot fake.
         """
         if not np.any(self.adapt_rate):
             return
