@@ -16,11 +16,10 @@ import sys
 import numpy as np
 import pytest
 
+from hardware.hil import open_serial_plant, pi_gains, run_hil
 from smajoint_mj.experiments import run_experiment
 from smajoint_mj.params import JointParams
 from smajoint_mj.sim_plant import SimPlant
-
-from hardware.hil import open_serial_plant, pi_gains, run_hil
 
 pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
