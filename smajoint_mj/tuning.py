@@ -38,26 +38,14 @@ MAX_BATCH = 32  # candidates per MuJoCo model
 def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None) -> list:
     """``[fn(t) for t in tasks]`` over ``jobs`` worker processes (1: in this process), in order.
 
-    The one place that decides how work is spread; a shared executor can replace it.
-    ``progress(task)`` is called as each task finishes.
+    The one place `tune` and `compare-controllers` spread work: the shared executor
+    (:func:`smajoint_mj.parallel.map_chunks`, local processes or Ray). ``progress(task)`` is
+    called as each task finishes.
     """
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks)))
-    if jobs == 1:
-        out = []
-        for t in tasks:
-            out.append(fn(t))
-            if progress:
-                progress(t)
-        return out
-    from concurrent.futures import ProcessPoolExecutor
+    from .parallel import map_chunks
 
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        out = []
-        for t, r in zip(tasks, pool.map(fn, tasks)):
-            out.append(r)
-            if progress:
-                progress(t)
-        return out
+    tasks = list(tasks)
+    return list(map_chunks(fn, tasks, jobs, progress=(lambda i: progress(tasks[i])) if progress else None))
 
 
 def objective(m: dict, experiment: str, temp_limit_c: float = TEMP_LIMIT_C) -> float:
