@@ -32,6 +32,7 @@ def _tuned(label, run):
     return make_controller(experiment, e.controller, e.gains_for(run), params=P)
 
 
+@pytest.mark.slow
 def test_model_based_controllers_track_the_fast_sine_better_than_the_pis():
     # measured, 8 s of the 0.1 Hz sine: rmse / peak |error| after 2 s: paper PI 1.91 / 5.78, tuned PI
     # 1.42 / 0.80, bias-pi 1.19 / 0.63, cascade 1.22 / 0.95 deg
@@ -65,6 +66,7 @@ def test_bias_pi_steps_fast_without_a_limit_cycle():
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["bias-pi", "cascade"])
 def test_model_based_controller_through_the_emulated_board_matches_its_simulated_run(name):
     """The same controller, unchanged, on the firmware in simavr (PC-side control)."""
@@ -80,5 +82,6 @@ def test_model_based_controller_through_the_emulated_board_matches_its_simulated
     rms = float(np.sqrt(np.mean((a["theta_deg"] - b["theta_deg"]) ** 2)))
     print(f"{name}, hil --emulate vs simulation, 0.1 Hz for {duration:g} s: RMS {rms:.3f} deg; "
           f"rmse {hil.metrics['rmse_deg']:.3f} vs {sim.metrics['rmse_deg']:.3f}")
+    # measured: RMS 0.45 (bias-pi) and 0.61 deg (cascade); rmse 1.361 vs 1.338, 1.801 vs 1.734 deg
     assert rms < 1.0
     assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < 0.3

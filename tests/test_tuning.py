@@ -31,6 +31,7 @@ def test_batched_evaluation_equals_one_run_per_gain_set():
     assert batched[0]["rmse_deg"] != batched[1]["rmse_deg"]
 
 
+@pytest.mark.slow
 def test_tune_improves_a_deliberately_bad_start():
     r = tune("pi", "sine", JointParams(), start=BAD, generations=2, population=6, duration=4.0, freq=0.1, jobs=2)
     # measured: start objective 13.4 (RMSE 7.9 deg), best ~2.4 after 2 x 6 candidates
