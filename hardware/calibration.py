@@ -36,7 +36,7 @@ class Calibration:
             raise CalibrationError(f"direction = {self.direction} must be 1 or -1")
 
     @classmethod
-    def from_sensor(cls, p: SensorParams | None = None) -> "Calibration":
+    def from_sensor(cls, p: SensorParams | None = None) -> Calibration:
         """The calibration the encoder model implies (what the emulated board reads)."""
         p = p or SensorParams()
         full = 2**p.adc_bits
@@ -45,7 +45,7 @@ class Calibration:
 
     @classmethod
     def from_two_points(cls, counts_a: float, angle_a_deg: float, counts_b: float,
-                        angle_b_deg: float) -> "Calibration":
+                        angle_b_deg: float) -> Calibration:
         """From the mean counts read at two known angles (what ``smajoint calibrate`` measures)."""
         if angle_a_deg == angle_b_deg:
             raise CalibrationError("the two calibration angles must differ")
@@ -66,17 +66,22 @@ class Calibration:
 
     # ---- file ----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
+        from smajoint_mj.output import write_text_atomic
+
+        write_text_atomic(Path(path), json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Calibration":
+    def load(cls, path: str | Path) -> Calibration:
+        from smajoint_mj.userfile import read_text
+
         path = Path(path)
+        text = read_text(path, "calibration file", CalibrationError)
         try:
-            data = json.loads(path.read_text())
-        except OSError as err:
-            raise CalibrationError(f"{path}: cannot read calibration file ({err.strerror})") from None
+            data = json.loads(text)
         except json.JSONDecodeError as err:
             raise CalibrationError(f"{path}: not valid JSON ({err.msg}, line {err.lineno})") from None
+        except RecursionError:
+            raise CalibrationError(f"{path}: not a calibration file (nested too deeply)") from None
         if not isinstance(data, dict):
             raise CalibrationError(f"{path}: expected a JSON object with offset_counts, counts_per_deg, direction")
         known = {"offset_counts", "counts_per_deg", "direction"}
