@@ -56,7 +56,7 @@ def test_range_edges_are_allowed():
 def test_unknown_controller_names_the_known_ones():
     with pytest.raises(R.ControllerParamError) as err:
         R.spec("pid")
-    assert str(err.value) == "unknown controller 'pid' (known: pi, pulse)"
+    assert str(err.value) == "unknown controller 'pid' (known: pi, cascade, bias-pi, pulse)"
 
 
 def test_register_refuses_a_second_entry_of_a_name():
@@ -82,9 +82,9 @@ def test_load_gains_flat_table_and_controller_section(tmp_path):
 
 
 @pytest.mark.parametrize("content, message", [
-    (None, "no such file"),
+    (None, "cannot read controller parameter file (No such file or directory)"),
     ("kp = = 1\n", "not a TOML file"),
-    (b"\xff\xfe kp", "not a TOML file"),
+    (b"\xff\xfe kp", "the controller parameter file is UTF-16 text"),
 ])
 def test_load_gains_errors_are_one_line(tmp_path, content, message):
     path = tmp_path / "g.toml"
@@ -103,4 +103,4 @@ def test_load_gains_errors_are_one_line(tmp_path, content, message):
 def test_load_gains_of_a_folder(tmp_path):
     with pytest.raises(R.ControllerParamError) as err:
         R.load_gains(tmp_path)
-    assert str(err.value) == f"{tmp_path}: Is a directory"
+    assert str(err.value) == f"{tmp_path}: cannot read controller parameter file (Is a directory)"

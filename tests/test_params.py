@@ -71,8 +71,8 @@ def test_missing_file(tmp_path):
     ({"drive.pwm_levels": 2.0}, "'drive.pwm_levels' must be a int, got 2.0"),
     ({"wire.length_mm": True}, "'wire.length_mm' must be a float, got True"),
     ({"sensor.encoder_direction": 0}, "'sensor.encoder_direction' = 0 must be one of 1, -1"),
-    ({"sim.timestep_s": 0.02}, "'sim.timestep_s' = 0.02 must not exceed 'control.period_s' = 0.01"),
-    ({"thermal.ambient_c": -300.0}, "'thermal.ambient_c' = -300.0 is below absolute zero"),
+    ({"sim.timestep_s": 0.02}, "'sim.timestep_s' = 0.02 is outside its physical range [1e-06, 0.01]"),
+    ({"thermal.ambient_c": -300.0}, "'thermal.ambient_c' = -300.0 is outside its physical range [-100, 200]"),
     ({"length_mm": 1.0}, "'length_mm' is not inside a section"),
 ])
 def test_overrides_are_checked_with_one_line(override, needle):
@@ -84,9 +84,9 @@ def test_overrides_are_checked_with_one_line(override, needle):
 
 def test_edges_that_are_allowed():
     p = JointParams().with_overrides({"wire.prestress_mpa": 0, "drive.pwm_levels": 1,
-                                      "thermal.ambient_c": -273.0, "sim.timestep_s": 0.01})
+                                      "thermal.ambient_c": -100.0, "sim.timestep_s": 0.01})
     assert p.wire.prestress_mpa == 0.0 and isinstance(p.wire.prestress_mpa, float)  # int -> float
-    assert p.drive.pwm_levels == 1 and p.thermal.ambient_c == -273.0 and p.sim.timestep_s == 0.01
+    assert p.drive.pwm_levels == 1 and p.thermal.ambient_c == -100.0 and p.sim.timestep_s == 0.01
     assert JointParams().with_overrides({"sensor.quantize": False}).sensor.quantize is False
 
 
@@ -126,7 +126,7 @@ def test_presets_in_a_file(tmp_path):
     p = JointParams.from_toml(f)
     assert p.wire.max_recoverable_strain == 0.0098 and p.wire.length_mm == 90.0
     f.write_text("preset = 'nope'\n")
-    with pytest.raises(ParamError, match="unknown preset 'nope' \\(presets: table2, fig8, fast\\)"):
+    with pytest.raises(ParamError, match="preset = 'nope' is not a preset name \\(presets: table2, fig8, fast\\)"):
         JointParams.from_toml(f)
     base = JointParams().with_overrides({"wire.length_mm": 70.0})
     f.write_text("[joint]\nr2_mm = 10.2\n")
@@ -166,5 +166,5 @@ def test_override_messages_name_their_origin_and_sections():
     with pytest.raises(ParamError) as err:  # only the first dot splits section from key
         JointParams().with_overrides({"wire.length.mm": 1.0})
     assert str(err.value) == "override: unknown key 'wire.length.mm'"
-    with pytest.raises(ParamError, match="'thermal.ambient_c' = -273.15 is below absolute zero"):
-        JointParams().with_overrides({"thermal.ambient_c": -273.15})  # 0 K itself is refused
+    with pytest.raises(ParamError, match=r"'thermal.ambient_c' = -100.5 is outside its physical range \[-100, 200\]"):
+        JointParams().with_overrides({"thermal.ambient_c": -100.5})

@@ -117,9 +117,9 @@ def test_board_payload_layouts():
         123456, 513, 10, 20, 33, 77, -250)
     assert len(raw) == 13  # + 4 header + 2 CRC = 19 decoded, 21 on the line (PROTOCOL.md "Timing")
     assert len(P.encode(P.SAMPLE, 1, 1, raw)) == 21
-    ack = P.HelloAck.parse(bytes([1, 3, 10, 0, 250, 0, 64]))
-    assert (ack.proto_version, ack.fw_version, ack.sample_period_ms, ack.watchdog_ms, ack.rx_buffer) == (
-        1, 3, 10, 250, 64)
+    ack = P.HelloAck.parse(bytes([2, 3, 10, 0, 250, 0, 64, 255, 10]))
+    assert (ack.proto_version, ack.fw_version, ack.sample_period_ms, ack.watchdog_ms, ack.rx_buffer,
+            ack.pwm_levels, ack.adc_bits) == (2, 3, 10, 250, 64, 255, 10)
     err = P.ErrorPayload.parse(bytes([8, 2, 1]))
     assert (err.code, err.dropped, err.name) == (8, 258, "BAD_SESSION")
     assert P.ErrorPayload(99, 0).name == "code 99"
@@ -173,7 +173,7 @@ def test_parser_counters_add_up_over_many_faults():
 
 
 def test_board_payloads_are_unsigned_where_the_document_says_u8_u16():
-    ack = P.HelloAck.parse(struct.pack("<BBHHB", 200, 129, 40000, 50000, 255))
+    ack = P.HelloAck.parse(struct.pack("<BBHHBBB", 200, 129, 40000, 50000, 255, 255, 10))
     assert (ack.proto_version, ack.fw_version, ack.sample_period_ms, ack.watchdog_ms, ack.rx_buffer) == (
         200, 129, 40000, 50000, 255)
     err = P.ErrorPayload.parse(bytes([200, 0x40, 0x9C]))
