@@ -42,6 +42,7 @@ def test_initial_state_by_hand():
     # reduced temperatures T - sigma / C (C_A = C_M = 15 MPa/K): 50 MPa -> 3.33 K lower
     np.testing.assert_allclose(s.reduced_A, [293.15 - 50 / 15, 293.15, 293.15])
     np.testing.assert_allclose(s.reduced_M, [293.15 - 50 / 15, 293.15, 293.15])
+    assert list(s.reduced_A[1:]) == list(s.temp[1:]) == list(s.reduced_M[1:])  # exactly: no stress, no shift
 
 
 def test_copy_is_independent_and_unknown_rows_are_attribute_errors():
