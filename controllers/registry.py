@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from .excitation import ExcitationProgram
 from .open_loop import OpenLoopPulse
 from .pi import AntagonisticPI
 
@@ -81,6 +82,13 @@ register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),
      "side": Gain(0.0, 0.0, 1.0, "", "0 = left, 1 = right")}, closed_loop=False))
+
+
+register(ControllerSpec(
+    "excite", "open loop: the identification program of pulses, holds, cooling and PRBS (controllers/excitation.py)",
+    lambda params=None, seed=0.0: ExcitationProgram(seed=int(seed)),
+    {"seed": Gain(0.0, 0.0, 2.0**32 - 1, "", "seed of the program's order, lengths and PRBS (--seed)")},
+    closed_loop=False))
 
 
 def spec(name: str) -> ControllerSpec:

@@ -16,7 +16,7 @@ import math
 import mujoco
 import numpy as np
 
-from .experiments import EXPERIMENTS, RunResult, compute_metrics, make_controller
+from .experiments import EXPERIMENTS, RunResult, compute_metrics, default_controller
 from .joint import SmaTendons, check_timestep
 from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
@@ -101,7 +101,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     period = variants[0].control.period_s
     encoder = Encoder(variants[0].sensor)
     levels = variants[0].drive.pwm_levels
-    controller = make_controller(name)
+    controller = default_controller(name, opts)
     reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
     n = joint.n

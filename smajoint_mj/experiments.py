@@ -34,6 +34,11 @@ STEP_PHASES = {"increase_1": range(0, 3), "decrease": range(3, 9), "increase_2":
 SINE_AMPLITUDE_DEG = 30.0  # Section 4.4
 OPEN_LOOP_ON_S = 2.0  # Section 4.2
 OPEN_LOOP_DURATION_S = 15.0  # Section 4.2
+EXCITE_DURATION_S = 60.0  # about one cycle of the program (controllers/excitation.py)
+# The wire-temperature ceiling the identification run reports against. An assumption, not from
+# the paper: well above A_f plus its stress shift (~105 C at 100 MPa), and below the ~150 C over
+# which NiTi actuator wires lose their trained stroke when held there.
+WIRE_TEMP_CEILING_C = 150.0
 
 # What the paper reports, for the comparison table (value, where it is stated).
 PAPER_VALUES: dict[str, dict[str, tuple[float, str]]] = {
@@ -76,6 +81,23 @@ def _zero(t: float) -> float:
     return 0.0
 
 
+def excite_metrics(rec, opts) -> dict[str, float]:
+    """The excitation run: what it covered (angle range, time heated) and its safety margin.
+
+    A board measures no wire temperature (the columns are absent there, the metric then NaN)."""
+    t, theta = rec["time_s"], rec["theta_deg"]
+    on = (rec["duty_left"] > 0) | (rec["duty_right"] > 0)
+    out = {"angle_min_deg": float(np.min(theta)), "angle_max_deg": float(np.max(theta)),
+           "heated_fraction": float(np.mean(on)), "wire_temp_ceiling_c": WIRE_TEMP_CEILING_C}
+    if "temp_left_c" in rec.columns:
+        peak = float(np.max(np.maximum(rec["temp_left_c"], rec["temp_right_c"])))
+        period = float(t[1] - t[0]) if len(t) > 1 else 0.0
+        over = np.maximum(rec["temp_left_c"], rec["temp_right_c"]) > WIRE_TEMP_CEILING_C
+        out.update(peak_wire_temp_c=peak, wire_temp_margin_c=WIRE_TEMP_CEILING_C - peak,
+                   time_over_ceiling_s=float(np.sum(over) * period))
+    return out
+
+
 # --- the registry: one entry per experiment ---------------------------------------------
 EXPERIMENTS = Registry([
     Experiment(
@@ -107,6 +129,17 @@ EXPERIMENTS = Registry([
         title=lambda o: f"Tracking, {o.freq_hz:g} Hz (cf. Fig. 10-11)",
         options=("freq_hz",), defaults=RunOptions(freq_hz=0.05),
         paper_runs=(RunOptions(freq_hz=0.05), RunOptions(freq_hz=0.1))),  # Section 4.4
+    Experiment(
+        "excite", "identification: seeded pulses, holds, fan-off cooling and PRBS in duty (open loop)", "",
+        duration_s=lambda o: EXCITE_DURATION_S,
+        reference=lambda o: _zero,
+        metrics=excite_metrics,
+        controller="excite", closed_loop=False, sweep_metric="angle_max_deg",
+        panels=("angle_only", "duty", "wire"),
+        title=lambda o: f"Identification excitation (seed {o.seed})",
+        options=("seed",), defaults=RunOptions(seed=0),
+        # the program's full-duty pulses are at most 0.7 s: within the firmware's default 1 s budget
+        full_power_s=None),
 ])
 
 
@@ -148,6 +181,15 @@ def make_controller(name: str, controller: str | None = None, gains: dict | None
     return make_named_controller(chosen, {**base, **(gains or {})}, params=params)
 
 
+def default_controller(name: str, opts: RunOptions, params=None):
+    """The experiment's own controller for run options ``opts`` (a seeded program gets the seed)."""
+    from controllers.registry import spec
+
+    exp = EXPERIMENTS[name]
+    gains = {"seed": opts.seed} if opts.seed is not None and "seed" in spec(exp.controller).gains else {}
+    return make_controller(name, gains=gains, params=params)
+
+
 def make_reference(name: str, freq: float | None = None, seed: int | None = None) -> Callable[[float], float]:
     return EXPERIMENTS[name].reference(options(name, freq, seed))
 
@@ -169,7 +211,7 @@ def run_experiment(
     exp = EXPERIMENTS[name]
     opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
     duration = duration if duration is not None else exp.duration_s(opts)
-    controller = controller if controller is not None else make_controller(name, params=params)
+    controller = controller if controller is not None else default_controller(name, opts, params)
     rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
                    fan=exp.fan, on_tick=on_tick)
     meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,

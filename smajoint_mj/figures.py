@@ -48,6 +48,13 @@ def _angle_panel(ax, c, run) -> None:
     ax.legend(fontsize=8)
 
 
+def _angle_only_panel(ax, c, run) -> None:
+    """An open-loop run's angle (no reference to draw)."""
+    ax.plot(c["time_s"], c["theta_deg"], color="tab:green", label="measured angle")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
 def _error_panel(ax, c, run) -> None:
     ax.plot(c["time_s"], c["error_deg"], color="tab:purple")
     ax.set_ylabel("error (deg)")
@@ -64,6 +71,7 @@ def _duty_panel(ax, c, run) -> None:
 PANELS = {
     "angle_pulse": _angle_pulse_panel,
     "angle": _angle_panel,
+    "angle_only": _angle_only_panel,
     "error": _error_panel,
     "duty": _duty_panel,
     "wire": lambda ax, c, run: _wire_panel(ax, c),

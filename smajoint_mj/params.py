@@ -67,6 +67,10 @@ class WireParams:
     )
     prestress_mpa: float = _p(50.0, "assumption: not given in the paper (set by the adjustment units)", ">=0")
     initial_strain: float = _p(0.02, "Eq. 12: both wires sit at eps_L when theta = 0", ">=0")
+    transformation_shift_c: float = _p(
+        0.0,
+        "identification parameter: added to all four of A_s, A_f, M_s, M_f (a wire batch's own "
+        "transformation temperatures); 0 = Table 2")
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,11 @@ class DriveParams:
         choices=("average_voltage", "pwm"),
     )
     pwm_levels: int = _p(255, "Arduino analogWrite: 8-bit duty", "int>=1")
+    efficiency: float = _p(
+        1.0,
+        "identification parameter: the fraction of Eq. 19's electrical power that heats the wires "
+        "(MOSFET, lead and contact losses; above 1: a supply above the nominal V_IN); 1 = Eq. 19 as stated",
+        ">0")
 
 
 @dataclass(frozen=True)
@@ -324,6 +333,7 @@ class SiParams:
     theta_limit: float
     supply_voltage: float
     pwm_power: bool
+    drive_efficiency: float = 1.0  # fraction of the electrical power that heats the wires
 
     @classmethod
     def from_params(cls, p: JointParams) -> "SiParams":
@@ -338,10 +348,10 @@ class SiParams:
             n_wires=w.wires_per_side,
             area=area,
             length=length,
-            As=w.austenite_start_c + ZERO_C_K,
-            Af=w.austenite_finish_c + ZERO_C_K,
-            Ms=w.martensite_start_c + ZERO_C_K,
-            Mf=w.martensite_finish_c + ZERO_C_K,
+            As=w.austenite_start_c + w.transformation_shift_c + ZERO_C_K,
+            Af=w.austenite_finish_c + w.transformation_shift_c + ZERO_C_K,
+            Ms=w.martensite_start_c + w.transformation_shift_c + ZERO_C_K,
+            Mf=w.martensite_finish_c + w.transformation_shift_c + ZERO_C_K,
             C_A=w.stress_coeff_austenite_mpa_per_c * 1e6,
             C_M=w.stress_coeff_martensite_mpa_per_c * 1e6,
             mass=area * length * w.density_kg_m3,  # Section 3.1.3, m = A l rho
@@ -366,6 +376,7 @@ class SiParams:
             theta_limit=math.radians(j.theta_limit_deg),
             supply_voltage=d.supply_voltage_v,
             pwm_power=d.power_model == "pwm",
+            drive_efficiency=d.efficiency,
         )
 
 

@@ -135,7 +135,8 @@ class WireConstants(_Rows):
             values = dict(
                 E_A=s.E_A, E_M=s.E_M, eps_L=s.eps_L, n_wires=s.n_wires, area=s.area, length=s.length,
                 As=s.As, Af=s.Af, Ms=s.Ms, Mf=s.Mf, C_A=s.C_A, C_M=s.C_M, heat_capacity=s.mass * s.cp,
-                resistance=s.resistance, surface=s.surface, series=float(s.series),
+                # losses in the drive (efficiency < 1) act as a larger resistance: P = eta V^2 / R
+                resistance=s.resistance / s.drive_efficiency, surface=s.surface, series=float(s.series),
                 h0_forced=s.h0_forced, h2_forced=s.h2_forced, h0_natural=s.h0_natural,
                 h2_natural=s.h2_natural, T_ambient=s.T_ambient, supply_voltage=s.supply_voltage,
                 pwm_power=float(s.pwm_power),
