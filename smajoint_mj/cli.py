@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
+import smajoint_mj.identify_cli  # noqa: F401  (registers identify)
 
 from .cli_common import (UserError, add_common, add_param_options, add_run_options, command_group,
                          controller_from_args, finish, load_params, make_sink, out_dir, print_paper_table,
