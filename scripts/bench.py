@@ -91,13 +91,53 @@ def reduced_plant(p, dt, k):
     return ReducedPlant(p, dt=dt, transmission_m_per_rad=k)
 
 
+def identify_bench(quick: bool, log) -> dict:
+    """Identifying the default 6 parameters from three 60 s excite logs (seeds 0-2) on 2 cores.
+
+    The logs come from a joint moved away from Table 2 (eps_L -25 %, h0 x1.6, +6 C, 80 % drive)."""
+    from smajoint_mj.identify import replay as R
+    from smajoint_mj.identify.fit import parse_fit, run_fit
+    from smajoint_mj.identify.logs import read_log
+    from smajoint_mj.identify.problems import log_problem
+
+    duration = 20.0 if quick else 60.0
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "truth.toml").write_text(
+            "[wire]\nmax_recoverable_strain = 0.015\ntransformation_shift_c = 6.0\n"
+            "[thermal]\nh0_forced_w_m2_c = 128.0\n[drive]\nefficiency = 0.8\n")
+        paths = []
+        for seed in range(3):
+            out = Path(tmp) / f"log{seed}"
+            subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "excite", "--params", str(Path(tmp) / "truth.toml"),
+                            "--seed", str(seed), "--duration", str(duration), "--out", str(out), "--no-figure"],
+                           check=True, capture_output=True, cwd=ROOT)
+            paths.append(out / "excite.csv")
+        logs = [read_log(p) for p in paths]
+    fit = parse_fit(None, JointParams())
+    jobs = min(2, os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    res = run_fit(log_problem(JointParams(), fit, logs, jobs), max_evals=25)
+    wall = time.perf_counter() - t0
+    R.shutdown()
+    rate = res.model_evals * len(logs) / max(res.eval_wall_s, 1e-9)
+    log(f"identify {len(fit)} parameters from {len(logs)} x {duration:g} s logs on {jobs} cores: {wall:.1f} s, "
+        f"{res.n_evals} Jacobians, {rate:.2f} variant-log replays/s; converged {res.converged}")
+    return {"identify_wall_s": wall, "identify_model_evals_per_s": rate, "identify_jacobians": res.n_evals,
+            "identify_converged": res.converged, "identify_log_s": duration}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
+    ap.add_argument("--only-identify", action="store_true", help="only the identification measurement")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
+    if args.only_identify:
+        r = identify_bench(quick, log)
+        print(json.dumps(r, indent=2) if args.json else "\n".join(f"{k:32s} {v}" for k, v in r.items()))
+        return 0
     base = JointParams()
     dt = base.sim.timestep_s
     stair_s = 20.0 if quick else 60.0
@@ -211,6 +251,8 @@ def main() -> int:
     log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall ({r['paper_jobs']} processes), "
         f"{r['paper_wall_1core_s']:.1f} s with --jobs 1, {r['paper_fast_preset_wall_s']:.1f} s with --preset fast")
 
+    r.update(identify_bench(quick, log))
+
     # the limit is the fastest bare stepping seen in this run: measure it again at the end
     again, _ = bare_steps_per_s(n_bare)
     r["bare_steps_per_s"] = max(r["bare_steps_per_s"], again)
@@ -237,6 +279,8 @@ def main() -> int:
         ("vs reduced ODE at equal accuracy, x", r["reduced_ode_speedup"], ">= 2"),
         ("batch N=64 / N=1 throughput, 1 core", r["batch_speedup_64"], ">= 3"),
         ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),
+        ("identify 6 params, 3 x 60 s logs, wall s", r["identify_wall_s"], "<= 60"),
+        ("identify: model runs (variant-logs) per s", r["identify_model_evals_per_s"], ""),
     ]
     for name, value, target in rows:
         print(f"{name:44s} {value:12.3f}  {target}")
