@@ -410,3 +410,18 @@ PRESET_NOTES: dict[str, str] = {
         "no longer reach the +-30 deg of Fig. 10-11: Table 2 cannot match Fig. 8 and Fig. 10-11 at once"
     ),
 }
+
+
+# Named sets fitted by `smajoint identify` ship as TOML files beside this module: each is a
+# fitted set with its source, kept next to the literal one, never instead of it.
+PRESET_DIR = Path(__file__).with_name("presets")
+PRESET_FILES = {
+    "paper-fit": (
+        "fitted by `smajoint identify --targets paper` to the paper's reported numbers (Fig. 8-11) as a "
+        "weighted objective; the residual of every number is in the README (\"Fitting the twin to the paper\")"
+    ),
+}
+for _name, _note in PRESET_FILES.items():
+    if (PRESET_DIR / f"{_name}.toml").exists():
+        PRESETS[_name] = JointParams.from_toml(PRESET_DIR / f"{_name}.toml")
+        PRESET_NOTES[_name] = _note

@@ -249,3 +249,37 @@ def test_recovery_of_a_moved_joint_and_a_held_out_staircase(tmp_path):
     v = report["validation"][0]
     assert v["rms_after_deg"] <= 0.5, v
     assert v["rms_before_deg"] >= 3.0, v
+
+
+needs_toolchain = pytest.mark.skipif(
+    __import__("shutil").which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
+    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+
+
+@needs_toolchain
+@pytest.mark.slow
+def test_the_emulated_boards_excite_log_identifies_as_well_as_the_sims(tmp_path):
+    # The path a lab takes: the excite program through the real firmware (simavr, lockstep with the
+    # joint), the log as `hil` writes it (angles from the ADC, the duties the board reports applied).
+    (tmp_path / "truth.toml").write_text(TRUTH_TOML)
+    hil = tmp_path / "hil"
+    proc = smajoint("hil", "--emulate", "excite", "--duration", "20", "--params", str(tmp_path / "truth.toml"),
+                    "--out", str(hil), "--no-figure")
+    assert proc.returncode == 0, proc.stderr
+    assert "0 full-power trips" in proc.stdout  # the program stays inside the firmware's budget
+    sim = _excite_log(tmp_path, "sim", TRUTH_TOML, 20)
+    reports = {}
+    for name, log in (("board", hil / "excite.csv"), ("sim", sim)):
+        out = tmp_path / f"fit-{name}"
+        proc = smajoint("identify", str(log), "--out", str(out), "--fit", ",".join(TRUTH), "--no-figure")
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        reports[name] = json.loads((out / "identify.json").read_text())
+    board, simr = reports["board"], reports["sim"]
+    assert board["logs"][0]["duties"] == "applied" and simr["logs"][0]["duties"] == "commanded"
+    assert {p["key"] for p in board["parameters"] if p["determined"]} == \
+        {p["key"] for p in simr["parameters"] if p["determined"]}
+    for p in board["parameters"]:
+        if p["determined"]:
+            assert abs(p["fitted"] - TRUTH[p["key"]]) <= 0.05 * abs(TRUTH[p["key"]]), p
+    # as well as the sim's: the fitted residual within 0.1 deg of the sim log's
+    assert board["logs"][0]["rms_after_deg"] <= simr["logs"][0]["rms_after_deg"] + 0.1
