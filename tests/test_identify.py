@@ -122,12 +122,10 @@ def test_board_logs_use_the_applied_duties(tmp_path):
                   [r + [f"{a:.3f}", "0"] for r, a in zip(rows, applied)])
     log = read_log(path)
     assert log.source == "applied"
-    assert np.array_equal(log.duty_left[:-1], np.array(applied[1:]))  # row k's drive = row k+1's report
-    assert log.duty_left.sum() < read_log(bad_logs_good(tmp_path)).duty_left.sum()
-
-
-def bad_logs_good(tmp_path):
-    return _write(tmp_path / "plain.csv", HEADER, _synthetic_rows())
+    # the firmware sets its outputs at a sample and reports them with it: row k's drive is row k's report
+    assert np.array_equal(log.duty_left, np.array(applied))
+    plain = read_log(_write(tmp_path / "plain.csv", HEADER, rows))
+    assert plain.source == "commanded" and plain.duty_left.sum() > log.duty_left.sum()
 
 
 # --- parameters --------------------------------------------------------------------------

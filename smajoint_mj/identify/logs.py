@@ -4,7 +4,8 @@ Any run's CSV works (``smajoint NAME``, ``smajoint hil --emulate NAME``, ``smajo
 it needs ``time_s``, ``theta_deg``, ``duty_left``, ``duty_right``, and uses ``fan`` if present (else
 the fan is taken as on, as in every experiment of Section 4). A board's log also has
 ``duty_left_applied`` / ``duty_right_applied``, the duties the firmware reported as applied after its
-own limits (maximum duty, full-power budget); those are what heated the wires, so they are used.
+own limits (maximum duty, full-power budget, watchdog); those are what heated the wires, so they
+are used, on the board's time base (see :func:`read_log`).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 REQUIRED = ("time_s", "theta_deg", "duty_left", "duty_right")
+BOARD_FLAG_FAN = 32  # hardware/protocol.py F_FAN: the sample's flags say the fan pin is on
 
 
 class LogError(ValueError):
@@ -58,7 +60,8 @@ def _columns(path: Path) -> dict[str, np.ndarray]:
     if missing:
         raise LogError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                        f"(a run's CSV has {', '.join(REQUIRED)})")
-    wanted = [c for c in (*REQUIRED, "fan", "duty_left_applied", "duty_right_applied") if c in header]
+    wanted = [c for c in (*REQUIRED, "fan", "duty_left_applied", "duty_right_applied", "board_flags")
+              if c in header]
     out = {}
     for name in wanted:
         j = header.index(name)
@@ -86,20 +89,23 @@ def read_log(path: str | Path) -> Log:
         raise LogError(f"{path}: time goes backwards or stands still at row {k + 3} "
                        f"({c['time_s'][k]:g} -> {c['time_s'][k + 1]:g} s)")
     source = "commanded"
-    left, right = c["duty_left"], c["duty_right"]
+    left, right, fan = c["duty_left"], c["duty_right"], c.get("fan", np.ones(n))
     applied = [c.get("duty_left_applied"), c.get("duty_right_applied")]
     if all(a is not None for a in applied) and np.isfinite(applied[0][1:]).all() and np.isfinite(applied[1][1:]).all():
-        # The board reports, with each sample, the duty on its pins at that moment: the row after a
-        # command shows what the command became. Row k's drive is thus what row k+1 reports.
-        left = np.append(applied[0][1:], applied[0][-1])
-        right = np.append(applied[1][1:], applied[1][-1])
+        # The firmware, at each 10 ms sample: reads the ADC, sets the PWM outputs from the last
+        # command (after its limits), and sends the sample with the duties now on its pins. So row
+        # k's angle is taken at the instant row k's applied duties start, and they hold until row
+        # k+1: the board's own time base, a command's latency already in it.
+        left, right = np.nan_to_num(applied[0]), np.nan_to_num(applied[1])
         source = "applied"
+        if "board_flags" in c and np.isfinite(c["board_flags"]).all():
+            fan = ((c["board_flags"].astype(int) & BOARD_FLAG_FAN) > 0).astype(float)  # the fan pin, as applied
+        else:  # the fan command of row k reaches the pin at row k+1
+            fan = np.append(fan[:1], fan[:-1])
     for name, d in (("duty_left", left), ("duty_right", right)):
         if (d < -1e-9).any() or (d > 1 + 1e-9).any():
             raise LogError(f"{path}: {name} outside [0, 1]")
     if not ((left > 0).any() or (right > 0).any()):
         raise LogError(f"{path}: no excitation (every duty is zero): the angle cannot tell any parameter")
-    fan = c["fan"] if "fan" in c else np.ones(n)
-    return Log(path.stem if path.stem not in ("excite", "step", "open-loop", "sine") else f"{path.parent.name}/{path.stem}",
-               c["time_s"] - c["time_s"][0], c["theta_deg"], np.clip(left, 0, 1), np.clip(right, 0, 1),
+    return Log(f"{path.parent.name}/{path.name}", c["time_s"] - c["time_s"][0], c["theta_deg"], np.clip(left, 0, 1), np.clip(right, 0, 1),
                (fan > 0.5).astype(float), source)
