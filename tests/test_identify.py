@@ -122,8 +122,9 @@ def test_board_logs_use_the_applied_duties(tmp_path):
                   [r + [f"{a:.3f}", "0"] for r, a in zip(rows, applied)])
     log = read_log(path)
     assert log.source == "applied"
-    # the firmware sets its outputs at a sample and reports them with it: row k's drive is row k's report
-    assert np.array_equal(log.duty_left, np.array(applied))
+    # the firmware applies a command on arrival and reports it with the next sample: row k's drive
+    # is row k+1's report
+    assert np.array_equal(log.duty_left[:-1], np.array(applied[1:]))
     plain = read_log(_write(tmp_path / "plain.csv", HEADER, rows))
     assert plain.source == "commanded" and plain.duty_left.sum() > log.duty_left.sum()
 
@@ -192,7 +193,7 @@ def test_identifiability_resistance_and_efficiency_are_reported_as_not_determine
 def test_a_fit_that_does_not_converge_says_so_and_writes_its_best(tmp_path):
     log = _excite_log(tmp_path, "log", "[thermal]\nh0_forced_w_m2_c = 120.0\n", 12, preset="fast")
     out = tmp_path / "fit"
-    proc = smajoint("identify", str(log), "--preset", "fast", "--out", str(out), "--max-evals", "1",
+    proc = smajoint("identify", str(log), "--preset", "fast", "--out", str(out), "--max-evals", "2",
                     "--fit", "thermal.h0_forced_w_m2_c")
     assert proc.returncode == 1, proc.stderr
     assert "did not converge" in proc.stderr

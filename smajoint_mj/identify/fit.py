@@ -50,6 +50,8 @@ REL_STEP = 2e-3  # forward-difference step in z (relative to scale)
 DETERMINED_REL_WIDTH = 0.10  # a parameter whose 95 % half-interval exceeds 10 % of its value is not determined
 CORRELATION_LIMIT = 0.99  # beyond this, two parameters move the angle the same way: only a combination is known
 Z95 = 1.959964
+MAX_RESTARTS = 3
+RESTART_GAIN = 1e-3  # restart while a run of the solver still lowers the cost by more than 0.1 %
 
 
 @dataclass(frozen=True)
@@ -214,11 +216,28 @@ def run_fit(problem: Problem, max_evals: int = 30, on_eval=None) -> FitResult:
     t0 = time.perf_counter()
     start = obj.evaluate(z0)
     converged, message = False, ""
+    z, previous = z0, float(start.residual @ start.residual)
     try:
-        res = least_squares(obj.fun, z0, jac=obj.jac, bounds=(obj.lb, obj.ub), method="trf", x_scale=1.0,
-                            max_nfev=max_evals, xtol=1e-4, ftol=1e-5, gtol=1e-8)
-        converged = res.status > 0
-        message = res.message
+        # A trust region that shrank on a kink of the hysteresis can stop the solver short of the
+        # minimum (xtol): restart from the best point with a fresh region while that still gains.
+        for _ in range(MAX_RESTARTS + 1):
+            budget = max_evals - len(obj.history) + 1
+            if budget < 2:
+                message = "the evaluation limit was reached"
+                break
+            res = least_squares(obj.fun, z, jac=obj.jac, bounds=(obj.lb, obj.ub), method="trf", x_scale=1.0,
+                                max_nfev=budget, xtol=1e-4, ftol=1e-5, gtol=1e-8)
+            message = res.message
+            best = min(obj.history, key=lambda e: float(e.residual @ e.residual))
+            cost = float(best.residual @ best.residual)
+            if res.status == 0:  # its evaluation limit
+                break
+            if cost >= previous * (1 - RESTART_GAIN):
+                converged = True
+                break
+            z, previous = best.z, cost
+        else:
+            converged = True
     except ParamError as err:  # a variant the model refuses (e.g. a time step too large for it)
         message = f"stopped: {err}"
     best = min(obj.history, key=lambda e: float(e.residual @ e.residual))  # least_squares' x or better

@@ -92,16 +92,16 @@ def read_log(path: str | Path) -> Log:
     left, right, fan = c["duty_left"], c["duty_right"], c.get("fan", np.ones(n))
     applied = [c.get("duty_left_applied"), c.get("duty_right_applied")]
     if all(a is not None for a in applied) and np.isfinite(applied[0][1:]).all() and np.isfinite(applied[1][1:]).all():
-        # The firmware, at each 10 ms sample: reads the ADC, sets the PWM outputs from the last
-        # command (after its limits), and sends the sample with the duties now on its pins. So row
-        # k's angle is taken at the instant row k's applied duties start, and they hold until row
-        # k+1: the board's own time base, a command's latency already in it.
-        left, right = np.nan_to_num(applied[0]), np.nan_to_num(applied[1])
+        # The firmware applies a command as soon as it arrives (~1 ms after the host sent it at row
+        # k) and reports, with each 10 ms sample, the duties on its pins. So the drive of row k (held
+        # until row k+1) is what row k+1 reports, after the board's limits. The fan likewise: the
+        # flags of row k+1's sample say whether its pin was on.
+        left = np.append(applied[0][1:], applied[0][-1])
+        right = np.append(applied[1][1:], applied[1][-1])
         source = "applied"
         if "board_flags" in c and np.isfinite(c["board_flags"]).all():
-            fan = ((c["board_flags"].astype(int) & BOARD_FLAG_FAN) > 0).astype(float)  # the fan pin, as applied
-        else:  # the fan command of row k reaches the pin at row k+1
-            fan = np.append(fan[:1], fan[:-1])
+            flags = np.append(c["board_flags"][1:], c["board_flags"][-1]).astype(int)
+            fan = ((flags & BOARD_FLAG_FAN) > 0).astype(float)
     for name, d in (("duty_left", left), ("duty_right", right)):
         if (d < -1e-9).any() or (d > 1 + 1e-9).any():
             raise LogError(f"{path}: {name} outside [0, 1]")
