@@ -130,6 +130,15 @@ EXPERIMENTS = Registry([
         options=("freq_hz",), defaults=RunOptions(freq_hz=0.05),
         paper_runs=(RunOptions(freq_hz=0.05), RunOptions(freq_hz=0.1))),  # Section 4.4
     Experiment(
+        "single-step", "one 10 deg step from rest, held 5 s (the first step of Section 4.3)", "Fig. 9",
+        duration_s=lambda o: STEP_PERIOD_S,
+        reference=lambda o: lambda t: float(STEP_LEVELS_DEG[0]),
+        metrics=lambda rec, o: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
+                                            STEP_PERIOD_S, {"step": range(0, 1)}),
+        controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
+        sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
+    Experiment(
         "excite", "identification: seeded pulses, holds, fan-off cooling and PRBS in duty (open loop)", "",
         duration_s=lambda o: EXCITE_DURATION_S,
         reference=lambda o: _zero,
@@ -138,7 +147,7 @@ EXPERIMENTS = Registry([
         panels=("angle_only", "duty", "wire"),
         title=lambda o: f"Identification excitation (seed {o.seed})",
         options=("seed",), defaults=RunOptions(seed=0),
-        # the program's full-duty pulses are at most 0.7 s: within the firmware's default 1 s budget
+        # the program's full-duty pulses are at most 0.6 s: within the firmware's default 1 s budget
         full_power_s=None),
 ])
 

@@ -1,14 +1,8 @@
 """The hardware subcommands: one-line errors for user mistakes, and the commands that need no board."""
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
-needs_toolchain = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
 
 
 def smajoint(*args, timeout=120):
@@ -22,6 +16,10 @@ def smajoint(*args, timeout=120):
     (["hil", "--emulate", "open-loop", "--onboard"], "--onboard needs an experiment whose controller is the PI"),
     (["hil", "--emulate", "step", "--watchdog-ms", "5000"], "--watchdog-ms must be in 20..1000"),
     (["hil", "--port", "/dev/nonexistent-uno", "step"], "cannot open /dev/nonexistent-uno"),
+    # the model can have a 12-bit ADC, the UNO cannot (it read -90 deg at rest and exited 0)
+    (["hil", "--emulate", "step", "--set", "sensor.adc_bits=12"],
+     "sensor.adc_bits = 12 cannot be run on the Arduino UNO (it has 10)"),
+    (["hil", "--port", "/dev/nonexistent-uno", "step", "--set", "drive.pwm_levels=1023"], "drive.pwm_levels = 1023"),
     (["hil", "--emulate", "step", "--calibration", "/nonexistent/cal.json"], "cannot read calibration file"),
     (["jog", "--emulate", "--side", "left", "--duty", "0.3", "--seconds", "5"], "--seconds must be in"),
     (["jog", "--emulate", "--side", "left", "--duty", "1.5", "--seconds", "0.2"], "--duty must be in"),
@@ -37,14 +35,14 @@ def test_user_errors_are_one_line(args, message):
     assert "Traceback" not in proc.stderr
 
 
-@needs_toolchain
+@pytest.mark.avr
 def test_firmware_build_prints_the_size():
     proc = smajoint("firmware", "build")
     assert proc.returncode == 0, proc.stderr
     assert "Program:" in proc.stdout and "smajoint_fw.hex" in proc.stdout
 
 
-@needs_toolchain
+@pytest.mark.avr
 def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     proc = smajoint("jog", "--emulate", "--side", "left", "--duty", "1.0", "--seconds", "0.8")
     assert proc.returncode == 0, proc.stderr
@@ -54,7 +52,7 @@ def test_jog_on_the_emulated_board_moves_and_ends_at_zero():
     assert "0 watchdog trips" in proc.stdout and "0 full-power trips" in proc.stdout
 
 
-@needs_toolchain
+@pytest.mark.avr
 def test_hil_emulate_short_sine_writes_the_output_folder(tmp_path):
     out = tmp_path / "run"
     proc = smajoint("hil", "--emulate", "sine", "--freq", "0.1", "--duration", "2", "--out", str(out), "--no-figure")

@@ -9,22 +9,19 @@ work afterwards. Against the Python parser: the firmware's real output stream, c
 A port closed mid-run is reconnected; a port gone for good ends the run cleanly.
 """
 import os
-import shutil
 import tty
-from pathlib import Path
 
 import pytest
 import serial
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hardware import protocol as P
 from hardware.bench import BenchClock, hold
 from hardware.emulator import Emulator
 from hardware.serial_plant import SerialPlant
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
+pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=25,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -57,7 +54,7 @@ action = st.one_of(
 @given(st.lists(action, min_size=1, max_size=12))
 def test_firmware_counts_every_fault_and_the_link_recovers(emu, actions):
     clock = BenchClock(emu)
-    plant = SerialPlant(emu.pty, clock=clock, session_seed=len(actions))
+    plant = SerialPlant(emu.pty, clock=clock, session_seed=len(actions)).open()
     try:
         plant.tx_tap = bytearray()
         for kind, arg in actions:
@@ -97,7 +94,7 @@ def test_firmware_counts_every_fault_and_the_link_recovers(emu, actions):
     # Every rejected frame was reported back to the host (rate-limited reports carry counts).
     assert plant.stats.device_errors == s.rejected
     # No sample silently dropped: sequence numbers contiguous, nothing lost or repeated.
-    seqs = [r.seq for r in plant.samples if r.session == plant._previous_session]
+    seqs = [r.seq for r in plant.samples if r.session == plant.last_session]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert plant.stats.samples_lost == plant.stats.samples_repeated == 0
     for key, value in (("frames_sent_rejected", s.rejected), ("garbage_bytes", s.garbage_bytes),
@@ -111,7 +108,7 @@ def test_pacing_never_overfills_the_uno_buffer(emu):
         peak = 0
         for k in range(200):  # a controller writing far faster than the link can carry
             plant.write(0.1 + (k % 5) / 10, 0.0, False)
-            peak = max(peak, sum(c.size for c in plant._inflight))
+            peak = max(peak, plant.pacer.inflight_bytes)
             if k % 10 == 0:
                 clock.step(plant)
         hold(plant, 0.05, 0.3, 0.0)
@@ -197,10 +194,9 @@ def test_python_parser_on_corrupted_firmware_stream_over_a_pty(device_stream, da
 # ---- lost ports ---------------------------------------------------------------------------------
 def test_port_closed_mid_run_reconnects_and_keeps_counting():
     from controllers.pi import AntagonisticPI
+    from hardware.hil import open_serial_plant
     from smajoint_mj.loop import run_loop
     from smajoint_mj.params import JointParams
-
-    from hardware.hil import open_serial_plant
 
     params = JointParams()
     with open_serial_plant(emulate=True, params=params) as plant:
@@ -233,12 +229,12 @@ def test_port_closed_mid_run_reconnects_and_keeps_counting():
 
 
 def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
-    from smajoint_mj.loop import run_loop
     from hardware.cosim import CoSimClock
+    from smajoint_mj.loop import run_loop
 
     with Emulator() as emu:
         clock = CoSimClock(emu, dtr_reset=False)
-        plant = SerialPlant(emu.pty, clock=clock, session_seed=5, max_reconnects=2, connect_timeout_s=0.2)
+        plant = SerialPlant(emu.pty, clock=clock, session_seed=5, max_reconnects=2, connect_timeout_s=0.2).open()
 
         class Yank:
             k = 0
@@ -263,10 +259,9 @@ def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
 
 
 def test_emulator_dying_mid_run_is_an_error_not_a_crash():
+    from hardware.hil import open_serial_plant
     from smajoint_mj.loop import run_loop
     from smajoint_mj.params import JointParams
-
-    from hardware.hil import open_serial_plant
 
     with open_serial_plant(emulate=True, params=JointParams()) as plant:
         emu = plant.clock.emu
