@@ -127,6 +127,7 @@ class Evaluation:
     residual: np.ndarray  # the objective's residual vector at z
     jacobian: np.ndarray  # d residual / d z, (len(residual), k)
     extra: object = None  # what the problem wants to keep (traces, metrics)
+    steps: np.ndarray | None = None  # the forward-difference step of each parameter, in z
 
 
 @dataclass
@@ -179,12 +180,38 @@ class Objective:
         r0 = residuals[0]
         jac = np.column_stack([(residuals[i + 1] - r0) / steps[i] for i in range(len(z))]) if len(z) else \
             np.zeros((len(r0), 0))
-        ev = Evaluation(z, r0, jac, extras[0])
+        ev = Evaluation(z, r0, jac, extras[0], np.array(steps))
         self.cache[key] = ev
         self.history.append(ev)
         if self.on_eval is not None:
             self.on_eval()
         return ev
+
+    def central_jacobian(self, ev: Evaluation) -> np.ndarray:
+        """The Jacobian at ``ev`` by central differences: one more batched run of the k points z - h.
+
+        Forward differences are fine for the solver's steps, but their O(h) error separates
+        parameters that the model only sees in combination (R and the drive efficiency enter only
+        as eta / R, one linearly, one as 1 / R): the statistics need the O(h^2) difference.
+        """
+        points, cols = [], []
+        for i, step in enumerate(ev.steps):
+            zz = ev.z.copy()
+            zz[i] -= step
+            if self.lb[i] <= zz[i] <= self.ub[i]:
+                points.append(zz)
+                cols.append(i)
+        jac = ev.jacobian.copy()
+        if not points:
+            return jac
+        t0 = time.perf_counter()
+        residuals, _ = self.p.evaluate([with_values(self.p.base, self.fit, self.x(q)) for q in points])
+        self.eval_wall_s += time.perf_counter() - t0
+        self.model_evals += len(points)
+        for i, r_minus in zip(cols, residuals):
+            r_plus = ev.residual + ev.steps[i] * ev.jacobian[:, i]
+            jac[:, i] = (r_plus - r_minus) / (2 * ev.steps[i])
+        return jac
 
     def fun(self, z):
         return self.evaluate(z).residual
@@ -241,6 +268,8 @@ def run_fit(problem: Problem, max_evals: int = 30, on_eval=None) -> FitResult:
     except ParamError as err:  # a variant the model refuses (e.g. a time step too large for it)
         message = f"stopped: {err}"
     best = min(obj.history, key=lambda e: float(e.residual @ e.residual))  # least_squares' x or better
+    if len(best.z):
+        best = dataclasses.replace(best, jacobian=obj.central_jacobian(best))
     wall = time.perf_counter() - t0
     stats = statistics(problem, best)
     return FitResult(problem.fit, start, best, obj.x(best.z), converged, message, len(obj.history),
