@@ -277,9 +277,9 @@ def test_the_emulated_boards_excite_log_identifies_as_well_as_the_sims(tmp_path)
     assert board["logs"][0]["duties"] == "applied" and simr["logs"][0]["duties"] == "commanded"
     assert {p["key"] for p in board["parameters"] if p["determined"]} == \
         {p["key"] for p in simr["parameters"] if p["determined"]}
-    # as well as the sim's log: the same values to 5 % (measured: 0.5-2 %; both logs are 20 s, short
+    # as well as the sim's log: the same values to 5 % (measured: 0.2-1 %; both logs are 20 s, short
     # enough that both stop short of the truth in the same place, see the README), and the fitted
-    # residual within 0.1 deg of the sim log's (measured: 0.220 against 0.188 deg)
+    # residual within 0.1 deg of the sim log's (measured: 0.217 against 0.188 deg)
     sim_values = {p["key"]: p["fitted"] for p in simr["parameters"]}
     for p in board["parameters"]:
         if p["determined"]:
