@@ -11,6 +11,7 @@ import contextlib
 import csv
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 
@@ -171,8 +172,11 @@ class SampleCSV:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        # streamed under a partial name, renamed by close(): a file called samples.csv is always whole,
+        # and a run killed outright (SIGKILL, power) still leaves samples.partial.csv
+        self.partial = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = self.path.open("w", newline="")
+        self._fh = self.partial.open("w", newline="")
         self._w = csv.writer(self._fh)
         self._w.writerow(SAMPLE_COLUMNS)
         self._flushed = time.monotonic()
@@ -188,8 +192,16 @@ class SampleCSV:
             self._flushed = time.monotonic()
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
+        """Close the stream and give it its final name (the caller's exit path; signals wait)."""
+        from smajoint_mj import signals
+
+        with signals.deferred():
+            if not self._fh.closed:
+                self._fh.flush()
+                os.fsync(self._fh.fileno())
+                self._fh.close()
+            if self.partial.exists():
+                os.replace(self.partial, self.path)
 
 
 def write_samples(plant: SerialPlant, path: Path) -> None:
@@ -202,7 +214,10 @@ def write_samples(plant: SerialPlant, path: Path) -> None:
     if isinstance(sink, SampleCSV) and sink.path.resolve() == Path(path).resolve():
         sink.close()
         return
-    with Path(path).open("w", newline="") as fh:
+    from smajoint_mj import signals
+    from smajoint_mj.output import atomic_path
+
+    with signals.deferred(), atomic_path(Path(path)) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(SAMPLE_COLUMNS)
         for r in plant.samples:
