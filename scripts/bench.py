@@ -5,6 +5,7 @@
     python scripts/bench.py --json     # one JSON object (the keys of issue 5)
     python scripts/bench.py --quick    # shorter runs, for a smoke test
     python scripts/bench.py --only learning   # only the gymnasium env and Ray sweep figures
+    python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
@@ -92,12 +93,48 @@ def reduced_plant(p, dt, k):
     return ReducedPlant(p, dt=dt, transmission_m_per_rad=k)
 
 
+def identify_bench(quick: bool, log) -> dict:
+    """Identifying the default 6 parameters from three 60 s excite logs (seeds 0-2) on 2 cores.
+
+    The logs come from a joint moved away from Table 2 (eps_L -25 %, h0 x1.6, +6 C, 80 % drive)."""
+    from smajoint_mj.identify import replay as R
+    from smajoint_mj.identify.fit import parse_fit, run_fit
+    from smajoint_mj.identify.logs import read_log
+    from smajoint_mj.identify.problems import log_problem
+
+    duration = 20.0 if quick else 60.0
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "truth.toml").write_text(
+            "[wire]\nmax_recoverable_strain = 0.015\ntransformation_shift_c = 6.0\n"
+            "[thermal]\nh0_forced_w_m2_c = 128.0\n[drive]\nefficiency = 0.8\n")
+        paths = []
+        for seed in range(3):
+            out = Path(tmp) / f"log{seed}"
+            subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "excite", "--params", str(Path(tmp) / "truth.toml"),
+                            "--seed", str(seed), "--duration", str(duration), "--out", str(out), "--no-figure"],
+                           check=True, capture_output=True, cwd=ROOT)
+            paths.append(out / "excite.csv")
+        logs = [read_log(p) for p in paths]
+    fit = parse_fit(None, JointParams())
+    jobs = min(2, os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    res = run_fit(log_problem(JointParams(), fit, logs, jobs), max_evals=25)
+    wall = time.perf_counter() - t0
+    R.shutdown()
+    rate = res.model_evals * len(logs) / max(res.eval_wall_s, 1e-9)
+    log(f"identify {len(fit)} parameters from {len(logs)} x {duration:g} s logs on {jobs} cores: {wall:.1f} s, "
+        f"{res.n_evals} Jacobians, {rate:.2f} variant-log replays/s; converged {res.converged}")
+    return {"identify_wall_s": wall, "identify_model_evals_per_s": rate, "identify_jacobians": res.n_evals,
+            "identify_converged": res.converged, "identify_log_s": duration}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
-    ap.add_argument("--only", choices=("all", "learning"), default="all",
-                    help="'learning': only the environment and Ray figures (section 8)")
+    ap.add_argument("--only", choices=("all", "learning", "identify"), default="all",
+                    help="'learning': only the environment and Ray figures (section 8); "
+                         "'identify': only the identification (section 9)")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
@@ -108,6 +145,9 @@ def main() -> int:
     if args.only == "learning":
         r.update(learning_and_cluster(quick, log))
         return report(r, args, rows=LEARNING_ROWS)
+    if args.only == "identify":
+        r.update(identify_bench(quick, log))
+        return report(r, args, rows=IDENTIFY_ROWS)
 
     # 1. the limit: bare mj_step
     n_bare = 20_000 if quick else 200_000
@@ -224,7 +264,8 @@ def main() -> int:
     log(f"bare mj_step again: {again:.0f} steps/s; closed loop / best bare = {r['loop_ratio']:.2f}")
 
     r.update(learning_and_cluster(quick, log))
-    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS)
+    r.update(identify_bench(quick, log))  # 9. fitting the twin to logs
+    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS + IDENTIFY_ROWS)
 
 
 def report(r: dict, args, rows) -> int:
@@ -324,6 +365,12 @@ MAIN_ROWS = [
     ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
 ]
 
+
+
+IDENTIFY_ROWS = [
+    ("identify 6 params, 3 x 60 s logs, wall s", "identify_wall_s", "<= 60"),
+    ("identify: variant-log replays per s", "identify_model_evals_per_s", ""),
+]
 
 if __name__ == "__main__":
     sys.exit(main())

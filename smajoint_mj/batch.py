@@ -16,7 +16,7 @@ import math
 import mujoco
 import numpy as np
 
-from .experiments import EXPERIMENTS, RunResult, compute_metrics, make_controller
+from .experiments import EXPERIMENTS, RunResult, compute_metrics, default_controller
 from .joint import SmaTendons, check_timestep
 from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
@@ -112,7 +112,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         def measure(theta):
             return np.array([enc.measure(float(x)) for enc, x in zip(encoders, theta)])
     levels = variants[0].drive.pwm_levels
-    controller = controller if controller is not None else make_controller(name)
+    controller = controller if controller is not None else default_controller(name, opts)
     reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
     n = joint.n

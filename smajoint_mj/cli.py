@@ -16,6 +16,7 @@ from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 import smajoint_mj.cli_control  # noqa: F401  (registers tune and compare-controllers)
+import smajoint_mj.identify_cli  # noqa: F401  (registers identify)
 
 from . import env_cli  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
 from . import signals
