@@ -7,7 +7,9 @@ it would alone, but MuJoCo's fixed per-step cost, the per-step Python cost and t
 per-tick controller cost are paid once for all of them: the SMA kernel runs over all 2N
 bundles, the PI controller and the sensor model over arrays of N.
 
-All variants share one time step and control period (they step together).
+All variants share one time step and control period (they step together). On the slaved
+scheme (the default, :mod:`smajoint_mj.slaved`) the variants need no combined MuJoCo model:
+each brings its own tendon-geometry table and the compiled kernel steps all of them.
 """
 from __future__ import annotations
 
@@ -56,6 +58,14 @@ class BatchJoint:
             check_timestep(p)
         self.variants = variants
         self.n = len(variants)
+        self.compiled = sim.stepping == "compiled"
+        self.dt = sim.timestep_s
+        if sim.scheme == "slaved":
+            from .slaved import SlavedJoints
+
+            self.model = self.data = None
+            self.wires = SlavedJoints(variants, self.dt)
+            return
         self.model = build_batch_model(variants)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -66,7 +76,6 @@ class BatchJoint:
             m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_pulley_hinge")]
             for i in range(self.n)])
         self.dt = m.opt.timestep
-        self.compiled = sim.stepping == "compiled"
 
     def set_drive(self, duty_left, duty_right, fan) -> None:
         duty = self.wires.duty.reshape(self.n, 2)
@@ -79,10 +88,14 @@ class BatchJoint:
 
     @property
     def theta_rad(self) -> np.ndarray:
+        if self.data is None:
+            return self.wires.theta.copy()
         return self.data.qpos[self.hinge_qpos].copy()
 
     @property
     def time_s(self) -> float:
+        if self.data is None:
+            return self.wires.time_s
         return float(self.data.time)
 
 

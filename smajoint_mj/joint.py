@@ -1,6 +1,9 @@
 """The simulated joint: the MuJoCo model with the SMA wire model on its two SMA tendons.
 
-Per physics step (never inside integrator substeps, never from a global callback):
+Two stepping schemes (``sim.scheme``): ``"slaved"`` (the default, :mod:`smajoint_mj.slaved`)
+steps the hinge alone with the movable pulleys slaved to it through MuJoCo's force-wire
+geometry; ``"full"`` steps the 3-DOF MuJoCo model, kept as the reference. The full scheme,
+per physics step (never inside integrator substeps, never from a global callback):
 
 1. ``mj_step1``: positions, velocities and tendon lengths of *this* step;
 2. the SMA state advances once, from the fresh SMA tendon lengths;
@@ -17,7 +20,6 @@ import math
 import mujoco
 import numpy as np
 
-from . import fast
 from .model import SIDES, load_model
 from .params import JointParams, ParamError, SiParams, ZERO_C_K
 from .sma import WireConstants, WireState, wire_step
@@ -26,8 +28,17 @@ from .sma import WireConstants, WireState, wire_step
 STABILITY_MARGIN = 1.6  # omega dt below which the explicit wire force stayed stable (measured, < 2)
 
 
-def max_stable_timestep(si: SiParams, pulley_mass_scale: float = 1.0) -> float:
-    """The largest time step at which the movable pulley stays stable on its wire, s.
+def max_stable_timestep(params: JointParams) -> float:
+    """The largest stable time step of ``params``' stepping scheme, s."""
+    if params.sim.scheme == "slaved":
+        from .slaved import max_stable_timestep as slaved_limit
+
+        return slaved_limit(params)
+    return full_max_stable_timestep(params.si(), params.sim.pulley_mass_scale)
+
+
+def full_max_stable_timestep(si: SiParams, pulley_mass_scale: float = 1.0) -> float:
+    """The largest time step at which the full scheme's movable pulley stays stable on its wire, s.
 
     The 2.56 g movable pulley hangs on a bundle of stiffness K = n A E_A / l (taut,
     austenite): a mode of omega = sqrt(K / m_1), ~7.6 krad/s for Table 2. The wire force
@@ -40,11 +51,13 @@ def max_stable_timestep(si: SiParams, pulley_mass_scale: float = 1.0) -> float:
 
 
 def check_timestep(params: JointParams) -> None:
-    limit = max_stable_timestep(params.si(), params.sim.pulley_mass_scale)
+    limit = max_stable_timestep(params)
     if params.sim.timestep_s > limit * (1 + 1e-9):
+        what = ("the joint's wire mode" if params.sim.scheme == "slaved"
+                else f"the movable pulley on a {params.wire.length_mm:g} mm wire")
         raise ParamError(
-            f"'sim.timestep_s' = {params.sim.timestep_s:g} s is above the stable limit {limit:.3g} s for this "
-            f"joint (the movable pulley on a {params.wire.length_mm:g} mm wire); use a smaller time step")
+            f"'sim.timestep_s' = {params.sim.timestep_s:g} s is above the stable limit {limit:.3g} s of the "
+            f"{params.sim.scheme} scheme for this joint ({what}); use a smaller time step")
 
 
 class SmaTendons:
@@ -90,6 +103,8 @@ class SmaTendons:
 
     def run(self, n_steps: int, compiled: bool = True) -> None:
         """``n_steps`` steps with the drive held: in one compiled call, or one Python call per step."""
+        from . import fast  # numba + ctypes on libmujoco: only the full scheme needs it
+
         if compiled and fast.AVAILABLE:
             fast.run_steps(self, n_steps)
         else:
@@ -100,9 +115,11 @@ class SmaTendons:
 class SimJoint:
     """One joint: ``advance(duration, duty_left, duty_right, fan)`` steps the physics with duties held."""
 
-    def __init__(self, params: JointParams | None = None, model: mujoco.MjModel | None = None) -> None:
+    def __init__(self, params: JointParams | None = None, model: mujoco.MjModel | None = None,
+                 check: bool = True) -> None:
         self.params = params or JointParams()
-        check_timestep(self.params)
+        if check:
+            check_timestep(self.params)
         si = self.params.si()
         self.model = model if model is not None else load_model(self.params)
         self.data = mujoco.MjData(self.model)
@@ -110,9 +127,19 @@ class SimJoint:
         self.dt = m.opt.timestep
         hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "pulley_hinge")
         self.hinge_qpos, self.hinge_dof = m.jnt_qposadr[hinge], m.jnt_dofadr[hinge]
-        self.wires = SmaTendons(m, self.data, [f"sma_{s}" for s in SIDES], [f"sma_{s}" for s in SIDES], [si, si])
+        self.scheme = self.params.sim.scheme
+        if self.scheme == "slaved":
+            from .slaved import SlavedJoints
+
+            self.wires = SlavedJoints([self.params], self.dt, m, self.data)
+            self.compiled = self.params.sim.stepping == "compiled"
+        else:
+            from . import fast
+
+            self.wires = SmaTendons(m, self.data, [f"sma_{s}" for s in SIDES], [f"sma_{s}" for s in SIDES],
+                                    [si, si])
+            self.compiled = self.params.sim.stepping == "compiled" and fast.AVAILABLE
         self.fan = True
-        self.compiled = self.params.sim.stepping == "compiled" and fast.AVAILABLE
 
     @property
     def state(self) -> WireState:

@@ -139,20 +139,34 @@ class ControlParams:
 class SimParams:
     """Numerical settings of the MuJoCo model."""
 
-    timestep_s: float = _p(2e-4, "model choice: 0.2 ms resolves the ~70 Hz wire mode", ">0")
+    timestep_s: float = _p(
+        5e-4,
+        "model choice from the step-size study (README, scripts/step_study.py): on the slaved scheme 0.5 ms "
+        "keeps the open-loop angle within 0.02 deg RMS of the full model at 10 us (1 ms: 0.045 deg) and "
+        "the staircase RMSE within 0.01 deg; stable to 3.6 ms. The full scheme needs <= 0.21 ms",
+        ">0",
+    )
     integrator: str = _p("implicitfast", "model choice", choices=("implicitfast", "implicit", "Euler"))
     pulley_mass_scale: float = _p(
         1.0,
-        "model choice: mass scaling for speed. The movable pulleys' inertia is multiplied by this "
-        "(their weight is not: gravcomp takes the extra off); m_1 is 0.3 % of the joint's inertia "
-        "(Eq. 15), but it sets the largest stable time step (dt ~ sqrt(m_1)). 1 = Table 2",
+        "model choice: mass scaling, a speed trick of the full scheme (its stable step goes as sqrt(m_1)); "
+        "the movable pulleys' inertia is multiplied by this (their weight is not); m_1 is 0.3 % of the "
+        "joint's inertia (Eq. 15). The slaved scheme needs none. 1 = Table 2",
         ">0",
     )
     stepping: str = _p(
         "compiled",
-        "model choice: 'compiled' runs many steps per call (numba + MuJoCo's C API), 'python' one "
-        "Python call per step; both give the same trajectory",
+        "model choice: 'compiled' runs many steps per call (numba), 'python' one Python call per "
+        "step; both give the same trajectory",
         choices=("compiled", "python"),
+    )
+    scheme: str = _p(
+        "slaved",
+        "model choice (issue 12): 'slaved' steps the hinge alone with the movable pulleys slaved to it "
+        "through MuJoCo's force-wire geometry (Eq. 11) and their inertia reflected (Eq. 15), removing the "
+        "pulley's ~7.6 krad/s mode that caps 'full' at 0.21 ms; 'full' is the 3-DOF MuJoCo model with "
+        "the force wires' soft equality constraints, kept as the reference (set sim.timestep_s = 0.0002)",
+        choices=("slaved", "full"),
     )
 
 
@@ -385,13 +399,18 @@ def source_table(p: JointParams | None = None) -> list[tuple[str, Any, str]]:
 PRESETS: dict[str, JointParams] = {
     "table2": JointParams(),
     "fig8": JointParams(wire=WireParams(max_recoverable_strain=0.0098)),
-    "fast": JointParams(sim=SimParams(timestep_s=5e-4, pulley_mass_scale=10.0)),
+    "fast": JointParams(sim=SimParams(timestep_s=1e-3)),
+    "full": JointParams(sim=SimParams(scheme="full", timestep_s=2e-4)),
 }
 PRESET_NOTES: dict[str, str] = {
     "table2": "Table 1-2 taken literally (the default)",
     "fast": (
-        "Table 1-2 with the movable pulleys' inertia scaled by 10 (not their weight) and dt = 0.5 ms: "
-        "2.5x fewer steps; open-loop angle within 0.05 deg RMS of the literal model at dt = 10 us"
+        "Table 1-2 with dt = 1 ms instead of 0.5 ms: half the physics steps (for long sweeps); open-loop "
+        "angle within 0.05 deg RMS of the full model at dt = 10 us (scripts/step_study.py)"
+    ),
+    "full": (
+        "Table 1-2 on the full 3-DOF MuJoCo model (the movable pulleys on their slides, held by the force "
+        "wires' soft equality constraints) at 0.2 ms: the reference the slaved default is checked against"
     ),
     "fig8": (
         "eps_L = 0.0098 instead of Table 2's 0.02, fitted so that the open-loop peak is Fig. 8's "

@@ -73,7 +73,7 @@ def common_stable_timestep(variants: list[JointParams]) -> float | None:
     from .joint import max_stable_timestep
 
     dt = variants[0].sim.timestep_s
-    limit = min(max_stable_timestep(p.si(), p.sim.pulley_mass_scale) for p in variants)
+    limit = min(max_stable_timestep(p) for p in variants)
     if dt <= limit:
         return None
     period = variants[0].control.period_s

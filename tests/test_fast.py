@@ -1,4 +1,5 @@
-"""The compiled stepping path gives exactly the trajectory of the one-call-per-step Python path."""
+"""The compiled stepping path gives exactly the trajectory of the one-call-per-step Python path,
+on both stepping schemes (the slaved default and the full 3-DOF reference)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,12 +9,16 @@ from smajoint_mj import fast
 from smajoint_mj.joint import SimJoint
 from smajoint_mj.params import JointParams
 
+SCHEMES = {"slaved": {"scheme": "slaved"}, "full": {"scheme": "full", "timestep_s": 2e-4}}
 
-@pytest.mark.skipif(not fast.AVAILABLE, reason="numba or libmujoco not found")
-def test_compiled_path_is_bit_identical_to_python_path():
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_compiled_path_is_bit_identical_to_python_path(scheme):
+    if scheme == "full" and not fast.AVAILABLE:
+        pytest.skip("numba or libmujoco not found")
     joints = {}
     for mode in ("compiled", "python"):
-        j = SimJoint(JointParams().with_overrides({"sim": {"stepping": mode}}))
+        j = SimJoint(JointParams().with_overrides({"sim": {"stepping": mode, **SCHEMES[scheme]}}))
         assert j.compiled == (mode == "compiled")
         for duty_left, duty_right, seconds in [(1.0, 0.0, 0.6), (0.0, 0.4, 0.3), (0.2, 0.0, 0.3)]:
             j.advance(seconds, duty_left, duty_right, fan=seconds != 0.3)
