@@ -35,9 +35,16 @@ def test_axes_and_stable_step():
     assert parse_axis("wire.wiring=series,parallel").values == ["series", "parallel"]
     with pytest.raises(ParamError, match="cannot read"):
         parse_axis("wire.length_mm=1:x:3")
-    _, variants = make_variants(JointParams(), [parse_axis("wire.length_mm=50,80")])
-    dt = common_stable_timestep(variants)  # 50 mm needs < 0.2 ms
+    full = JointParams().with_overrides({"sim": {"scheme": "full", "timestep_s": 2e-4}})
+    _, variants = make_variants(full, [parse_axis("wire.length_mm=50,80")])
+    dt = common_stable_timestep(variants)  # full scheme: 50 mm needs < 0.2 ms
     assert dt is not None and dt < 1.7e-4 and (0.01 / dt) == pytest.approx(round(0.01 / dt))
+    # slaved scheme: the joint's wire mode, 3.6 ms at 80 mm, 2.85 ms at 50 mm (omega ~ l^-1/2)
+    _, variants = make_variants(JointParams(), [parse_axis("wire.length_mm=50,80")])
+    assert common_stable_timestep(variants) is None  # the default 0.5 ms is far below both
+    coarse = JointParams().with_overrides({"sim": {"timestep_s": 3.5e-3}})
+    _, variants = make_variants(coarse, [parse_axis("wire.length_mm=50,80")])
+    assert common_stable_timestep(variants) == pytest.approx(2.5e-3)
 
 
 def test_sweep_command(tmp_path, capsys):
