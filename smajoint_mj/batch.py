@@ -22,7 +22,7 @@ from .experiments import EXPERIMENTS, RunResult, compute_metrics, make_controlle
 from .joint import SmaTendons, check_timestep
 from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
-from .params import ParamError, JointParams, ZERO_C_K
+from .params import ZERO_C_K, JointParams, ParamError
 from .plant import quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
@@ -148,7 +148,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
             on_tick(k)
     joint.set_drive(0.0, 0.0, True)
     results = []
-    for i, p in enumerate(variants):
+    for i in range(n):
         c = {"time_s": time_col, "theta_ref_deg": ref_col, "error_deg": ref_col - cols["theta_deg"][:, i],
              "fan": fan_col,
              **{key: v[:, i].copy() for key, v in cols.items()}}

@@ -21,9 +21,8 @@ import mujoco
 import numpy as np
 
 from .model import SIDES, load_model
-from .params import JointParams, ParamError, SiParams, ZERO_C_K
+from .params import ZERO_C_K, JointParams, ParamError, SiParams
 from .sma import WireConstants, WireState, wire_step
-
 
 STABILITY_MARGIN = 1.6  # omega dt below which the explicit wire force stayed stable (measured, < 2)
 

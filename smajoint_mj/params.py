@@ -186,7 +186,7 @@ class JointParams:
         _check_relations(self)
 
     # --- construction -------------------------------------------------------------
-    def with_overrides(self, overrides: dict[str, Any], origin: str = "override") -> "JointParams":
+    def with_overrides(self, overrides: dict[str, Any], origin: str = "override") -> JointParams:
         """A copy with ``{"section": {"key": value}}`` or ``{"section.key": value}`` applied."""
         nested: dict[str, dict[str, Any]] = {}
         for key, value in overrides.items():
@@ -215,7 +215,7 @@ class JointParams:
             raise ParamError(f"{origin}: {err}") from None
 
     @classmethod
-    def from_toml(cls, path: str | Path, base: "JointParams | None" = None) -> "JointParams":
+    def from_toml(cls, path: str | Path, base: JointParams | None = None) -> JointParams:
         path = Path(path)
         try:
             text = path.read_text()
@@ -236,7 +236,7 @@ class JointParams:
         return {s: dataclasses.asdict(getattr(self, s)) for s in SECTIONS}
 
     # --- SI view for the physics ------------------------------------------------------
-    def si(self) -> "SiParams":
+    def si(self) -> SiParams:
         return SiParams.from_params(self)
 
 
@@ -340,7 +340,7 @@ class SiParams:
     pwm_power: bool
 
     @classmethod
-    def from_params(cls, p: JointParams) -> "SiParams":
+    def from_params(cls, p: JointParams) -> SiParams:
         w, t, j, d = p.wire, p.thermal, p.joint, p.drive
         diameter = w.diameter_mm * 1e-3
         length = w.length_mm * 1e-3

@@ -83,8 +83,8 @@ def _geometry_table(key: tuple) -> tuple[np.ndarray, float, float]:
                                       "wire": {"length_mm": length}})
     m = load_model(p, scene=False)
     d = mujoco.MjData(m)
-    jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
-    tid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, n)  # noqa: E731
+    jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+    tid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, n)
     hinge = jid("pulley_hinge")
     hq, hv = m.jnt_qposadr[hinge], m.jnt_dofadr[hinge]
     half = math.radians(limit_deg) + GRID_MARGIN_RAD
