@@ -7,6 +7,11 @@
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
+
+The default stepping is the slaved scheme (issue 12); "full" is the 3-DOF MuJoCo model it is
+checked against, and "bare mj_step" is MuJoCo's own step on that full model at its 0.2 ms:
+the cost of the literal model with no work of ours. Throughput is in joint-seconds simulated per
+wall-second; one process is one core.
 """
 from __future__ import annotations
 
@@ -61,9 +66,16 @@ def timed(fn, repeat: int = 1):
     return out, best
 
 
+FULL = {"sim": {"scheme": "full", "timestep_s": 2e-4}}  # the reference: today's literal 3-DOF model
+
+
+def full_model(p: JointParams | None = None) -> JointParams:
+    return (p or JointParams()).with_overrides(FULL)
+
+
 def bare_steps_per_s(n: int) -> tuple[float, float]:
-    """mj_step on the joint model: n steps in MuJoCo's own C loop, and in a Python loop."""
-    j = SimJoint()
+    """mj_step on the full joint model: n steps in MuJoCo's own C loop, and in a Python loop."""
+    j = SimJoint(full_model())
     m, d = j.model, j.data
     mujoco.mj_step(m, d, nstep=100)
     _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n), 5)
@@ -85,6 +97,49 @@ def staircase(p: JointParams, duration: float, make_plant=None, repeat: int = RE
     return timed(lambda: run_experiment("step", make_plant(), p, duration=duration), repeat)
 
 
+def bare_batch_steps_per_s(n_joints: int, n_steps: int) -> float:
+    """mj_step (C loop) on one MuJoCo model holding ``n_joints`` full joints: model steps per second."""
+    from smajoint_mj.batch import build_batch_model
+
+    m = build_batch_model([full_model()] * n_joints)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=10)
+    _, wall = timed(lambda: mujoco.mj_step(m, d, nstep=n_steps), 3)
+    return n_steps / wall
+
+
+def startup(duration: float = 0.5, repeat: int = 3) -> dict:
+    """``smajoint step --duration 0.5`` as a whole process, and its import and compile shares."""
+    cmd = [sys.executable, "-m", "smajoint_mj.cli", "step", "--duration", f"{duration:g}"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+
+    def once(*extra):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            r = subprocess.run([*cmd[:1], *extra, *cmd[1:], "--out", tmp], capture_output=True, text=True,
+                               cwd=ROOT, env=env, check=True)
+            return time.perf_counter() - t0, r.stderr
+
+    once()  # the numba cache exists after one run (a fresh install's first run writes it)
+    out = {"startup_step_0p5_s": min(once()[0] for _ in range(repeat))}
+    # import share: the sum of the top-level imports' cumulative times (python -X importtime)
+    _, err = once("-X", "importtime")
+    total = 0
+    for line in err.splitlines():
+        parts = line[len("import time:"):].split("|") if line.startswith("import time:") else []
+        if len(parts) == 3 and parts[1].strip().isdigit() and not parts[2].startswith("  "):
+            total += int(parts[1])  # a top-level import (nested ones are indented further)
+    out["startup_import_s"] = total * 1e-6
+    # compile share: the first stepping call of a fresh process (numba loading its cache) minus a second
+    probe = ("import time; from smajoint_mj.joint import SimJoint; j = SimJoint(); t0 = time.perf_counter(); "
+             "j.advance(0.01, 0, 0); t1 = time.perf_counter(); j.advance(0.01, 0, 0); t2 = time.perf_counter(); "
+             "print(t1 - t0 - (t2 - t1))")
+    out["startup_compile_s"] = min(float(subprocess.run([sys.executable, "-c", probe], capture_output=True,
+                                                        text=True, cwd=ROOT, env=env, check=True).stdout)
+                                   for _ in range(repeat))
+    return out
+
+
 def reduced_plant(p, dt, k):
     from reduced_model import ReducedPlant
 
@@ -98,72 +153,78 @@ def main() -> int:
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
-    base = JointParams()
-    dt = base.sim.timestep_s
+    base = JointParams()  # the default: slaved scheme, Table 2 literal, no inertia scaling
+    full = full_model()
+    dt, full_dt = base.sim.timestep_s, full.sim.timestep_s
     stair_s = 20.0 if quick else 60.0
-    r = {}
+    r = {"scheme": base.sim.scheme, "timestep_s": dt, "full_timestep_s": full_dt}
 
-    # 1. the limit: bare mj_step
+    # 1. the limit of the literal full model: bare mj_step
     n_bare = 20_000 if quick else 200_000
     r["bare_steps_per_s"], r["bare_python_loop_steps_per_s"] = bare_steps_per_s(n_bare)
-    log(f"bare mj_step: {r['bare_steps_per_s']:.0f} steps/s (C loop), "
-        f"{r['bare_python_loop_steps_per_s']:.0f} (Python loop)")
+    r["bare_mj_step_joint_s_per_wall_s"] = r["bare_steps_per_s"] * full_dt
+    log(f"bare mj_step (full model, {full_dt * 1e3:g} ms): {r['bare_steps_per_s']:.0f} steps/s = "
+        f"{r['bare_mj_step_joint_s_per_wall_s']:.1f} joint-s per wall-s")
 
-    # 2. the full closed loop (SMA update, sensor model, PI), compiled and per-step Python paths
-    SimJoint(base).advance(0.01, 0, 0)  # compile once, outside the timings
-    run, wall = staircase(base, stair_s)
-    steps = stair_s / dt
-    r["loop_steps_per_s"] = steps / wall
-    r["loop_ratio"] = r["loop_steps_per_s"] / r["bare_steps_per_s"]
-    r["staircase_realtime_factor"] = stair_s / wall
+    # 2. the closed-loop staircase (sensor model, PI, recording): the default and the full model
+    SimJoint(base).advance(0.01, 0, 0)  # compile / load the cache outside the timings
+    SimJoint(full).advance(0.01, 0, 0)
+    _, wall = staircase(base, stair_s)
     r["staircase_wall_s"] = wall
-    py = with_dt(base, dt).with_overrides({"sim": {"stepping": "python"}})
-    short = 5.0
-    _, wall_py = staircase(py, short, repeat=1)
-    r["python_path_loop_steps_per_s"] = short / dt / wall_py
-    log(f"closed loop: {r['loop_steps_per_s']:.0f} steps/s = {r['loop_ratio']:.2f} of bare; "
-        f"staircase {stair_s:g} s in {wall:.2f} s = {r['staircase_realtime_factor']:.0f}x real time "
-        f"(per-step Python path: {r['python_path_loop_steps_per_s']:.0f} steps/s)")
+    r["staircase_x_realtime"] = stair_s / wall
+    r["loop_steps_per_s"] = stair_s / dt / wall
+    _, wall_full = staircase(full, stair_s, repeat=2)
+    r["full_staircase_x_realtime"] = stair_s / wall_full
+    r["full_loop_ratio"] = stair_s / full_dt / wall_full / r["bare_steps_per_s"]
+    r["staircase_x_realtime_vs_bare_full"] = r["staircase_x_realtime"] / r["bare_mj_step_joint_s_per_wall_s"]
+    _, wall_py = staircase(base.with_overrides({"sim": {"stepping": "python"}}), 5.0, repeat=1)
+    r["python_path_x_realtime"] = 5.0 / wall_py
+    log(f"staircase {stair_s:g} s: {r['staircase_x_realtime']:.0f}x real time (slaved, {dt * 1e3:g} ms); full "
+        f"model {r['full_staircase_x_realtime']:.0f}x ({r['full_loop_ratio']:.2f} of bare mj_step); bare mj_step "
+        f"alone {r['bare_mj_step_joint_s_per_wall_s']:.0f}x; per-step Python path {r['python_path_x_realtime']:.1f}x")
 
-    # 3. accuracy of the default step against a 20x finer one
-    fine_dt = dt / 20
+    # 3. accuracy against the full model at dt = 10 us (exact sensor for the open loop)
+    fine = with_dt(full, 1e-5)
     ol = run_experiment("open-loop", SimPlant(exact_sensor(base)), exact_sensor(base))
-    ol_fine = run_experiment("open-loop", SimPlant(exact_sensor(with_dt(base, fine_dt))),
-                             exact_sensor(with_dt(base, fine_dt)))
+    ol_fine = run_experiment("open-loop", SimPlant(exact_sensor(fine)), exact_sensor(fine))
+    ol_full = run_experiment("open-loop", SimPlant(exact_sensor(full)), exact_sensor(full))
     r["open_loop_rms_err_deg"] = rms(ol.recording["theta_true_deg"], ol_fine.recording["theta_true_deg"])
-    acc_stair_s = 20.0 if quick else 60.0
-    st = run_experiment("step", SimPlant(exact_sensor(base)), exact_sensor(base), duration=acc_stair_s)
-    st_fine = run_experiment("step", SimPlant(exact_sensor(with_dt(base, fine_dt))),
-                             exact_sensor(with_dt(base, fine_dt)), duration=acc_stair_s)
+    r["full_open_loop_rms_err_deg"] = rms(ol_full.recording["theta_true_deg"], ol_fine.recording["theta_true_deg"])
+    st = run_experiment("step", SimPlant(base), base, duration=stair_s)
+    st_today = run_experiment("step", SimPlant(full), full, duration=stair_s)
+    st_fine = run_experiment("step", SimPlant(fine), fine, duration=stair_s)
+    r["staircase_rmse_deg"] = st.metrics["rmse_deg"]
+    r["staircase_rmse_today_deg"] = st_today.metrics["rmse_deg"]
+    r["staircase_rmse_full_10us_deg"] = st_fine.metrics["rmse_deg"]
+    r["staircase_rmse_change_deg"] = abs(st.metrics["rmse_deg"] - st_today.metrics["rmse_deg"])
     r["staircase_rms_err_deg"] = rms(st.recording["theta_true_deg"], st_fine.recording["theta_true_deg"])
-    r["staircase_rmse_change_deg"] = abs(st.metrics["rmse_deg"] - st_fine.metrics["rmse_deg"])
-    log(f"accuracy vs dt/20: open loop {r['open_loop_rms_err_deg']:.3f} deg RMS, staircase "
-        f"{r['staircase_rms_err_deg']:.3f} deg RMS (its RMSE metric moves {r['staircase_rmse_change_deg']:.3f} deg)")
+    log(f"accuracy vs the full model at 10 us: open loop {r['open_loop_rms_err_deg']:.4f} deg RMS (full model at "
+        f"0.2 ms: {r['full_open_loop_rms_err_deg']:.4f}); staircase RMSE {r['staircase_rmse_deg']:.3f} deg "
+        f"(today {r['staircase_rmse_today_deg']:.3f}, full at 10 us {r['staircase_rmse_full_10us_deg']:.3f}); "
+        f"angle {r['staircase_rms_err_deg']:.3f} deg RMS")
 
-    # 3b. the `fast` preset (pulley inertia x10, dt = 0.5 ms) against the literal model at dt/20
+    # 3b. the `fast` preset (dt = 1 ms)
     from smajoint_mj.params import PRESETS
 
     fast_p = PRESETS["fast"]
     ol_fast = run_experiment("open-loop", SimPlant(exact_sensor(fast_p)), exact_sensor(fast_p))
     r["fast_open_loop_rms_err_deg"] = rms(ol_fast.recording["theta_true_deg"], ol_fine.recording["theta_true_deg"])
-    SimJoint(fast_p).advance(0.01, 0, 0)
     _, wall_fast = staircase(fast_p, stair_s)
-    r["fast_staircase_realtime_factor"] = stair_s / wall_fast
-    log(f"preset fast: open-loop error {r['fast_open_loop_rms_err_deg']:.3f} deg vs the literal model at dt/20; "
-        f"staircase {r['fast_staircase_realtime_factor']:.0f}x real time")
+    r["fast_staircase_x_realtime"] = stair_s / wall_fast
+    log(f"preset fast: open-loop error {r['fast_open_loop_rms_err_deg']:.3f} deg; staircase "
+        f"{r['fast_staircase_x_realtime']:.0f}x real time")
 
     # 4. the reduced-order ODE (Eq. 15) at the time step that gives our open-loop accuracy
     from smajoint_mj.model import load_model, transmission_m_per_rad
 
     k = transmission_m_per_rad(load_model(base))
     target = r["open_loop_rms_err_deg"]
-    ref_dt = 1e-5
-    ode_ref = run_experiment("open-loop", reduced_plant(exact_sensor(base), ref_dt, k), exact_sensor(base))
+    ode_ref = run_experiment("open-loop", reduced_plant(exact_sensor(base), 1e-5, k), exact_sensor(base))
     chosen = None
     for ode_dt in (2e-3, 1e-3, 5e-4, 4e-4, 1e-2 / 30, 2.5e-4, 2e-4, 1e-4, 5e-5):  # all divide 10 ms
         ode = run_experiment("open-loop", reduced_plant(exact_sensor(base), ode_dt, k), exact_sensor(base))
         err = rms(ode.recording["theta_true_deg"], ode_ref.recording["theta_true_deg"])
-        log(f"  reduced ODE dt = {ode_dt:g} s: open-loop error {err:.3f} deg")
+        log(f"  reduced ODE dt = {ode_dt:g} s: open-loop error {err:.4f} deg")
         if err <= target:
             chosen = (ode_dt, err)
             break
@@ -173,19 +234,23 @@ def main() -> int:
     r["reduced_ode_open_loop_err_deg"] = ode_err
     r["reduced_ode_staircase_wall_s"] = ode_wall
     r["reduced_ode_speedup"] = ode_wall / r["staircase_wall_s"]
-    log(f"reduced ODE at dt = {ode_dt:g} s (error {ode_err:.3f} <= {target:.3f} deg): staircase in "
+    log(f"reduced ODE at dt = {ode_dt:g} s (error {ode_err:.4f} <= {target:.4f} deg): staircase in "
         f"{ode_wall:.2f} s; ours is {r['reduced_ode_speedup']:.2f}x faster")
 
-    # 5. batched variants, one core
-    batch_s = 2.0 if quick else 3.0
+    # 5. batched variants on one core (run_batch as a whole: model set-up, sensor, PI, recording)
+    batch_s = 2.0 if quick else 5.0
     run_batch("step", [base], duration=0.1)  # warm up
     thr = {}
     for n in (1, 16, 64) if quick else (1, 16, 64, 256):
-        _, wall = timed(lambda: run_batch("step", [base] * n, duration=batch_s), 2)
+        _, wall = timed(lambda n=n: run_batch("step", [base] * n, duration=batch_s), 2)
         thr[n] = n * batch_s / wall
-        log(f"batch N = {n:3d}: {thr[n]:6.1f} joint-seconds per wall second")
-    r["batch_joint_s_per_s"] = {str(n): v for n, v in thr.items()}
+        r[f"batch_joint_s_per_wall_s_per_core_N{n}"] = thr[n]
+        log(f"batch N = {n:3d}: {thr[n]:7.1f} joint-seconds per wall second per core")
     r["batch_speedup_64"] = thr[64] / thr[1]
+    for n in (1, 64):
+        r[f"bare_mj_step_joint_s_per_wall_s_N{n}"] = n * bare_batch_steps_per_s(n, 2_000 if n > 1 else 50_000) * full_dt
+    log(f"bare mj_step on a full model of 64 joints: {r['bare_mj_step_joint_s_per_wall_s_N64']:.1f} joint-s per "
+        f"wall-s (1 joint: {r['bare_mj_step_joint_s_per_wall_s_N1']:.1f})")
 
     # 6. worker processes: the same 2 x 64 variants on 1 and on 2 cores
     cores = os.cpu_count() or 1
@@ -196,7 +261,11 @@ def main() -> int:
     r["two_core_speedup"] = w1 / w2
     log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {r['cores_used']} -> {r['two_core_speedup']:.2f}x")
 
-    # 7. smajoint paper as a whole, a fresh process (imports, compilation, figures, files)
+    # 7. start-up and smajoint paper as whole processes (imports, compilation, figures, files)
+    r.update(startup())
+    log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s (imports {r['startup_import_s']:.2f} s, "
+        f"numba cache load {r['startup_compile_s']:.2f} s)")
+
     def paper(*extra):
         def once():
             with tempfile.TemporaryDirectory() as tmp:
@@ -207,39 +276,48 @@ def main() -> int:
     r["paper_wall_s"] = paper()
     r["paper_jobs"] = min(os.cpu_count() or 1, 4)
     r["paper_wall_1core_s"] = paper("--jobs", "1")
-    r["paper_fast_preset_wall_s"] = paper("--preset", "fast")
+    r["paper_full_model_wall_s"] = paper("--preset", "full")
     log(f"smajoint paper: {r['paper_wall_s']:.1f} s wall ({r['paper_jobs']} processes), "
-        f"{r['paper_wall_1core_s']:.1f} s with --jobs 1, {r['paper_fast_preset_wall_s']:.1f} s with --preset fast")
+        f"{r['paper_wall_1core_s']:.1f} s with --jobs 1, {r['paper_full_model_wall_s']:.1f} s on the full model")
 
     # the limit is the fastest bare stepping seen in this run: measure it again at the end
     again, _ = bare_steps_per_s(n_bare)
     r["bare_steps_per_s"] = max(r["bare_steps_per_s"], again)
-    r["loop_ratio"] = r["loop_steps_per_s"] / r["bare_steps_per_s"]
-    log(f"bare mj_step again: {again:.0f} steps/s; closed loop / best bare = {r['loop_ratio']:.2f}")
+    r["bare_mj_step_joint_s_per_wall_s"] = r["bare_steps_per_s"] * full_dt
+    r["full_loop_ratio"] = stair_s / full_dt / wall_full / r["bare_steps_per_s"]
+    r["staircase_x_realtime_vs_bare_full"] = r["staircase_x_realtime"] / r["bare_mj_step_joint_s_per_wall_s"]
+    log(f"bare mj_step again: {again:.0f} steps/s")
 
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
     print()
-    print(f"{'measure':44s} {'value':>12s}  target")
+    print(f"{'measure':52s} {'value':>10s}  target")
     rows = [
-        ("bare mj_step, steps/s", r["bare_steps_per_s"], ""),
-        ("closed loop, steps/s", r["loop_steps_per_s"], ""),
-        ("closed loop / bare", r["loop_ratio"], ">= 0.8"),
-        ("staircase, x real time", r["staircase_realtime_factor"], ">= 100"),
-        ("open-loop RMS error vs dt/20, deg", r["open_loop_rms_err_deg"], "<= 0.1"),
-        ("staircase RMS error vs dt/20, deg", r["staircase_rms_err_deg"], ""),
-        ("preset fast: staircase, x real time", r["fast_staircase_realtime_factor"], ">= 100"),
-        ("preset fast: open-loop error vs literal dt/20", r["fast_open_loop_rms_err_deg"], "<= 0.1"),
-        ("smajoint paper, wall s (all cores)", r["paper_wall_s"], "<= 5"),
-        ("smajoint paper --jobs 1, wall s", r["paper_wall_1core_s"], "<= 5"),
-        ("smajoint paper --preset fast, wall s", r["paper_fast_preset_wall_s"], ""),
+        ("bare mj_step (full model), joint-s per wall-s", r["bare_mj_step_joint_s_per_wall_s"], ""),
+        ("staircase, x real time (slaved default)", r["staircase_x_realtime"], ">= 150"),
+        ("  the same / bare mj_step of the full model", r["staircase_x_realtime_vs_bare_full"], ""),
+        ("staircase on the full model, x real time", r["full_staircase_x_realtime"], ""),
+        ("full model closed loop / bare mj_step", r["full_loop_ratio"], ""),
+        ("open-loop RMS error vs full at 10 us, deg", r["open_loop_rms_err_deg"], "<= 0.1"),
+        ("staircase RMSE, deg", r["staircase_rmse_deg"], ""),
+        ("staircase RMSE change vs today's, deg", r["staircase_rmse_change_deg"], "<= 0.05"),
+        ("preset fast (1 ms): staircase, x real time", r["fast_staircase_x_realtime"], ""),
+        ("preset fast: open-loop error vs full at 10 us, deg", r["fast_open_loop_rms_err_deg"], "<= 0.1"),
         ("vs reduced ODE at equal accuracy, x", r["reduced_ode_speedup"], ">= 2"),
-        ("batch N=64 / N=1 throughput, 1 core", r["batch_speedup_64"], ">= 3"),
+        *[(f"batch N={n}: joint-s per wall-s per core", thr[n], ">= 200" if n == 64 else "") for n in thr],
+        ("batch N=64 / N=1", r["batch_speedup_64"], ""),
+        ("bare mj_step, 64 full joints: joint-s/wall-s", r["bare_mj_step_joint_s_per_wall_s_N64"], ""),
         ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),
+        ("smajoint step --duration 0.5, whole process, s", r["startup_step_0p5_s"], "<= 1.0"),
+        ("  of which imports, s", r["startup_import_s"], ""),
+        ("  of which numba cache load, s", r["startup_compile_s"], ""),
+        ("smajoint paper, wall s (2 cores)", r["paper_wall_s"], "<= 3"),
+        ("smajoint paper --jobs 1, wall s", r["paper_wall_1core_s"], "<= 5"),
+        ("smajoint paper --preset full, wall s", r["paper_full_model_wall_s"], ""),
     ]
     for name, value, target in rows:
-        print(f"{name:44s} {value:12.3f}  {target}")
+        print(f"{name:52s} {value:10.3f}  {target}")
     return 0
 
 
