@@ -45,10 +45,12 @@ GRID_MARGIN_RAD = 0.1  # the table reaches this far past the hinge limit
 SIDE_NAMES = (("left", 1, 1), ("right", 2, 3))  # side, movable pulley, force wire
 # Table rows (per bundle): the SMA tendon length and its derivative, the slide and its derivative.
 T_L, T_DL, T_Z, T_DZ = range(4)
-# Per-bundle constants (rows of BundleGeometry.consts).
-B_L0, B_LENGTH, B_STRAIN0, B_MASS, B_WEIGHT, B_DAMPING = range(6)
-# Per-joint constants.
-J_INERTIA, J_THETA0, J_INV_H, J_LIMIT = range(4)
+# Rows of the per-bundle array (one column per bundle): constants, then the step's work rows and
+# the drive (duty, fan) and output (tension). Few arrays, because numba's dispatch costs ~0.35 us
+# per array argument, paid once per control tick.
+B_L0, B_LENGTH, B_STRAIN0, B_MASS, B_WEIGHT, B_DAMPING, B_STRAIN, B_ARM, B_DUTY, B_FAN, B_TENSION = range(11)
+# Rows of the per-joint array: the state (theta, omega), then constants.
+J_THETA, J_OMEGA, J_INERTIA, J_THETA0, J_INV_H, J_LIMIT = range(6)
 
 
 def _tendon_state(model, data, mujoco, qpos):
@@ -145,46 +147,48 @@ def _hermite(tab, b, row, theta0, inv_h, theta):
     return val, d1, d2
 
 
-def _run_py(n_steps, dt, theta, omega, clock, jc, tab, bc, strain, arm, state, consts, duty, fan, tension,
-            qpos, qvel, qadr):
+def _run_py(n_steps, dt, clock, jt, bd, tab, state, consts, qpos, qvel, qadr):
     """``n_steps`` slaved steps of every joint (bundles 2j and 2j + 1 are joint j's left and right).
 
-    At the end, joint j's hinge and slides are written to ``qpos``/``qvel`` at ``qadr[:, j]``
-    (hinge, slide 1, slide 2) unless ``qadr`` is empty."""
-    nj = theta.shape[0]
+    ``jt``: per-joint rows (J_*), ``bd``: per-bundle rows (B_*). At the end, joint j's hinge and
+    slides are written to ``qpos``/``qvel`` at ``qadr[:, j]`` (hinge, slide 1, slide 2) unless
+    ``qadr`` is empty."""
+    nj = jt.shape[1]
+    strain, duty, fan, tension = bd[B_STRAIN], bd[B_DUTY], bd[B_FAN], bd[B_TENSION]
     for _ in range(n_steps):
         # 1. the SMA state from this step's strain (the tendon length at the step's start)
         for j in range(nj):
             for b in range(2 * j, 2 * j + 2):
-                length, d_length, _ = _hermite(tab, b, T_L, jc[J_THETA0, j], jc[J_INV_H, j], theta[j])
-                strain[b] = bc[B_STRAIN0, b] + (length - bc[B_L0, b]) / bc[B_LENGTH, b]
-                arm[b] = d_length
+                length, d_length, _ = _hermite(tab, b, T_L, jt[J_THETA0, j], jt[J_INV_H, j], jt[J_THETA, j])
+                strain[b] = bd[B_STRAIN0, b] + (length - bd[B_L0, b]) / bd[B_LENGTH, b]
+                bd[B_ARM, b] = d_length
         _step(state, consts, dt, strain, duty, fan, tension)
         # 2. the hinge: semi-implicit Euler, the wire damping implicit
         for j in range(nj):
-            inertia, coriolis, torque, damping = jc[J_INERTIA, j], 0.0, 0.0, 0.0
+            inertia, coriolis, torque, damping = jt[J_INERTIA, j], 0.0, 0.0, 0.0
             for b in range(2 * j, 2 * j + 2):
-                _, dz, ddz = _hermite(tab, b, T_Z, jc[J_THETA0, j], jc[J_INV_H, j], theta[j])
-                inertia += bc[B_MASS, b] * dz * dz
-                coriolis += bc[B_MASS, b] * dz * ddz  # (1/2) dM/dtheta
-                torque -= tension[b] * arm[b] + bc[B_WEIGHT, b] * dz
-                damping += bc[B_DAMPING, b] * arm[b] * arm[b]
-            w = omega[j]
+                _, dz, ddz = _hermite(tab, b, T_Z, jt[J_THETA0, j], jt[J_INV_H, j], jt[J_THETA, j])
+                arm = bd[B_ARM, b]
+                inertia += bd[B_MASS, b] * dz * dz
+                coriolis += bd[B_MASS, b] * dz * ddz  # (1/2) dM/dtheta
+                torque -= tension[b] * arm + bd[B_WEIGHT, b] * dz
+                damping += bd[B_DAMPING, b] * arm * arm
+            w = jt[J_OMEGA, j]
             w = (inertia * w + dt * (torque - coriolis * w * w)) / (inertia + dt * damping)
-            th = theta[j] + dt * w
-            limit = jc[J_LIMIT, j]
+            th = jt[J_THETA, j] + dt * w
+            limit = jt[J_LIMIT, j]
             if th > limit:  # the hinge's end stop: an inelastic stop (never reached in the experiments)
                 th, w = limit, min(w, 0.0)
             elif th < -limit:
                 th, w = -limit, max(w, 0.0)
-            theta[j], omega[j] = th, w
+            jt[J_THETA, j], jt[J_OMEGA, j] = th, w
         clock[0] += dt
     if qadr.shape[1] > 0:
         for j in range(nj):
-            qpos[qadr[0, j]], qvel[qadr[0, j]] = theta[j], omega[j]
+            qpos[qadr[0, j]], qvel[qadr[0, j]] = jt[J_THETA, j], jt[J_OMEGA, j]
             for k in range(2):
-                z, dz, _ = _hermite(tab, 2 * j + k, T_Z, jc[J_THETA0, j], jc[J_INV_H, j], theta[j])
-                qpos[qadr[1 + k, j]], qvel[qadr[1 + k, j]] = z, dz * omega[j]
+                z, dz, _ = _hermite(tab, 2 * j + k, T_Z, jt[J_THETA0, j], jt[J_INV_H, j], jt[J_THETA, j])
+                qpos[qadr[1 + k, j]], qvel[qadr[1 + k, j]] = z, dz * jt[J_OMEGA, j]
 
 
 _run = njit(cache=True)(_run_py)
@@ -205,27 +209,24 @@ class SlavedJoints:
         self.constants = WireConstants.from_si(sis)
         strain0 = np.array([s.initial_strain for s in sis])
         self.state = WireState.initial(self.constants, np.array([s.prestress for s in sis]), strain0)
-        self.duty = np.zeros(2 * n)
-        self.fan = np.ones(2 * n)
-        self.tension = self.constants.n_wires * self.constants.area * self.state.sigma
-        self.strain = np.empty(2 * n)
-        self.arm = np.empty(2 * n)
+        self.bundles = np.zeros((11, 2 * n))
+        self.duty, self.fan, self.tension = (self.bundles[r] for r in (B_DUTY, B_FAN, B_TENSION))
+        self.fan[:] = 1.0
+        self.tension[:] = self.constants.n_wires * self.constants.area * self.state.sigma
         tables = [_geometry_table(_geometry_key(p)) for p in variants]
         g = max(t[0].shape[2] for t in tables)
         self.tables = np.zeros((2 * n, 4, g))
-        self.joint_consts = np.empty((4, n))
-        self.bundle_consts = np.empty((6, 2 * n))
+        self.joints = np.zeros((6, n))
         for j, (p, (tab, theta0, h)) in enumerate(zip(variants, tables)):
             si = p.si()
             self.tables[2 * j:2 * j + 2, :, :tab.shape[2]] = tab
-            self.joint_consts[:, j] = (si.inertia, theta0, 1.0 / h, si.theta_limit)
+            self.joints[J_INERTIA:, j] = (si.inertia, theta0, 1.0 / h, si.theta_limit)
             centre = (tab.shape[2] - 1) // 2  # theta = 0
             for k in range(2):
-                self.bundle_consts[:, 2 * j + k] = (
+                self.bundles[:B_STRAIN, 2 * j + k] = (
                     tab[k, T_L, centre], si.length, si.initial_strain, si.pulley_mass * p.sim.pulley_mass_scale,
                     si.pulley_mass * si.gravity, si.damping)
-        self.theta = np.zeros(n)
-        self.omega = np.zeros(n)
+        self.theta, self.omega = self.joints[J_THETA], self.joints[J_OMEGA]
         self.clock = np.zeros(1)
         self.model, self.data = model, data
         if data is not None:
@@ -247,9 +248,8 @@ class SlavedJoints:
         if n_steps <= 0:
             return
         fn = _run if compiled else _run_py
-        fn(int(n_steps), self.dt, self.theta, self.omega, self.clock, self.joint_consts, self.tables,
-           self.bundle_consts, self.strain, self.arm, self.state.array, self.constants.array, self.duty, self.fan,
-           self.tension, self._qpos, self._qvel, self.qadr)
+        fn(int(n_steps), self.dt, self.clock, self.joints, self.bundles, self.tables, self.state.array,
+           self.constants.array, self._qpos, self._qvel, self.qadr)
         if self.data is not None:
             self.data.time = self.clock[0]
 
@@ -265,8 +265,8 @@ class SlavedJoints:
         out = np.empty((self.n, 2))
         for j in range(self.n):
             for k in range(2):
-                out[j, k] = _hermite(self.tables, 2 * j + k, T_Z, self.joint_consts[J_THETA0, j],
-                                     self.joint_consts[J_INV_H, j], self.theta[j])[0]
+                out[j, k] = _hermite(self.tables, 2 * j + k, T_Z, self.joints[J_THETA0, j],
+                                     self.joints[J_INV_H, j], self.theta[j])[0]
         return out
 
 

@@ -64,11 +64,12 @@ def test_tables_follow_mujoco_geometry():
             mujoco.mj_fwdPosition(m, d)
             lo, hi = (mid, hi) if d.ten_length[fw] > fw_length else (lo, mid)
         assert z_table == pytest.approx(0.5 * (lo + hi), abs=1e-11)  # measured ~1e-13 m
-        length, _, _ = slaved._hermite(joints.tables, 0, slaved.T_L, joints.joint_consts[1, 0],
-                                       joints.joint_consts[2, 0], theta)
+        length, _, _ = slaved._hermite(joints.tables, 0, slaved.T_L, joints.joints[slaved.J_THETA0, 0],
+                                       joints.joints[slaved.J_INV_H, 0], theta)
         assert length == pytest.approx(d.ten_length[sma], abs=1e-10)
     # the moment arm at theta = 0 is the model's transmission, 1.0109 mm/rad (not Eq. 11's 1.000)
-    _, arm, _ = slaved._hermite(joints.tables, 0, slaved.T_L, joints.joint_consts[1, 0], joints.joint_consts[2, 0], 0.0)
+    _, arm, _ = slaved._hermite(joints.tables, 0, slaved.T_L, joints.joints[slaved.J_THETA0, 0],
+                                joints.joints[slaved.J_INV_H, 0], 0.0)
     assert abs(arm) == pytest.approx(transmission_m_per_rad(m), rel=1e-6)
     assert abs(arm) / 1e-3 == pytest.approx(1.0109, abs=5e-4)
 
