@@ -19,6 +19,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -115,15 +116,21 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
 
     def once(*extra):
         with tempfile.TemporaryDirectory() as tmp:
+            cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             r = subprocess.run([*cmd[:1], *extra, *cmd[1:], "--out", tmp], capture_output=True, text=True,
                                cwd=ROOT, env=env, check=True)
-            return time.perf_counter() - t0, r.stderr
+            wall = time.perf_counter() - t0
+            cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
+            return wall, r.stderr, cpu
 
     once()  # the numba cache exists after one run (a fresh install's first run writes it)
-    out = {"startup_step_0p5_s": min(once()[0] for _ in range(repeat))}
+    runs = [once() for _ in range(repeat)]
+    # the CPU time of the process is less disturbed by other load on the machine than its wall time
+    out = {"startup_step_0p5_s": min(w for w, _, _ in runs), "startup_step_0p5_cpu_s": min(c for _, _, c in runs)}
     # import share: the sum of the top-level imports' cumulative times (python -X importtime)
-    _, err = once("-X", "importtime")
+    _, err, _ = once("-X", "importtime")
     total = 0
     for line in err.splitlines():
         parts = line[len("import time:"):].split("|") if line.startswith("import time:") else []
@@ -263,8 +270,8 @@ def main() -> int:
 
     # 7. start-up and smajoint paper as whole processes (imports, compilation, figures, files)
     r.update(startup())
-    log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s (imports {r['startup_import_s']:.2f} s, "
-        f"numba cache load {r['startup_compile_s']:.2f} s)")
+    log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s wall, {r['startup_step_0p5_cpu_s']:.2f} s CPU "
+        f"(imports {r['startup_import_s']:.2f} s, numba cache load {r['startup_compile_s']:.2f} s)")
 
     def paper(*extra):
         def once():
@@ -310,6 +317,7 @@ def main() -> int:
         ("bare mj_step, 64 full joints: joint-s/wall-s", r["bare_mj_step_joint_s_per_wall_s_N64"], ""),
         ("2 cores / 1 core (sweep)", r["two_core_speedup"], ">= 1.8"),
         ("smajoint step --duration 0.5, whole process, s", r["startup_step_0p5_s"], "<= 1.0"),
+        ("  the same, CPU s", r["startup_step_0p5_cpu_s"], ""),
         ("  of which imports, s", r["startup_import_s"], ""),
         ("  of which numba cache load, s", r["startup_compile_s"], ""),
         ("smajoint paper, wall s (2 cores)", r["paper_wall_s"], "<= 3"),
