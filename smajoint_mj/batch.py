@@ -26,6 +26,14 @@ from .params import ZERO_C_K, JointParams, ParamError
 from .plant import quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
+from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI
+
+
+def _per_variant(x, n: int) -> np.ndarray:
+    """A controller output as an array of n floats (it may return one value for all)."""
+    x = np.asarray(x, dtype=float)
+    return x if x.shape == (n,) else np.full(n, x)
+
 
 SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
 
@@ -80,9 +88,12 @@ class BatchJoint:
 
     def set_drive(self, duty_left, duty_right, fan) -> None:
         duty = self.wires.duty.reshape(self.n, 2)
-        duty[:, 0] = np.clip(duty_left, 0.0, 1.0)
-        duty[:, 1] = np.clip(duty_right, 0.0, 1.0)
-        self.wires.fan[:] = np.repeat(np.broadcast_to(np.asarray(fan, float), (self.n,)), 2)
+        np.clip(duty_left, 0.0, 1.0, out=duty[:, 0])
+        np.clip(duty_right, 0.0, 1.0, out=duty[:, 1])
+        if np.ndim(fan) == 0:  # one fan command for all (the common case: no per-call array work)
+            self.wires.fan[:] = float(fan)
+        else:
+            self.wires.fan.reshape(self.n, 2)[:] = np.asarray(fan, float)[:, None]
 
     def run(self, n_steps: int) -> None:
         self.wires.run(n_steps, self.compiled)
@@ -123,6 +134,8 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         "stress_left_mpa", "stress_right_mpa", "strain_left", "strain_right", "theta_true_deg")}
     ref_col, time_col, fan_col = np.empty(n_ticks), np.empty(n_ticks), np.empty(n_ticks)
     s = joint.wires.state
+    # per-side views of the wire state (updated in place by every step), made once
+    temp, xi, stress, eps = (s.array[row].reshape(n, 2) for row in (S_TEMP, S_XI, S_STRESS, S_STRAIN))
     for k in range(n_ticks):
         t = k * period
         joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
@@ -130,19 +143,18 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         theta_deg = np.degrees(encoder.measure(theta_true))
         ref = reference(t)
         left, right = controller.update(ref, theta_deg, period)
-        left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)
-        right = quantize_duty(np.broadcast_to(np.asarray(right, float), (n,)), levels)
+        left = quantize_duty(_per_variant(left, n), levels)
+        right = quantize_duty(_per_variant(right, n), levels)
         fan = fan_command(controller, exp.fan)
         joint.set_drive(left, right, fan)
         fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
         cols["duty_left"][k], cols["duty_right"][k] = left, right
-        temp, xi, sig, eps = s.temp.reshape(n, 2), s.xi.reshape(n, 2), s.sigma.reshape(n, 2), s.strain.reshape(n, 2)
         for j, side in enumerate(SIDES):
             cols[f"temp_{side}_c"][k] = temp[:, j] - ZERO_C_K
             cols[f"xi_{side}"][k] = xi[:, j]
-            cols[f"stress_{side}_mpa"][k] = sig[:, j] * 1e-6
+            cols[f"stress_{side}_mpa"][k] = np.maximum(stress[:, j], 0.0) * 1e-6  # the wire carries max(s, 0)
             cols[f"strain_{side}"][k] = eps[:, j]
         if on_tick is not None:
             on_tick(k)
