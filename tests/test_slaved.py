@@ -8,6 +8,7 @@ serves a fresh copy's first and second runs with the same trajectory.
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -189,25 +190,40 @@ print(json.dumps({"compiled": j.compiled, "signatures": len(slaved._run.signatur
 """
 
 
-@pytest.mark.slow
-def test_fresh_copy_first_and_second_run_use_the_compiled_cache(tmp_path):
-    """A fresh copy of the package (no __pycache__): the first run compiles and writes numba's cache,
-    the second loads it; both run compiled and give the same trajectory."""
+def _fresh_venv(tmp_path: Path) -> Path:
+    """A new virtual environment with a fresh copy of the package (no __pycache__), as after an
+    install: the dependencies come from this interpreter's site-packages through a .pth file (no
+    download), the package from the copy, so numba's cache starts empty."""
+    src = tmp_path / "src"
     for pkg in ("smajoint_mj", "controllers", "models"):
-        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env["PYTHONPATH"] = str(tmp_path)
+        shutil.copytree(ROOT / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
+    python = venv / "bin" / "python"
+    site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          check=True, capture_output=True, text=True).stdout.strip()
+    deps = [p for p in sys.path if p.endswith("site-packages")]
+    Path(site, "smajoint_test.pth").write_text("\n".join([str(src), *deps]) + "\n")
+    return python
+
+
+@pytest.mark.slow
+def test_fresh_venv_first_and_second_run_use_the_compiled_cache(tmp_path):
+    """A fresh venv and copy of the package: the first run compiles and writes numba's cache, the
+    second loads it; both run compiled and give the same trajectory."""
+    python = _fresh_venv(tmp_path)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}
     runs = []
     for _ in range(2):
-        r = subprocess.run([sys.executable, "-c", FRESH_RUN], capture_output=True, text=True, env=env,
-                           cwd=tmp_path, timeout=300)
+        r = subprocess.run([str(python), "-c", FRESH_RUN], capture_output=True, text=True, env=env,
+                           cwd=tmp_path, timeout=300, check=False)
         assert r.returncode == 0, r.stderr
-        runs.append(__import__("json").loads(r.stdout.strip().splitlines()[-1]))
+        runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
     first, second = runs
-    assert first["file"].startswith(str(tmp_path))  # really the fresh copy
+    assert first["file"].startswith(str(tmp_path / "src"))  # really the fresh copy
     assert first["compiled"] and second["compiled"] and first["signatures"] == second["signatures"] == 1
     assert first["misses"] == 1 and first["hits"] == 0  # compiled, and written to the cache
     assert second["hits"] == 1 and second["misses"] == 0  # loaded from the cache: no compilation
-    assert list((tmp_path / "smajoint_mj" / "__pycache__").glob("slaved._run_py-*.nbi"))
+    assert list((tmp_path / "src" / "smajoint_mj" / "__pycache__").glob("slaved._run_py-*.nbi"))
     assert first["qpos"] == second["qpos"] and first["state"] == second["state"]
     assert first["qpos"][0] > 0.1  # it moved
