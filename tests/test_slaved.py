@@ -64,7 +64,7 @@ def test_tables_follow_mujoco_geometry():
             d.qpos[0], d.qpos[1] = theta, mid
             mujoco.mj_fwdPosition(m, d)
             lo, hi = (mid, hi) if d.ten_length[fw] > fw_length else (lo, mid)
-        assert z_table == pytest.approx(0.5 * (lo + hi), abs=1e-11)  # measured ~1e-13 m
+        assert z_table == pytest.approx(0.5 * (lo + hi), abs=1e-12)  # measured 4e-17 m at most
         length, _, _ = slaved._hermite(joints.tables, 0, slaved.T_L, joints.joints[slaved.J_THETA0, 0],
                                        joints.joints[slaved.J_INV_H, 0], theta)
         assert length == pytest.approx(d.ten_length[sma], abs=1e-10)
