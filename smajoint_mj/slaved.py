@@ -32,10 +32,13 @@ and the telemetry keys (``qpos_pulley_1_m`` ...) see the pulleys where they are.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 
+from . import sma
 from .params import JointParams
 from .sma import WireConstants, WireState, _step, njit
 
@@ -188,7 +191,23 @@ def _run_py(n_steps, dt, clock, jt, bd, tab, state, consts, qpos, qvel, qadr):
                 qpos[qadr[1 + k, j]], qvel[qadr[1 + k, j]] = z, dz * jt[J_OMEGA, j]
 
 
+def _stamp_with_sma_source(dispatcher) -> bool:
+    """Make ``dispatcher``'s numba cache depend on sma.py as well as on this file.
+
+    numba checks a cached function only against its own source file, but this kernel inlines
+    :func:`smajoint_mj.sma._step`: without this an edit of sma.py (or a mutation test) would run a
+    stale kernel. The stamp becomes a hash of both files; False if numba's internals differ (then
+    only this file is checked, as numba does by itself)."""
+    stamp = hashlib.sha256(Path(__file__).read_bytes() + Path(sma.__file__).read_bytes()).digest()
+    try:
+        dispatcher._cache._cache_file._source_stamp = stamp
+    except AttributeError:
+        return False
+    return True
+
+
 _run = njit(cache=True)(_run_py)
+CACHE_TRACKS_SMA = _stamp_with_sma_source(_run)
 
 
 class SlavedJoints:

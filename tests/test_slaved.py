@@ -43,6 +43,12 @@ def exact(p: JointParams) -> JointParams:
     return p.with_overrides({"sensor": {"quantize": False}})
 
 
+def test_kernel_cache_depends_on_the_sma_source():
+    assert slaved.CACHE_TRACKS_SMA
+    assert slaved._run._cache._cache_file._source_stamp == __import__("hashlib").sha256(
+        Path(slaved.__file__).read_bytes() + Path(slaved.sma.__file__).read_bytes()).digest()
+
+
 def test_tables_follow_mujoco_geometry():
     """Interpolated pulley slide and SMA length equal a direct solve of the force wire on the model."""
     p = JointParams()
@@ -227,3 +233,11 @@ def test_fresh_venv_first_and_second_run_use_the_compiled_cache(tmp_path):
     assert list((tmp_path / "src" / "smajoint_mj" / "__pycache__").glob("slaved._run_py-*.nbi"))
     assert first["qpos"] == second["qpos"] and first["state"] == second["state"]
     assert first["qpos"][0] > 0.1  # it moved
+    # the kernel inlines sma.py's step: an edit there must invalidate the cached kernel too
+    sma_py = tmp_path / "src" / "smajoint_mj" / "sma.py"
+    sma_py.write_text(sma_py.read_text() + "\n# edited\n")
+    r = subprocess.run([str(python), "-c", FRESH_RUN], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, timeout=300, check=False)
+    assert r.returncode == 0, r.stderr
+    third = json.loads(r.stdout.strip().splitlines()[-1])
+    assert third["misses"] == 1 and third["hits"] == 0 and third["qpos"] == first["qpos"]
