@@ -155,8 +155,10 @@ class SimJoint:
         duty = self.wires.duty
         duty[0] = min(max(duty_left, 0.0), 1.0)
         duty[1] = min(max(duty_right, 0.0), 1.0)
-        self.fan = bool(fan)
-        self.wires.fan[:] = 1.0 if self.fan else 0.0
+        fan = bool(fan)
+        if fan != self.fan:  # once per tick: skip the array write when nothing changed
+            self.wires.fan[:] = 1.0 if fan else 0.0
+        self.fan = fan
 
     def run(self, n_steps: int) -> None:
         """``n_steps`` physics steps with the drive held: compiled, or one Python call per step."""

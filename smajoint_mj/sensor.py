@@ -25,6 +25,7 @@ class Encoder:
         self.full_scale = 2**self.p.adc_bits
         self.volts_per_rad = self.p.adc_vref_v / math.radians(self.p.encoder_range_deg)
         self._rng = np.random.default_rng(self.p.seed)
+        self._scalar_fast = self.p.quantize and self.p.noise_v_rms == 0
 
     def volts(self, theta_rad: float) -> float:
         """The encoder's output voltage at angle theta (wraps over one turn like the real part)."""
@@ -48,6 +49,14 @@ class Encoder:
 
     def measure(self, theta_rad: float) -> float:
         """The angle the controller sees for a true angle ``theta_rad``."""
+        if self._scalar_fast and type(theta_rad) is float:
+            # volts -> counts -> angle for one float, the same arithmetic as volts / counts /
+            # theta_from_counts in the same order (identical results), without their checks:
+            # this runs once per control tick
+            p = self.p
+            v = (p.encoder_zero_v + p.encoder_direction * theta_rad * self.volts_per_rad) % p.adc_vref_v
+            c = min(max(math.floor(v * self.full_scale / p.adc_vref_v), 0), self.full_scale - 1)
+            return p.encoder_direction * ((c + 0.5) * p.adc_vref_v / self.full_scale - p.encoder_zero_v) / self.volts_per_rad
         if not self.p.quantize:
             if self.p.noise_v_rms > 0:
                 noise = self._rng.normal(0.0, self.p.noise_v_rms, np.shape(theta_rad) or None)

@@ -42,3 +42,13 @@ def test_direction_and_exact_mode():
     enc = Encoder(SensorParams(encoder_direction=-1, quantize=False))
     assert enc.measure(0.3) == 0.3
     assert enc.volts(0.1) < 2.5
+
+
+def test_scalar_fast_path_equals_the_array_path():
+    """measure() on one float takes a shortcut (once per control tick); it must give exactly what
+    the step-by-step volts -> counts -> angle path gives for an array."""
+    enc = Encoder()
+    thetas = np.random.default_rng(0).uniform(-3.5, 3.5, 5000)
+    scalar = np.array([enc.measure(float(t)) for t in thetas])
+    np.testing.assert_array_equal(scalar, enc.measure(thetas))
+    assert len(np.unique(scalar)) > 500  # many different counts were hit
