@@ -128,7 +128,7 @@ class WireConstants(_Rows):
     _index = _C
 
     @classmethod
-    def from_si(cls, sis: list[SiParams]) -> "WireConstants":
+    def from_si(cls, sis: list[SiParams]) -> WireConstants:
         """One bundle per entry of ``sis``."""
         a = np.empty((len(CONST_FIELDS), len(sis)))
         for j, s in enumerate(sis):
@@ -153,7 +153,7 @@ class WireState(_Rows):
     _index = _S
 
     @classmethod
-    def initial(cls, c: WireConstants, prestress, strain, xi: float = 1.0) -> "WireState":
+    def initial(cls, c: WireConstants, prestress, strain, xi: float = 1.0) -> WireState:
         """Bundles at ambient temperature, pre-stressed, in phase ``xi`` (1 = martensite)."""
         n = c.n
         a = np.zeros((len(STATE_FIELDS), n))
@@ -175,7 +175,7 @@ class WireState(_Rows):
         """The stress the wires carry (no compression), Pa."""
         return np.maximum(self.stress, 0.0)
 
-    def copy(self) -> "WireState":
+    def copy(self) -> WireState:
         return WireState(self.array.copy())
 
 

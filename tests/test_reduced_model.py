@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from reduced_model import ReducedPlant
+
 from smajoint_mj.experiments import run_experiment
 from smajoint_mj.model import load_model, transmission_m_per_rad
 from smajoint_mj.params import JointParams
 from smajoint_mj.sim_plant import SimPlant
-
 
 REDUCED_DT = 1e-4
 
