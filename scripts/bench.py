@@ -176,7 +176,13 @@ def main() -> int:
     # 2. the closed-loop staircase (sensor model, PI, recording): the default and the full model
     SimJoint(base).advance(0.01, 0, 0)  # compile / load the cache outside the timings
     SimJoint(full).advance(0.01, 0, 0)
-    _, wall = staircase(base, stair_s)
+    # interleaved with bare mj_step, so that both see the same moments of a loaded machine
+    wall = math.inf
+    for _ in range(REPEAT):
+        wall = min(wall, staircase(base, stair_s, repeat=1)[1])
+        bare, _ = bare_steps_per_s(n_bare // 2)
+        r["bare_steps_per_s"] = max(r["bare_steps_per_s"], bare)
+    r["bare_mj_step_joint_s_per_wall_s"] = r["bare_steps_per_s"] * full_dt
     r["staircase_wall_s"] = wall
     r["staircase_x_realtime"] = stair_s / wall
     r["loop_steps_per_s"] = stair_s / dt / wall
