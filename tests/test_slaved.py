@@ -107,7 +107,7 @@ def test_open_loop_matches_full_model_at_fine_step():
 
 @pytest.mark.slow
 def test_staircase_rmse_matches_full_model():
-    """The 60 s staircase's RMSE within 0.05 deg of the full model's (today's default, dt = 0.2 ms).
+    """The 60 s staircase's RMSE within 0.05 deg of the full model's, at today's 0.2 ms and at 20 us.
 
     Measured: 2.764 (slaved, 0.5 ms) vs 2.763 (full, 0.2 ms) vs 2.773 deg (full, 10 us); the angle
     itself differs by 0.26 deg RMS: a relay-like race behind an 8-bit PWM (README, step-size study).
@@ -116,6 +116,8 @@ def test_staircase_rmse_matches_full_model():
     today = run_experiment("step", SimPlant(full(2e-4)), full(2e-4))
     assert ours.metrics["rmse_deg"] == pytest.approx(today.metrics["rmse_deg"], abs=0.05)
     assert rms(ours.recording["theta_true_deg"], today.recording["theta_true_deg"]) < 0.6
+    fine = run_experiment("step", SimPlant(full(2e-5)), full(2e-5))  # and at a fine step
+    assert ours.metrics["rmse_deg"] == pytest.approx(fine.metrics["rmse_deg"], abs=0.05)
 
 
 def test_a_slack_wire_pushes_nothing():
