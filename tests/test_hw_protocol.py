@@ -6,7 +6,8 @@ import math
 import struct
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hardware import protocol as P
 from hardware.calibration import Calibration, CalibrationError
