@@ -26,7 +26,13 @@ from .params import ZERO_C_K, JointParams, ParamError
 from .plant import quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
-from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI
+from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI, WireConstants, WireState
+
+
+def _joint_coordinates(m: mujoco.MjModel, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """qpos and dof addresses of variant ``i``'s joints (prefix ``j<i>_``; hinge and slides)."""
+    ids = [j for j in range(m.njnt) if m.joint(j).name.startswith(f"j{i}_")]
+    return (np.array([m.jnt_qposadr[j] for j in ids], dtype=int), np.array([m.jnt_dofadr[j] for j in ids], dtype=int))
 
 
 def _per_variant(x, n: int) -> np.ndarray:
@@ -97,6 +103,35 @@ class BatchJoint:
 
     def run(self, n_steps: int) -> None:
         self.wires.run(n_steps, self.compiled)
+
+    def reset_joint(self, i: int, si) -> None:
+        """Joint ``i`` back to its initial pose at rest, its wires fresh with the constants of ``si``
+        (the same geometry: what needs another model cannot change inside a batch). Call
+        :meth:`forward` after the last reset of a tick."""
+        w = self.wires
+        cols = slice(2 * i, 2 * i + 2)
+        c = WireConstants.from_si([si, si])
+        w.constants.array[:, cols] = c.array
+        w.strain0[cols] = si.initial_strain
+        w.state.array[:, cols] = WireState.initial(c, si.prestress, si.initial_strain).array
+        w.duty[cols] = 0.0
+        w.tension[cols] = c.n_wires * c.area * np.maximum(w.state.array[S_STRESS, cols], 0.0)
+        if self.data is None:  # slaved scheme: the joint's own coordinate
+            w.theta[i] = w.omega[i] = 0.0
+            return
+        m, d = self.model, self.data
+        if not hasattr(self, "_coords"):
+            self._coords = [_joint_coordinates(m, i) for i in range(self.n)]
+        qpos, dofs = self._coords[i]
+        d.qpos[qpos] = m.qpos0[qpos]
+        d.qvel[dofs] = 0.0
+        d.qacc_warmstart[dofs] = 0.0
+        d.ctrl[w.actuator_ids[cols]] = w.tension[cols]
+
+    def forward(self) -> None:
+        """Recompute positions after :meth:`reset_joint` (full scheme; the slaved one needs nothing)."""
+        if self.data is not None:
+            mujoco.mj_forward(self.model, self.data)
 
     @property
     def theta_rad(self) -> np.ndarray:

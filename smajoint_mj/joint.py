@@ -173,6 +173,13 @@ class SimJoint:
         """Step with the current drive until the clock reaches ``t`` (to within half a step)."""
         self.run(round((t - self.data.time) / self.dt))
 
+    def forward(self) -> None:
+        """Make every derived quantity of ``data`` (body poses, tendon paths, cameras) match the state,
+        for a viewer or a renderer. The slaved scheme keeps only qpos/qvel/time current while it
+        steps; the full scheme's data is already consistent after each step."""
+        if self.scheme == "slaved":
+            mujoco.mj_forward(self.model, self.data)
+
     # --- readings --------------------------------------------------------------------
     @property
     def time_s(self) -> float:

@@ -243,6 +243,7 @@ class SlavedJoints:
                     tab[k, T_L, centre], si.length, si.initial_strain, si.pulley_mass * p.sim.pulley_mass_scale,
                     si.pulley_mass * si.gravity, si.damping)
         self.theta, self.omega = self.joints[J_THETA], self.joints[J_OMEGA]
+        self.strain0 = self.bundles[B_STRAIN0]  # eps_0 per bundle (a view: writable, as SmaTendons')
         self.clock = np.zeros(1)
         self.model, self.data = model, data
         if data is not None:

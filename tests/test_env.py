@@ -95,7 +95,7 @@ def test_domain_randomisation_changes_the_plant_in_range():
 
 @pytest.mark.parametrize("ranges, match", [
     ({"wire.prestress_mpa": (-10.0, 50.0)}, "must be >= 0|outside the parameter.s bounds"),
-    ({"wire.length_mm": (20.0, 80.0)}, "stable limit"),  # a 20 mm wire needs a smaller time step
+    ({"wire.length_mm": (1.0, 80.0)}, "stable limit"),  # a 1 mm wire needs a smaller time step (0.4 ms)
     ({"wire.nonsense": (0.0, 1.0)}, "unknown key"),
     ({"wire.prestress_mpa": (60.0, 40.0)}, "lo <= hi"),
     ({"wire.wiring": (0.0, 1.0)}, "only numeric"),

@@ -128,6 +128,7 @@ class JointEnv(gym.Env):
             cam = CameraFrames(joint.model, RENDER_SIZE).camera  # the docs' free camera on the joint
             self._renderer = (joint.model, r, cam)
         _, r, cam = self._renderer
+        joint.forward()  # poses and tendon paths of the current state
         r.update_scene(joint.data, camera=cam)
         return r.render().copy()
 

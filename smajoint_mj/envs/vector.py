@@ -14,7 +14,6 @@ share (the model's geometry, the time step, the sensor, the control period:
 from __future__ import annotations
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -23,7 +22,6 @@ from ..batch import BatchJoint
 from ..params import ZERO_C_K
 from ..plant import quantize_duty
 from ..sensor import Encoder
-from ..sma import S_STRESS, WireConstants, WireState
 from .core import EnvConfig, Episodes, bundle_power_w, observation_names
 
 
@@ -44,17 +42,10 @@ class JointVectorEnv(VectorEnv):
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
         base = self.cfg.params
         self.joint = BatchJoint([base] * n)
-        m = self.joint.model
         self._substeps = self.cfg.substeps(base)
         self._levels = base.drive.pwm_levels
         self._encoders = [Encoder(base.sensor) for _ in range(n)]
         self._batched_encoder = Encoder(base.sensor) if base.sensor.noise_v_rms == 0 else None
-        # Each sub-env's coordinates in the one model, to reset it alone.
-        self._qpos, self._dofs = [], []
-        for i in range(n):
-            ids = [j for j in range(m.njnt) if m.joint(j).name.startswith(f"j{i}_")]
-            self._qpos.append(np.concatenate([np.arange(m.jnt_qposadr[j], m.jnt_qposadr[j] + _nq(m, j)) for j in ids]))
-            self._dofs.append(np.concatenate([np.arange(m.jnt_dofadr[j], m.jnt_dofadr[j] + _nv(m, j)) for j in ids]))
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self._autoreset = np.zeros(n, dtype=bool)
         self._theta_deg = np.zeros(n)
@@ -107,28 +98,16 @@ class JointVectorEnv(VectorEnv):
 
     # --- helpers ---------------------------------------------------------------------------
     def _reset_envs(self, mask: np.ndarray, options: dict) -> dict:
-        joint, ep, m, d = self.joint, self.episodes, self.joint.model, self.joint.data
-        w = joint.wires
+        joint, ep = self.joint, self.episodes
         idx = np.flatnonzero(mask)
         kinds = np.array([""] * self.num_envs, dtype=object)
         for i in idx:
             params, noise_seed = ep.draw(i, self._rngs[i], options, vector=True)
-            d.qpos[self._qpos[i]] = m.qpos0[self._qpos[i]]
-            d.qvel[self._dofs[i]] = 0.0
-            d.qacc_warmstart[self._dofs[i]] = 0.0
-            cols = slice(2 * i, 2 * i + 2)
-            si = params.si()
-            c = WireConstants.from_si([si, si])
-            w.constants.array[:, cols] = c.array
-            w.strain0[cols] = si.initial_strain
-            w.state.array[:, cols] = WireState.initial(c, si.prestress, si.initial_strain).array
-            w.duty[cols] = 0.0
-            w.tension[cols] = c.n_wires * c.area * np.maximum(w.state.array[S_STRESS, cols], 0.0)
-            d.ctrl[w.actuator_ids[cols]] = w.tension[cols]
+            joint.reset_joint(i, params.si())  # pose at rest, fresh wires with this episode's constants
             self._encoders[i] = Encoder(params.sensor)
             self._encoders[i]._rng = np.random.default_rng(noise_seed)
             kinds[i] = ep.kinds[i]
-        mujoco.mj_forward(m, d)  # positions of the sub-envs just reset
+        joint.forward()  # positions of the sub-envs just reset
         theta = self._measure(joint.theta_rad)
         for i in idx:
             self._theta_deg[i] = np.degrees(theta[i])
@@ -148,10 +127,3 @@ class JointVectorEnv(VectorEnv):
                                     s.sigma.reshape(n, 2) * 1e-6, np.degrees(self.joint.theta_rad)])
         return self.episodes.observe(self._theta_deg, priv)
 
-
-def _nq(m, j) -> int:
-    return {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(m.jnt_type[j], 1)
-
-
-def _nv(m, j) -> int:
-    return {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(m.jnt_type[j], 1)
