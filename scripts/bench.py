@@ -130,7 +130,8 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
     runs = [once() for _ in range(repeat)]
     # the CPU time of the process is less disturbed by other load on the machine than its wall time
     out = {"startup_step_0p5_s": min(w for w, _, _ in runs), "startup_step_0p5_cpu_s": min(c for _, _, c in runs)}
-    # import share: the sum of the top-level imports' cumulative times (python -X importtime)
+    # import share: the sum of the top-level imports' cumulative times (python -X importtime); it
+    # includes the modules numba imports while it loads the cached kernel, so it overlaps the next
     _, err, _ = once("-X", "importtime")
     total = 0
     for line in err.splitlines():
@@ -410,8 +411,8 @@ MAIN_ROWS = [
     ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
     ("smajoint step --duration 0.5, whole process, s", "startup_step_0p5_s", "<= 1.0"),
     ("  the same, CPU s", "startup_step_0p5_cpu_s", ""),
-    ("  of which imports, s", "startup_import_s", ""),
-    ("  of which numba cache load, s", "startup_compile_s", ""),
+    ("  imports (incl. numba's during its cache load), s", "startup_import_s", ""),
+    ("  numba cache load (first call - second), s", "startup_compile_s", ""),
     ("smajoint paper, wall s (2 cores)", "paper_wall_s", "<= 3"),
     ("smajoint paper --jobs 1, wall s", "paper_wall_1core_s", "<= 5"),
     ("smajoint paper --preset full, wall s", "paper_full_model_wall_s", ""),
