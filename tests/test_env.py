@@ -95,14 +95,16 @@ def test_domain_randomisation_changes_the_plant_in_range():
 
 @pytest.mark.parametrize("ranges, match", [
     ({"wire.prestress_mpa": (-10.0, 50.0)}, "must be >= 0|outside the parameter.s bounds"),
-    ({"wire.length_mm": (1.0, 80.0)}, "stable limit"),  # a 1 mm wire needs a smaller time step (0.4 ms)
+    ({"wire.length_mm": (20.0, 80.0)}, "stable limit"),  # at dt = 2 ms a 20 mm wire needs < 1.8 ms
     ({"wire.nonsense": (0.0, 1.0)}, "unknown key"),
     ({"wire.prestress_mpa": (60.0, 40.0)}, "lo <= hi"),
     ({"wire.wiring": (0.0, 1.0)}, "only numeric"),
 ])
 def test_bad_randomisation_ranges(ranges, match):
+    # dt = 2 ms: the slaved default's 0.5 ms is stable for every wire the bounds allow (5 mm: 0.9 ms)
+    coarse = JointParams().with_overrides({"sim": {"timestep_s": 2e-3}})
     with pytest.raises(ParamError, match=match):
-        JointEnv(randomize=ranges)
+        JointEnv(params=coarse, randomize=ranges)
 
 
 def test_range_outside_declared_bounds_is_one_line(tmp_path, capsys):

@@ -129,7 +129,9 @@ def check_folder(folder: Path, name: str, sig: str, complete: bool | None = None
 @pytest.mark.parametrize("moment, ticks", [("mid-run", 150), ("late", 4000), ("final-write", 0)])
 def test_step_keeps_whole_files_on_every_signal(tmp_path, sig, moment, ticks):
     folder = tmp_path / "out"
-    run = Run(["step", "--out", str(folder)], tmp_path)  # the whole staircase, 6001 ticks
+    # the whole staircase, 6001 ticks, on the full 3-DOF model: the slaved default runs it in ~2 s,
+    # too fast to send a signal at a chosen tick; the files are written the same way on both
+    run = Run(["step", "--preset", "full", "--out", str(folder)], tmp_path)
     signal_at(run, sig, "mid-run" if moment == "late" else moment, folder, ticks)
     code = run.finish()
     assert code == 130, run.text[-800:]
