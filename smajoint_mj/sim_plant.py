@@ -16,7 +16,6 @@ from .params import JointParams
 from .plant import Sample, quantize_duty
 from .sensor import Encoder
 
-
 # MuJoCo's own alarms: a NaN, infinite or huge (> 1e10) position, velocity, acceleration or control.
 # On them MuJoCo resets the state to the model's rest pose and carries on, so a diverged run would
 # otherwise look like a finite but meaningless one.
@@ -32,6 +31,18 @@ def check_physics(data) -> None:
         if data.warning[warning].number:
             raise NonFiniteState(f"the physics diverged at t = {data.time:.4f} s: MuJoCo found a NaN, infinite or "
                                  f"huge {what} (index {data.warning[warning].lastinfo})")
+
+
+def check_slaved(joint) -> None:
+    """The slaved scheme's equivalent of MuJoCo's alarms (MuJoCo does not step its data there):
+    raise :class:`~smajoint_mj.loop.NonFiniteState` on a NaN, infinite or huge (> 1e10, MuJoCo's
+    limit) hinge angle or velocity."""
+    w = joint.wires
+    theta, omega = float(w.theta[0]), float(w.omega[0])
+    if not (abs(theta) < 1e10 and abs(omega) < 1e10):  # NaN fails both comparisons
+        what = "joint position" if not abs(theta) < 1e10 else "joint velocity"
+        raise NonFiniteState(f"the physics diverged at t = {joint.time_s:.4f} s: the slaved joint has a NaN, "
+                             f"infinite or huge {what} (theta = {theta:g} rad, omega = {omega:g} rad/s)")
 
 
 class SimPlant:
@@ -51,7 +62,10 @@ class SimPlant:
 
     def wait_until(self, t: float) -> None:
         self.joint.advance_to(t)
-        check_physics(self.joint.data)
+        if self.joint.scheme == "slaved":
+            check_slaved(self.joint)
+        else:
+            check_physics(self.joint.data)
 
     def telemetry(self) -> dict[str, float]:
         out = self.joint.telemetry()

@@ -97,7 +97,7 @@ def test_a_non_finite_state_stops_the_run_naming_it(tmp_path, monkeypatch, capsy
 
     def nan_after(self):
         out = original(self)
-        if self.joint.time_s > 0.3:
+        if self.joint.time_s > 0.305:  # from the tick at 0.31 s (0.3 s itself may be 0.3 + 1 ulp)
             out["temp_left_c"] = math.nan
         return out
 
@@ -118,12 +118,19 @@ def test_mujoco_divergence_is_caught(params):
     from smajoint_mj.loop import NonFiniteState
     from smajoint_mj.sim_plant import SimPlant
 
-    plant = SimPlant(params)
+    full = params.with_overrides({"sim": {"scheme": "full", "timestep_s": 2e-4}})  # MuJoCo steps its data
+    plant = SimPlant(full)
     plant.wait_until(0.01)  # fine so far
     plant.joint.data.qvel[:] = 1e30  # what a blown-up step leaves
     with pytest.raises(NonFiniteState, match="MuJoCo found a NaN, infinite or huge joint"):
         plant.wait_until(0.02)
     assert plant.joint.data.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number > 0
+    # the slaved default (MuJoCo only holds its pose): the same alarm from the hinge's own state
+    plant = SimPlant(params)
+    plant.wait_until(0.01)
+    plant.joint.wires.omega[0] = math.nan  # a huge but finite velocity would end at the hinge's stop
+    with pytest.raises(NonFiniteState, match="slaved joint has a NaN, infinite or huge joint"):
+        plant.wait_until(0.02)
 
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
