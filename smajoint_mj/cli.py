@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
+import smajoint_mj.cli_control  # noqa: F401  (registers tune and compare-controllers)
 
 from . import env_cli  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
 from . import signals

@@ -1,0 +1,230 @@
+"""Model-based controllers: an observer of the wire model, the heat law inverted, wires biased below A_s.
+
+The PI's three limits (Section 3.3 of the paper) and what answers each:
+
+* **Slow, nonlinear heating** (the duty sets a power, the power a temperature through a
+  4.8 s thermal time constant, and the angle follows the temperature only inside the
+  transformation window): the controller knows each wire's temperature from an observer,
+  a copy of the wire model (``smajoint_mj.sma``) fed only with what a board has: the 8-bit
+  duties it sent and the strains the measured angle implies (Eq. 10-12). The heat law
+  (Eq. 9, 19) inverted gives the duty that reaches a wanted temperature by the next tick.
+* **Dead zone below A_s**: each wire is held at a bias just below its stress-shifted A_s,
+  A_s + sigma / C_A - margin, with sigma the stress a quasi-static inverse of the nominal model
+  expects at the reference (:meth:`ThermalCascade.static_model`), plus a tuned share
+  ``stress_comp`` of the observer's departure from it. (Following the observer's stress fully
+  is unstable: as both wires co-contract the stress rises, the bias follows it, and the stress
+  ratchets; measured: 430 MPa and 115 C within 10 s.) The cost is the holding power, reported
+  as the run's electrical energy.
+* **Hysteresis**: the antagonist is the fast way back. A wire that must let go does not wait
+  to cool through its M window: the other wire, already at the edge of its own A window,
+  heats by a few kelvin and pulls.
+
+Two laws use these parts:
+
+:class:`ThermalCascade` commands temperatures (e = theta_ref - theta in degrees; left = flexion)::
+
+    w     = kP e + I + kFF d(theta_ref)/dt                  (K; clipped to +-w_max)
+    dI/dt = kI e + (w_s - w) kI / kP                        (back-calculation, like the PI's)
+    T*_work = bias + max(ff_gain rise(theta_ref) + w, 0),  T*_idle = bias + max(-w, 0)
+    duty  = heat-law inverse (T_est -> T* in one period), T* capped at T_max
+
+with rise(theta_ref) the static inverse's reduced temperature above A_s (reference -> phase
+fraction -> temperature). :class:`BiasedPI` keeps the paper's PI law on both wires and only
+raises each duty to at least the one that holds the wire at its bias.
+
+Both work on floats or on numpy arrays of gains (a batch of variants), like the PI.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from smajoint_mj.params import ZERO_C_K, JointParams
+from smajoint_mj.sma import C_H0_FORCED, C_H2_FORCED, WireConstants, WireState, wire_step
+
+from .thermal import HeatLaw
+
+
+def _col(gain: np.ndarray) -> np.ndarray:
+    """A per-variant gain as a column against (variants, 2 wires) arrays."""
+    return gain[:, None] if gain.ndim else gain
+
+
+class ThermalCascade:
+    """See the module docstring. ``params`` is the design model (nominal unless told otherwise)."""
+
+    def __init__(self, params: JointParams | None = None, kp: float = 2.0, ki: float = 5.0, kff: float = 0.0,
+                 margin_k: float = 2.0, t_max_c: float = 115.0, w_max_k: float = 30.0,
+                 stress_comp: float = 0.0, ff_gain: float = 1.0, adapt_rate: float = 0.0) -> None:
+        params = params or JointParams()
+        self.heat = HeatLaw.from_params(params)
+        self.si = si = params.si()
+        self.margin = np.asarray(margin_k, float)
+        self.stress_comp = np.asarray(stress_comp, float)
+        # Eq. 10-12: a wire's strain changes by (r1 - r2)/2 theta / l (Eq. 11's transmission)
+        self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
+        self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
+        self.ff_gain = np.asarray(ff_gain, float)
+        self.adapt_rate = np.asarray(adapt_rate, float)
+        self.kc = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1.0), 0.0)
+        self.t_max = np.asarray(t_max_c, float) + ZERO_C_K
+        self.w_max = np.asarray(w_max_k, float)
+        self.fan = None  # the experiment's fan (on)
+        self.reset()
+
+    def _observer(self, n: int) -> None:
+        self._n = n
+        self.wire_c = WireConstants.from_si([self.si] * (2 * n))
+        self.h_design = self.wire_c.array[[C_H0_FORCED, C_H2_FORCED]].copy()
+        self.h_scale = np.ones(n)
+        self.wire = WireState.initial(self.wire_c, self.si.prestress, self.si.initial_strain)
+        self.fan_on = np.ones(2 * n)
+
+    def reset(self) -> None:
+        self._n = 0
+        self.integral = 0.0
+        self.prev_ref = None
+        self._terms = {"w_k": 0.0, "i_k": 0.0, "t_est_left_c": 0.0, "t_est_right_c": 0.0,
+                       "t_set_left_c": 0.0, "t_set_right_c": 0.0}
+
+    def update(self, theta_ref_deg, theta_deg, dt: float):
+        e = np.asarray(theta_ref_deg, float) - np.asarray(theta_deg, float)
+        n = int(np.size(e)) if np.ndim(e) else 1
+        if self._n != n:
+            self._observer(n)
+        st = self.wire
+        temp = st.temp.reshape(n, 2)
+        sigma = st.sigma.reshape(n, 2)
+        # the edge of each wire's A window at the stress the static model expects at the reference
+        # (plus a share of the estimated stress's departure from it), minus a margin
+        sigma_ff, rise = self.static_model(theta_ref_deg)
+        sigma_bias = sigma_ff + _col(self.stress_comp) * (sigma - sigma_ff)
+        bias = self.si.As + sigma_bias / self.si.C_A - _col(self.margin)
+        self._hs = self.h_scale  # the convection correction the heat-law inverse uses this tick
+        d_left, d_right = self._duties(e, theta_ref_deg, dt, temp, bias, rise)
+        d_left, d_right = self.heat.quantize(d_left), self.heat.quantize(d_right)
+        self._terms.update({"t_est_left_c": temp[:, 0] - ZERO_C_K, "t_est_right_c": temp[:, 1] - ZERO_C_K,
+                            "t_bias_left_c": bias[:, 0] - ZERO_C_K, "t_bias_right_c": bias[:, 1] - ZERO_C_K,
+                            "sigma_est_left_mpa": sigma[:, 0] * 1e-6, "sigma_est_right_mpa": sigma[:, 1] * 1e-6})
+        # the observer: the wire model on the duties sent (the board applies exactly these 8-bit
+        # duties) and the strains the measured angle implies (Eq. 10-12)
+        theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
+        strain = np.empty(2 * n)
+        strain[0::2] = self.si.initial_strain - self.strain_per_rad * theta
+        strain[1::2] = self.si.initial_strain + self.strain_per_rad * theta
+        duty = np.empty(2 * n)
+        duty[0::2], duty[1::2] = d_left, d_right
+        wire_step(st, self.wire_c, dt, strain, duty, self.fan_on)
+        self._adapt(theta_deg, n, dt)
+        if n == 1 and np.ndim(e) == 0:
+            self._terms = {k: v[0] if np.ndim(v) else v for k, v in self._terms.items()}
+            return float(d_left[0]), float(d_right[0])
+        return d_left, d_right
+
+    def _adapt(self, theta_deg, n: int, dt: float) -> None:
+        """Correct the observer's convection from the measured angle (``adapt_rate`` > 0).
+
+        The working wire (the one the joint leans towards) must be about as hot as the static
+        inverse says the measured angle needs; if the observer thinks it is hotter, the real wire
+        loses more heat than the model (h larger), and the correction grows, and vice versa.
+        Only away from the middle (|theta| > 3 deg), where the working wire is in its window, and
+        only upwards (1 to 3 times the design's h): where the real wire keeps *more* heat than the
+        model, the joint lags as both wires co-contract, the angle reads as a cold working wire and
+        a downward correction ran away (measured: 261 C on the h0 x 0.5 plant).
+
+        Off by default: at 0.5 /s it cured the h0 x 2 plant (bias-pi on the 0.1 Hz sine: RMSE
+        17.9 -> 0.81 deg) but, across the whole comparison matrix, the upward correction also
+        ran away (an estimate colder than the wire, more power, co-contraction, a lagging angle
+        read as a hot working wire): cascade 18 deg RMSE on the nominal plant, bias-pi up to
+        262 C on four perturbed plants. A correction needs a signal co-contraction cannot fake.
+        """
+        if not np.any(self.adapt_rate):
+            return
+        theta = np.broadcast_to(np.asarray(theta_deg, float), (n,))
+        temp = self.wire.temp.reshape(n, 2)
+        for i in range(n):
+            if abs(theta[i]) < 3.0:
+                continue
+            sigma, rise = self.static_model(float(theta[i]))
+            t_static = self.si.As + rise + sigma / self.si.C_A
+            working = temp[i, 0] if theta[i] > 0 else temp[i, 1]
+            rate = self.adapt_rate[i] if self.adapt_rate.ndim else self.adapt_rate
+            self.h_scale[i] = float(np.clip(self.h_scale[i] * np.exp(rate * dt * (working - t_static) / 10.0),
+                                            1.0, 3.0))
+        self.wire_c.array[[C_H0_FORCED, C_H2_FORCED]] = self.h_design * np.repeat(self.h_scale, 2)
+        self._terms["h_scale"] = self.h_scale.copy() if n > 1 else self.h_scale[0]
+
+    def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
+        """The outer law in kelvin and the heat-law inverse (see the module docstring)."""
+        rate = 0.0 if self.prev_ref is None else (theta_ref_deg - self.prev_ref) / dt
+        self.prev_ref = theta_ref_deg
+        w = self.kp * e + self.integral + self.kff * rate
+        w_s = np.clip(w, -self.w_max, self.w_max)
+        self.integral = self.integral + dt * (self.ki * e + self.kc * (w_s - w))
+        w_col = np.reshape(w_s, (-1,)) if np.ndim(w_s) else np.array([w_s])
+        ff = self.ff_gain * rise
+        ff_left, ff_right = (ff, 0.0) if theta_ref_deg > 0 else (0.0, ff)
+        t_left = np.minimum(bias[:, 0] + np.maximum(ff_left + w_col, 0.0), self.t_max)
+        t_right = np.minimum(bias[:, 1] + np.maximum(ff_right - w_col, 0.0), self.t_max)
+        self._terms = {"w_k": w_s, "i_k": self.integral, "t_set_left_c": t_left - ZERO_C_K,
+                       "t_set_right_c": t_right - ZERO_C_K}
+        return (self.heat.duty_to_reach(temp[:, 0], t_left, dt, self._hs),
+                self.heat.duty_to_reach(temp[:, 1], t_right, dt, self._hs))
+
+    def static_model(self, theta_deg: float) -> tuple[float, float]:
+        """The quasi-static inverse of the nominal model at ``theta_deg``: (stress, K above A_s).
+
+        The other wire is cold martensite stretched elastically (E_M) by the joint's strain change
+        a = (r1 - r2)/2 |theta| / l (Eq. 10-12), so both carry sigma = sigma_0 + E_M a; the
+        contracting wire has shortened by a at that stress, so its martensite fraction is
+        xi = 1 - (a + (sigma - sigma_0) / E_A) / eps_L (Eq. 4); Eq. 8 on the major heating branch
+        gives its reduced temperature A_s + (A_f - A_s) acos(2 xi - 1) / pi. Returned: sigma (Pa)
+        and how far that reduced temperature is above A_s (K).
+        """
+        si = self.si
+        a = self.strain_per_rad * abs(np.radians(theta_deg))
+        sigma = si.prestress + si.E_M * a
+        xi = np.clip(1.0 - (a + (sigma - si.prestress) / si.E_A) / si.eps_L, 0.0, 1.0)
+        rise = (si.Af - si.As) * np.arccos(2.0 * xi - 1.0) / np.pi
+        return float(sigma), float(rise)
+
+    def terms(self) -> dict[str, float]:
+        return {k: float(v) if np.ndim(v) == 0 else v for k, v in self._terms.items()}
+
+
+class BiasedPI(ThermalCascade):
+    """The paper's PI (duty per degree, back-calculation) on wires that are never let cool below a bias.
+
+    Each wire gets the larger of its PI duty and the duty that holds it at its bias just below the
+    stress-shifted A_s (heat-law inverse from the observer's temperature, as in
+    :class:`ThermalCascade`). The working wire runs above the bias, so there the PI is unchanged;
+    the idle wire waits at the edge of its window instead of cooling to ambient, so the cold start
+    heats both at once and a change of direction meets no dead zone. Optional feed-forward of the
+    static inverse's rise, converted to duty by the loop's own gain ``ff_duty_per_k``.
+    """
+
+    def __init__(self, params: JointParams | None = None, kp: float = 0.8, ki: float = 0.5, kc: float = np.nan,
+                 margin_k: float = 2.0, stress_comp: float = 0.0, t_max_c: float = 115.0,
+                 adapt_rate: float = 0.0) -> None:
+        super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c, stress_comp=stress_comp,
+                         adapt_rate=adapt_rate)
+        from .pi import AntagonisticPI
+
+        kp_a, ki_a, kc_a = (np.asarray(g, float) for g in (kp, ki, kc))
+        kc_a = np.where(np.isnan(kc_a), np.where(kp_a > 0, ki_a / np.where(kp_a > 0, kp_a, 1.0), 0.0), kc_a)
+        scalar = not (np.ndim(kp_a) or np.ndim(ki_a) or np.ndim(kc_a))
+        self.pi = AntagonisticPI(float(kp_a), float(ki_a), float(kc_a)) if scalar else AntagonisticPI(kp_a, ki_a, kc_a)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "pi"):
+            self.pi.reset()
+
+    def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
+        pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
+        hold_l = self.heat.duty_to_reach(temp[:, 0], np.minimum(bias[:, 0], self.t_max), dt, self._hs)
+        hold_r = self.heat.duty_to_reach(temp[:, 1], np.minimum(bias[:, 1], self.t_max), dt, self._hs)
+        # never more than the duty that takes the (estimated) wire to the temperature cap
+        pl = np.minimum(pl, self.heat.duty_to_reach(temp[:, 0], self.t_max, dt, self._hs))
+        pr = np.minimum(pr, self.heat.duty_to_reach(temp[:, 1], self.t_max, dt, self._hs))
+        self._terms = {k: v for k, v in self.pi.terms().items()}
+        return np.maximum(pl, hold_l), np.maximum(pr, hold_r)
