@@ -7,7 +7,9 @@ it would alone, but MuJoCo's fixed per-step cost, the per-step Python cost and t
 per-tick controller cost are paid once for all of them: the SMA kernel runs over all 2N
 bundles, the PI controller and the sensor model over arrays of N.
 
-All variants share one time step and control period (they step together).
+All variants share one time step and control period (they step together). On the slaved
+scheme (the default, :mod:`smajoint_mj.slaved`) the variants need no combined MuJoCo model:
+each brings its own tendon-geometry table and the compiled kernel steps all of them.
 """
 from __future__ import annotations
 
@@ -24,6 +26,20 @@ from .params import ZERO_C_K, JointParams, ParamError
 from .plant import quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
+from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI, WireConstants, WireState
+
+
+def _joint_coordinates(m: mujoco.MjModel, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """qpos and dof addresses of variant ``i``'s joints (prefix ``j<i>_``; hinge and slides)."""
+    ids = [j for j in range(m.njnt) if m.joint(j).name.startswith(f"j{i}_")]
+    return (np.array([m.jnt_qposadr[j] for j in ids], dtype=int), np.array([m.jnt_dofadr[j] for j in ids], dtype=int))
+
+
+def _per_variant(x, n: int) -> np.ndarray:
+    """A controller output as an array of n floats (it may return one value for all)."""
+    x = np.asarray(x, dtype=float)
+    return x if x.shape == (n,) else np.full(n, x)
+
 
 SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
 
@@ -57,6 +73,14 @@ class BatchJoint:
             check_timestep(p)
         self.variants = variants
         self.n = len(variants)
+        self.compiled = sim.stepping == "compiled"
+        self.dt = sim.timestep_s
+        if sim.scheme == "slaved":
+            from .slaved import SlavedJoints
+
+            self.model = self.data = None
+            self.wires = SlavedJoints(variants, self.dt)
+            return
         self.model = build_batch_model(variants)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -67,23 +91,58 @@ class BatchJoint:
             m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_pulley_hinge")]
             for i in range(self.n)])
         self.dt = m.opt.timestep
-        self.compiled = sim.stepping == "compiled"
 
     def set_drive(self, duty_left, duty_right, fan) -> None:
         duty = self.wires.duty.reshape(self.n, 2)
-        duty[:, 0] = np.clip(duty_left, 0.0, 1.0)
-        duty[:, 1] = np.clip(duty_right, 0.0, 1.0)
-        self.wires.fan[:] = np.repeat(np.broadcast_to(np.asarray(fan, float), (self.n,)), 2)
+        np.clip(duty_left, 0.0, 1.0, out=duty[:, 0])
+        np.clip(duty_right, 0.0, 1.0, out=duty[:, 1])
+        if np.ndim(fan) == 0:  # one fan command for all (the common case: no per-call array work)
+            self.wires.fan[:] = float(fan)
+        else:
+            self.wires.fan.reshape(self.n, 2)[:] = np.asarray(fan, float)[:, None]
 
     def run(self, n_steps: int) -> None:
         self.wires.run(n_steps, self.compiled)
 
+    def reset_joint(self, i: int, si) -> None:
+        """Joint ``i`` back to its initial pose at rest, its wires fresh with the constants of ``si``
+        (the same geometry: what needs another model cannot change inside a batch). Call
+        :meth:`forward` after the last reset of a tick."""
+        w = self.wires
+        cols = slice(2 * i, 2 * i + 2)
+        c = WireConstants.from_si([si, si])
+        w.constants.array[:, cols] = c.array
+        w.strain0[cols] = si.initial_strain
+        w.state.array[:, cols] = WireState.initial(c, si.prestress, si.initial_strain).array
+        w.duty[cols] = 0.0
+        w.tension[cols] = c.n_wires * c.area * np.maximum(w.state.array[S_STRESS, cols], 0.0)
+        if self.data is None:  # slaved scheme: the joint's own coordinate
+            w.theta[i] = w.omega[i] = 0.0
+            return
+        m, d = self.model, self.data
+        if not hasattr(self, "_coords"):
+            self._coords = [_joint_coordinates(m, i) for i in range(self.n)]
+        qpos, dofs = self._coords[i]
+        d.qpos[qpos] = m.qpos0[qpos]
+        d.qvel[dofs] = 0.0
+        d.qacc_warmstart[dofs] = 0.0
+        d.ctrl[w.actuator_ids[cols]] = w.tension[cols]
+
+    def forward(self) -> None:
+        """Recompute positions after :meth:`reset_joint` (full scheme; the slaved one needs nothing)."""
+        if self.data is not None:
+            mujoco.mj_forward(self.model, self.data)
+
     @property
     def theta_rad(self) -> np.ndarray:
+        if self.data is None:
+            return self.wires.theta.copy()
         return self.data.qpos[self.hinge_qpos].copy()
 
     @property
     def time_s(self) -> float:
+        if self.data is None:
+            return self.wires.time_s
         return float(self.data.time)
 
 
@@ -121,6 +180,8 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         "stress_left_mpa", "stress_right_mpa", "strain_left", "strain_right", "theta_true_deg")}
     ref_col, time_col, fan_col = np.empty(n_ticks), np.empty(n_ticks), np.empty(n_ticks)
     s = joint.wires.state
+    # per-side views of the wire state (updated in place by every step), made once
+    temp, xi, stress, eps = (s.array[row].reshape(n, 2) for row in (S_TEMP, S_XI, S_STRESS, S_STRAIN))
     for k in range(n_ticks):
         t = k * period
         joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
@@ -128,19 +189,18 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         theta_deg = np.degrees(measure(theta_true))
         ref = reference(t)
         left, right = controller.update(ref, theta_deg, period)
-        left = quantize_duty(np.broadcast_to(np.asarray(left, float), (n,)), levels)
-        right = quantize_duty(np.broadcast_to(np.asarray(right, float), (n,)), levels)
+        left = quantize_duty(_per_variant(left, n), levels)
+        right = quantize_duty(_per_variant(right, n), levels)
         fan = fan_command(controller, exp.fan)
         joint.set_drive(left, right, fan)
         fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
         cols["duty_left"][k], cols["duty_right"][k] = left, right
-        temp, xi, sig, eps = s.temp.reshape(n, 2), s.xi.reshape(n, 2), s.sigma.reshape(n, 2), s.strain.reshape(n, 2)
         for j, side in enumerate(SIDES):
             cols[f"temp_{side}_c"][k] = temp[:, j] - ZERO_C_K
             cols[f"xi_{side}"][k] = xi[:, j]
-            cols[f"stress_{side}_mpa"][k] = sig[:, j] * 1e-6
+            cols[f"stress_{side}_mpa"][k] = np.maximum(stress[:, j], 0.0) * 1e-6  # the wire carries max(s, 0)
             cols[f"strain_{side}"][k] = eps[:, j]
         if on_tick is not None:
             on_tick(k)

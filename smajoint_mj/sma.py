@@ -128,7 +128,7 @@ class WireConstants(_Rows):
     _index = _C
 
     @classmethod
-    def from_si(cls, sis: list[SiParams]) -> "WireConstants":
+    def from_si(cls, sis: list[SiParams]) -> WireConstants:
         """One bundle per entry of ``sis``."""
         a = np.full((len(CONST_FIELDS), len(sis)), np.nan)  # a row left unset is NaN, not stale memory
         for j, s in enumerate(sis):
@@ -154,7 +154,7 @@ class WireState(_Rows):
     _index = _S
 
     @classmethod
-    def initial(cls, c: WireConstants, prestress, strain, xi: float = 1.0) -> "WireState":
+    def initial(cls, c: WireConstants, prestress, strain, xi: float = 1.0) -> WireState:
         """Bundles at ambient temperature, pre-stressed, in phase ``xi`` (1 = martensite)."""
         n = c.n
         a = np.zeros((len(STATE_FIELDS), n))
@@ -176,7 +176,7 @@ class WireState(_Rows):
         """The stress the wires carry (no compression), Pa."""
         return np.maximum(self.stress, 0.0)
 
-    def copy(self) -> "WireState":
+    def copy(self) -> WireState:
         return WireState(self.array.copy())
 
 

@@ -103,3 +103,13 @@ def test_noise_is_the_seeded_generators_draws_added_without_bias():
     arr = exact.measure(np.zeros(400))  # many joints: each gets its own draw
     assert arr.shape == (400,) and np.std(arr) * exact.volts_per_rad == pytest.approx(sigma, rel=0.15)
     assert abs(np.mean(arr)) * exact.volts_per_rad < 4 * sigma / math.sqrt(400)  # unbiased
+
+
+def test_scalar_fast_path_equals_the_array_path():
+    """measure() on one float takes a shortcut (once per control tick); it must give exactly what
+    the step-by-step volts -> counts -> angle path gives for an array."""
+    enc = Encoder()
+    thetas = np.random.default_rng(0).uniform(-3.5, 3.5, 5000)
+    scalar = np.array([enc.measure(float(t)) for t in thetas])
+    np.testing.assert_array_equal(scalar, enc.measure(thetas))
+    assert len(np.unique(scalar)) > 500  # many different counts were hit
