@@ -18,9 +18,21 @@ import subprocess
 from pathlib import Path
 
 from smajoint_mj.cli_checks import check_out_dir, check_out_file, check_viewer, path_arg
-from smajoint_mj.cli_common import (UserError, add_common, add_run_options, check_run_length, command_group,
-                                    controller_from_args, exit_status, load_params, make_sink, number, print_metrics,
-                                    run_options, run_with_progress)
+from smajoint_mj.cli_common import (
+    UserError,
+    add_common,
+    add_run_options,
+    check_run_length,
+    command_group,
+    controller_from_args,
+    exit_status,
+    load_params,
+    make_sink,
+    number,
+    print_metrics,
+    run_options,
+    run_with_progress,
+)
 from smajoint_mj.experiments import EXPERIMENTS
 
 JOG_MAX_SECONDS = 2.0

@@ -18,12 +18,31 @@ import hardware.cli  # noqa: F401  (registers the board commands: hil, firmware,
 import smajoint_mj.cli_control  # noqa: F401  (registers tune and compare-controllers)
 import smajoint_mj.identify_cli  # noqa: F401  (registers identify)
 
-from . import env_cli  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
-from . import signals
+from . import (
+    env_cli,  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+    signals,
+)
 from .cli_checks import check_viewer, path_arg
-from .cli_common import (MAX_DURATION_S, MAX_JOBS, UserError, add_common, add_param_options, add_run_options,
-                         check_run_length, command_group, controller_from_args, finish, load_params, make_sink,
-                         out_dir, print_paper_table, run_main, run_options, run_with_progress, number)
+from .cli_common import (
+    MAX_DURATION_S,
+    MAX_JOBS,
+    UserError,
+    add_common,
+    add_param_options,
+    add_run_options,
+    check_run_length,
+    command_group,
+    controller_from_args,
+    finish,
+    load_params,
+    make_sink,
+    number,
+    out_dir,
+    print_paper_table,
+    run_main,
+    run_options,
+    run_with_progress,
+)
 from .experiments import EXPERIMENTS, design_sweep
 from .params import JointParams, param_table
 
@@ -202,8 +221,15 @@ def cmd_sweep(args) -> int:
 
     from .output import atomic_path, write_text_atomic
     from .parallel import ClusterError
-    from .sweep import (MAX_VARIANT_TICKS, common_stable_timestep, make_variants, metric_names, parse_axis,
-                        plot_sweep, run_sweep_kept)
+    from .sweep import (
+        MAX_VARIANT_TICKS,
+        common_stable_timestep,
+        make_variants,
+        metric_names,
+        parse_axis,
+        plot_sweep,
+        run_sweep_kept,
+    )
 
     if not args.vary:
         raise UserError("sweep needs at least one --vary section.key=values")

@@ -14,8 +14,8 @@ All runs have the fan on, as in Section 4 (4.2 does not say; 4.3 and 4.4 do).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

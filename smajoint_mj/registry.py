@@ -7,8 +7,9 @@ plus its reference and metrics functions; both CLIs (``smajoint NAME``, ``smajoi
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 
 @dataclass(frozen=True)

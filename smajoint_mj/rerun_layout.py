@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import rerun.blueprint as rrb
 
-from .columns import COLUMNS, RED, PURPLE
+from .columns import COLUMNS, PURPLE, RED
 
 APP_ID = "smajoint"
 TIMELINE = "sim_time"
@@ -120,7 +120,7 @@ class Mode:
     hardware: bool
 
     @classmethod
-    def of(cls, columns, hardware: bool) -> "Mode":
+    def of(cls, columns, hardware: bool) -> Mode:
         cols = set(columns)
         return cls(kinematic=all(c in cols for c in QPOS_COLUMNS),
                    wire_state=any(c.startswith("temp_") for c in cols),

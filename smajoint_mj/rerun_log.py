@@ -39,8 +39,19 @@ import rerun as rr
 from .model import load_model
 from .params import JointParams
 from .render import VIDEO_SIZE, CameraFrames
-from .rerun_layout import (ANGLE_ONLY_NOTE, APP_ID, EMULATED_TEMPERATURE_NOTE, NO_TEMPERATURE_NOTE, NOT_PLOTTED,
-                           QPOS_COLUMNS, TIMELINE, Mode, make_blueprint, series_path, series_style)
+from .rerun_layout import (
+    ANGLE_ONLY_NOTE,
+    APP_ID,
+    EMULATED_TEMPERATURE_NOTE,
+    NO_TEMPERATURE_NOTE,
+    NOT_PLOTTED,
+    QPOS_COLUMNS,
+    TIMELINE,
+    Mode,
+    make_blueprint,
+    series_path,
+    series_style,
+)
 from .rerun_scene import MjcfScene, temperature_colours
 
 __all__ = ["RerunSink", "APP_ID", "TIMELINE", "FRAME_STRIDE", "VIDEO_STRIDE", "VIDEO_SIZE", "make_blueprint"]

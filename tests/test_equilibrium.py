@@ -26,10 +26,10 @@ from smajoint_mj.params import JointParams
 
 def hand_computation(p: JointParams, k: float):
     EA, EM = p.wire.young_austenite_gpa * 1e9, p.wire.young_martensite_gpa * 1e9
-    eps_L, l = p.wire.max_recoverable_strain, p.wire.length_mm * 1e-3
+    eps_L, length = p.wire.max_recoverable_strain, p.wire.length_mm * 1e-3
     integral = 1.0 - EM / (EA - EM) * math.log((EA + EM) / (2 * EM))
     d_eps = eps_L * integral
-    return d_eps * l / k, p.wire.prestress_mpa * 1e6 + EM * d_eps
+    return d_eps * length / k, p.wire.prestress_mpa * 1e6 + EM * d_eps
 
 
 @pytest.mark.parametrize("prestress_mpa", [20.0, 100.0])

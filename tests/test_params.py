@@ -20,7 +20,7 @@ def test_table2_values_and_si_conversion(params):
 
 
 def test_every_parameter_names_a_source():
-    for key, value, source in source_table():
+    for key, _value, source in source_table():
         assert source, key
 
 

@@ -7,8 +7,8 @@ No display and no GPU needed.
 from __future__ import annotations
 
 import csv
-import os
 import math
+import os
 import shutil
 import subprocess
 import sys

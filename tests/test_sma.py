@@ -7,10 +7,11 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from smajoint_mj.joint import SmaTendons
-from smajoint_mj.params import JointParams, ZERO_C_K
+from smajoint_mj.params import ZERO_C_K, JointParams
 from smajoint_mj.sma import WireConstants, WireState, wire_step
 
 
