@@ -105,8 +105,13 @@ def metric_names(name: str, params: JointParams, duration=None, freq=None, seed=
     t = np.arange(tick_count(d, params.control.period_s)) * params.control.period_s
     reference = exp.reference(opts)
     ref = np.array([reference(x) for x in t])
-    return list(exp.metrics(Recording({"time_s": t, "theta_deg": ref, "theta_ref_deg": ref,
-                                       "error_deg": np.zeros_like(t)}), opts))
+    # every catalogued column a simulated run records (zeros: the wire state, the duties), the
+    # angle on the reference; a metrics function may read any of them
+    from .columns import CATALOGUE
+
+    cols = {name: np.zeros_like(t) for name in CATALOGUE}
+    cols.update(time_s=t, theta_deg=ref, theta_ref_deg=ref, theta_true_deg=ref)
+    return list(exp.metrics(Recording(cols), opts))
 
 
 def non_finite(rec) -> str:

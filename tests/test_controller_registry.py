@@ -56,7 +56,8 @@ def test_range_edges_are_allowed():
 def test_unknown_controller_names_the_known_ones():
     with pytest.raises(R.ControllerParamError) as err:
         R.spec("pid")
-    assert str(err.value) == "unknown controller 'pid' (known: pi, cascade, bias-pi, pulse)"
+    assert str(err.value) == f"unknown controller 'pid' (known: {', '.join(R.CONTROLLERS)})"
+    assert {"pi", "pulse"} <= set(R.CONTROLLERS)
 
 
 def test_register_refuses_a_second_entry_of_a_name():

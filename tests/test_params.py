@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
-from smajoint_mj.params import JointParams, ParamError, source_table
+from smajoint_mj.params import PRESETS, JointParams, ParamError, source_table
 
 
 def test_table2_values_and_si_conversion(params):
@@ -126,7 +127,9 @@ def test_presets_in_a_file(tmp_path):
     p = JointParams.from_toml(f)
     assert p.wire.max_recoverable_strain == 0.0098 and p.wire.length_mm == 90.0
     f.write_text("preset = 'nope'\n")
-    with pytest.raises(ParamError, match="preset = 'nope' is not a preset name \\(presets: table2, fig8, fast\\)"):
+    known = ", ".join(PRESETS)
+    assert known.startswith("table2, fig8, fast")
+    with pytest.raises(ParamError, match=re.escape(f"preset = 'nope' is not a preset name (presets: {known})")):
         JointParams.from_toml(f)
     base = JointParams().with_overrides({"wire.length_mm": 70.0})
     f.write_text("[joint]\nr2_mm = 10.2\n")

@@ -163,7 +163,8 @@ def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig):
 @pytest.mark.parametrize("sig", SIGNALS)
 def test_paper_keeps_whole_files_on_every_signal(tmp_path, sig):
     folder = tmp_path / "out"
-    run = Run(["paper", "--jobs", "2", "--out", str(folder)], tmp_path)
+    # on the full 3-DOF model: the slaved default can finish a worker's run before the signal
+    run = Run(["paper", "--preset", "full", "--jobs", "2", "--out", str(folder)], tmp_path)
     signal_at(run, sig, "mid-run", folder, 300)
     code = run.finish()
     assert code == 130 and "interrupted" in run.text and "Traceback" not in run.text, run.text[-800:]
