@@ -161,6 +161,7 @@ def test_an_atomic_write_never_leaves_a_cut_file(tmp_path):
 
 def test_the_signal_policy():
     """Outside a write a signal is a KeyboardInterrupt; inside one it waits, and is raised after."""
+    before = signal.getsignal(signal.SIGTERM)  # SIG_DFL, or another library's (ray.init installs one)
     signals.install()
     try:
         for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
@@ -180,4 +181,4 @@ def test_the_signal_policy():
         assert signals.pending() is None
     finally:
         signals.uninstall()
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) == before  # the handler from before is back
