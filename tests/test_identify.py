@@ -250,12 +250,7 @@ def test_recovery_of_a_moved_joint_and_a_held_out_staircase(tmp_path):
     assert v["rms_before_deg"] >= 3.0, v
 
 
-needs_toolchain = pytest.mark.skipif(
-    __import__("shutil").which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
-    reason="needs gcc-avr, arduino-core-avr and libsimavr-dev")
-
-
-@needs_toolchain
+@pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 @pytest.mark.slow
 def test_the_emulated_boards_excite_log_identifies_as_well_as_the_sims(tmp_path):
     # The path a lab takes: the excite program through the real firmware (simavr, lockstep with the
