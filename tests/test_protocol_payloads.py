@@ -179,3 +179,45 @@ def test_board_payloads_are_unsigned_where_the_document_says_u8_u16():
     err = P.ErrorPayload.parse(bytes([200, 0x40, 0x9C]))
     assert (err.code, err.dropped) == (200, 40000)
     assert P.parse_status(struct.pack("<10H", *([65535] * 10)))["errors_sent"] == 65535
+
+
+# --- protocol v2 (issue 13): sequence numbers, frame sizes, the HELLO_ACK of an older board ---
+def test_next_seq_counts_up_and_skips_the_reserved_numbers():
+    assert (P.SEQ_MIN, P.SEQ_MAX) == (1, 0xFFFE)  # PROTOCOL.md: 0 and 0xFFFF are reserved
+    assert P.next_seq(1) == 2 and P.next_seq(0x1234) == 0x1235 and P.next_seq(0xFFFD) == 0xFFFE
+    assert P.next_seq(0xFFFE) == 1  # the wrap goes round the reserved 0xFFFF and 0
+    assert P.next_seq(0) == 1 and P.next_seq(0xFFFF) == 1 and P.next_seq(-3) == 1
+    seq, seen = 0xFFF0, set()
+    for _ in range(40):  # across the wrap: never a reserved number
+        seq = P.next_seq(seq)
+        seen.add(seq)
+    assert not seen & {0, 0xFFFF} and len(seen) == 40
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 16, P.MAX_FRAME - P.HEADER - 2])
+def test_encoded_size_is_the_length_of_the_encoded_frame(n):
+    payload = bytes(range(1, n + 1))
+    assert P.encoded_size(n) == len(P.encode(P.MsgType.SET, 3, 7, payload))
+    assert P.encoded_size(n) == len(P.encode(1, 3, 7, bytes(n)))  # zeros in the payload: the same length
+
+
+def test_hello_ack_of_an_older_board_keeps_only_its_version():
+    v1 = bytes([1, 7, 10, 0, 250, 0, 64])  # a version 1 HELLO_ACK (fw 7): 7 bytes, a different layout
+    h = P.HelloAck.parse(v1)
+    assert h.proto_version == 1 and (h.fw_version, h.sample_period_ms, h.watchdog_ms, h.rx_buffer,
+                                     h.pwm_levels, h.adc_bits) == (0, 0, 0, 0, 0, 0)
+    assert P.HelloAck.parse(b"").proto_version == 0
+    full = struct.pack(P.HelloAck.FORMAT, 2, 1, 10, 250, 64, 255, 10)
+    assert P.HelloAck.parse(full) == P.HelloAck(2, 1, 10, 250, 64, 255, 10)
+
+
+def test_a_block_one_byte_over_the_limit_is_oversize_even_when_it_is_not_valid_cobs():
+    # MAX_ENCODED + 1 bytes before the delimiter, with a first code byte pointing past the end:
+    # counted as oversize (the length is checked first), never as a COBS error
+    p = P.FrameParser()
+    block = bytes([0xFF] + [0x11] * P.MAX_ENCODED)
+    assert p.feed(block + b"\x00") == []
+    assert (p.stats.oversize, p.stats.cobs_errors, p.stats.garbage_bytes) == (1, 0, len(block))
+    q = P.FrameParser()  # exactly MAX_ENCODED bytes of the same kind: a COBS error, not oversize
+    assert q.feed(block[:P.MAX_ENCODED] + b"\x00") == []
+    assert (q.stats.oversize, q.stats.cobs_errors) == (0, 1)
