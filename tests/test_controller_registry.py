@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from controllers import AntagonisticPI, OpenLoopPulse
@@ -105,3 +106,56 @@ def test_load_gains_of_a_folder(tmp_path):
     with pytest.raises(R.ControllerParamError) as err:
         R.load_gains(tmp_path)
     assert str(err.value) == f"{tmp_path}: cannot read controller parameter file (Is a directory)"
+
+
+def test_the_pi_with_one_gain_set_per_batched_variant_equals_one_pi_per_variant():
+    # smajoint tune passes arrays of gains: kc defaults to kI / kP per variant, 0 where kP = 0,
+    # and an explicit kc is kept; a scalar gain is broadcast over the variants
+    kp, ki = np.array([0.3, 1.2, 0.0, 0.6]), 0.5
+    kc = np.array([np.nan, np.nan, np.nan, 4.0])
+    batched = R.CONTROLLERS["pi"].make(None, kp=kp, ki=ki, kc=kc)
+    np.testing.assert_array_equal(batched.left.kc, [0.5 / 0.3, 0.5 / 1.2, 0.0, 4.0])
+    np.testing.assert_array_equal(batched.left.kp, kp)
+    np.testing.assert_array_equal(batched.right.ki, [0.5] * 4)
+    singles = [R.CONTROLLERS["pi"].make(None, kp=float(p), ki=ki, kc=float(c)) for p, c in zip(kp, kc)]
+    assert singles[0].left.kc == pytest.approx(0.5 / 0.3) and singles[3].left.kc == 4.0
+    errors = [12.0, 3.0, -4.0, 0.5, -20.0, 8.0]
+    for e in errors:  # the same law, saturation and back-calculation on every variant
+        left, right = batched.update(e, 0.0, 0.01)
+        for i, s in enumerate(singles):
+            l1, r1 = s.update(e, 0.0, 0.01)
+            assert left[i] == pytest.approx(l1, abs=1e-12) and right[i] == pytest.approx(r1, abs=1e-12)
+    scalar = R.CONTROLLERS["pi"].make(None, kp=0.3, ki=0.1)
+    assert not isinstance(scalar.left.kp, np.ndarray) and scalar.left.kc == pytest.approx(0.1 / 0.3)
+
+
+def test_the_model_based_controllers_get_the_design_model_and_their_gains():
+    from smajoint_mj.params import JointParams
+
+    design = JointParams().with_overrides({"wire.length_mm": 100.0})
+    c = R.make_controller("cascade", {"kp": 3.0}, params=design)
+    assert c.si.length == pytest.approx(0.1) and float(c.kp) == 3.0
+    b = R.make_controller("bias-pi", {"kp": 0.6, "ki": 0.2}, params=design)
+    assert b.si.length == pytest.approx(0.1) and (b.pi.left.kp, b.pi.left.ki) == (0.6, 0.2)
+    assert R.make_controller("bias-pi").si.length == pytest.approx(JointParams().si().length)
+
+
+def test_a_nan_gain_means_not_set_and_the_later_gains_still_count():
+    s = R.spec("pi")
+    assert math.isnan(s.check({"kc": math.nan, "kp": 0.7})["kc"]) and s.check({"kc": math.nan, "kp": 0.7})["kp"] == 0.7
+
+
+def test_controller_files_name_their_controller_or_are_a_flat_table(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[controller]\nname = 'pi'\nkp = 0.6\n")
+    assert R.load_controller_file(f) == ("pi", {"kp": 0.6})
+    f.write_text("[controller]\nkp = 0.6\n")
+    assert R.load_controller_file(f) == (None, {"kp": 0.6})
+    f.write_text("kp = 0.6\nki = 0.2\n")
+    assert R.load_controller_file(f) == (None, {"kp": 0.6, "ki": 0.2})
+    f.write_text("[controller]\nname = 3\n")
+    with pytest.raises(R.ControllerParamError, match=r"c.toml: 'name' must be a controller name, got 3"):
+        R.load_controller_file(f)
+    f.write_text("a = " + "[" * 2000 + "]" * 2000 + "\n")
+    with pytest.raises(R.ControllerParamError, match="c.toml: not a controller parameter file \\(nested too deeply\\)"):
+        R.load_controller_file(f)
