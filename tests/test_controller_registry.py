@@ -159,3 +159,19 @@ def test_controller_files_name_their_controller_or_are_a_flat_table(tmp_path):
     f.write_text("a = " + "[" * 2000 + "]" * 2000 + "\n")
     with pytest.raises(R.ControllerParamError, match="c.toml: not a controller parameter file \\(nested too deeply\\)"):
         R.load_controller_file(f)
+
+
+@pytest.mark.parametrize("gains", [
+    {"kp": 0.3, "ki": np.array([0.1, 0.2]), "kc": math.nan},
+    {"kp": 0.3, "ki": 0.1, "kc": np.array([1.0, 2.0])},
+    {"kp": np.array([0.0, 0.3]), "ki": 0.1, "kc": math.nan},
+])
+def test_any_one_array_gain_makes_a_batched_pi_without_a_division_warning(gains):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # kP = 0 must not divide by zero on the way to kc = 0
+        c = R.CONTROLLERS["pi"].make(None, **gains)
+    assert np.shape(c.left.kp) == np.shape(c.left.ki) == np.shape(c.left.kc) == (2,)
+    left, _ = c.update(5.0, 0.0, 0.01)
+    assert np.shape(left) == (2,)
