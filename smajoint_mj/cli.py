@@ -25,9 +25,9 @@ from . import (
 from .cli_checks import check_viewer, path_arg
 from .cli_common import (
     MAX_DURATION_S,
-    MAX_JOBS,
     UserError,
     add_common,
+    add_jobs,
     add_param_options,
     add_run_options,
     check_run_length,
@@ -59,15 +59,13 @@ def register(sub) -> None:
     p.set_defaults(handler=cmd_design_sweep)
     p = sub.add_parser("paper", help="all the paper's experiments and the comparison with the paper")
     add_common(p, duration=False)
-    p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
-                   help="worker processes (default: one per core, at most 4)")
+    add_jobs(p, default="one per core, at most 4")
     p.set_defaults(handler=cmd_paper)
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=list(EXPERIMENTS))
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
                    help="a parameter and its values (repeatable; the sweep is every combination)")
-    p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
-                   help="worker processes, and the number of chunks the variants are split into (default: all cores)")
+    add_jobs(p, what="worker processes, and the number of chunks the variants are split into")
     p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
                    help="run the chunks as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
                         "auto), on a running cluster")

@@ -105,6 +105,12 @@ def add_common(p: argparse.ArgumentParser, duration: bool = True, viewer: bool =
         add_viewer(p)
 
 
+def add_jobs(p: argparse.ArgumentParser, default: str = "all cores", what: str = "worker processes") -> None:
+    """--jobs, bounded by MAX_JOBS for every command (a huge value once left hundreds of workers)."""
+    p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
+                   help=f"{what} (default: {default})")
+
+
 def add_viewer(p: argparse.ArgumentParser) -> None:
     """rerun flags; without them nothing of rerun is imported."""
     g = p.add_argument_group("visual logging (rerun)")

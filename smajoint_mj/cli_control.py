@@ -12,7 +12,16 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_common import UserError, add_param_options, command_group, load_params, number, out_dir, progress_bar
+from .cli_common import (
+    UserError,
+    add_jobs,
+    add_param_options,
+    command_group,
+    load_params,
+    number,
+    out_dir,
+    progress_bar,
+)
 from .experiments import EXPERIMENTS
 
 
@@ -36,8 +45,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=number("--seed", lo=0, inclusive_lo=True, integer=True), default=0)
     p.add_argument("--temp-limit-c", type=number("--temp-limit-c", lo=20, hi=200), default=110.0,
                    help="wire temperature above which the objective is penalised (default 110)")
-    p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
-                   help="worker processes (default: all cores)")
+    add_jobs(p)
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     add_param_options(p)
     p.set_defaults(handler=cmd_tune)
@@ -52,8 +60,7 @@ def register(sub) -> None:
     p.add_argument("--design-params", type=Path, metavar="FILE.toml",
                    help="the model the controllers are designed on (default: the nominal parameters)")
     p.add_argument("--duration", type=number("--duration"), help="simulated seconds per run (default: each run's)")
-    p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
-                   help="worker processes (default: all cores)")
+    add_jobs(p)
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
     add_param_options(p)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .cli_common import (
     UserError,
+    add_jobs,
     add_param_options,
     command_group,
     load_params,
@@ -35,8 +36,7 @@ def register(sub) -> None:
     p.add_argument("--targets", choices=("paper",), help="fit the paper's reported numbers instead of logs")
     p.add_argument("--max-evals", type=number("--max-evals", lo=1, inclusive_lo=True, integer=True), default=25,
                    help="at most this many Jacobians (each one batched run of k + 1 variants; default 25)")
-    p.add_argument("--jobs", type=number("--jobs", lo=1, inclusive_lo=True, integer=True),
-                   help="worker processes (default: all cores)")
+    add_jobs(p)
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip identify.png")
     add_param_options(p)
