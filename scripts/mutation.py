@@ -26,9 +26,12 @@ ROOT = Path(__file__).resolve().parent.parent
 # short name -> the module mutmut names its mutants by
 MODULES = {
     "metrics": "smajoint_mj.metrics",
+    "control_metrics": "smajoint_mj.control_metrics",
     "experiments": "smajoint_mj.experiments",
     "registry": "smajoint_mj.registry",
     "pi": "controllers.pi",
+    "cascade": "controllers.cascade",
+    "thermal": "controllers.thermal",
     "open_loop": "controllers.open_loop",
     "controller_registry": "controllers.registry",
     "sensor": "smajoint_mj.sensor",
