@@ -23,3 +23,11 @@ def test_arrays_and_other_resolutions():
     np.testing.assert_allclose(quantize_duty(duties), [quantize_duty(float(d)) for d in duties], atol=1e-15)
     assert quantize_duty(0.3, levels=1023) == pytest.approx(307 / 1023)
     assert quantize_duty(0.6, levels=1) == 1.0 and quantize_duty(0.4, levels=1) == 0.0
+
+
+def test_nan_duty_heats_nothing_scalar_or_array():
+    from smajoint_mj.plant import duty_level
+
+    assert duty_level(float("nan")) == 0 and quantize_duty(float("nan")) == 0.0
+    np.testing.assert_array_equal(duty_level(np.array([np.nan, 0.5, np.inf, -np.inf])), [0, 128, 255, 0])
+    assert duty_level(1.0) == 255 and duty_level(np.array([1.0]))[0] == 255  # 8 bits by default

@@ -113,3 +113,19 @@ def test_scalar_fast_path_equals_the_array_path():
     scalar = np.array([enc.measure(float(t)) for t in thetas])
     np.testing.assert_array_equal(scalar, enc.measure(thetas))
     assert len(np.unique(scalar)) > 500  # many different counts were hit
+
+
+def test_the_wrap_where_the_float_modulo_returns_vref_reads_the_last_count():
+    """Half a count below -180 deg, zero_v + theta k is a tiny negative number and Python's
+    ``% 5.0`` returns 5.0 itself (not a value below it): the ADC must still read 1023, on the
+    one-float shortcut as on the array path. (The angle was found by search when this was written.)"""
+    enc = Encoder()
+    theta = -3.1446606151655647
+    assert (enc.p.encoder_zero_v + theta * enc.volts_per_rad) % enc.p.adc_vref_v == 5.0
+    assert enc.measure(theta) == enc.theta_from_counts(1023) == float(enc.measure(np.array([theta]))[0])
+
+
+def test_a_quantised_noisy_sensor_is_noisy_on_the_scalar_path_too():
+    noisy = Encoder(SensorParams(noise_v_rms=1.0, seed=0))  # 1 V rms: hundreds of counts
+    readings = {noisy.measure(0.0) for _ in range(50)}
+    assert len(readings) > 20
