@@ -5,7 +5,8 @@
     python scripts/mutation.py --report             # only print the score of the last run
 
 mutmut's configuration (which files, which tests) is ``[tool.mutmut]`` in pyproject.toml; the
-mutants and their results live in ``mutants/`` (git-ignored). One
+mutants and their results live in ``mutants/`` (git-ignored; ``mutants-slaved/`` for slaved.py, see
+SEPARATE). One
 ``mutmut run`` covers all the modules asked for, under ``nice`` (the tests are CPU-bound). The score
 per module is killed / (mutants - listed equivalents); "unrun" counts mutants the last run did not
 check (a module not asked for, or results reset by a test change); the equivalent mutants are in
@@ -41,12 +42,61 @@ MODULES = {
     "sma": "smajoint_mj.sma",
     "joint": "smajoint_mj.joint",
 }
+# Modules scored in a project of their own (a directory of links to this tree, with its own
+# [tool.mutmut]). slaved.py compiles its kernel at import, ``_run = njit(_run_py)``, and numba
+# cannot compile the trampoline mutmut puts in place of ``_run_py``: with numba off
+# (NUMBA_DISABLE_JIT=1) ``_run`` is the same Python function, so the kernel's Python path can be
+# mutated and its tests run as plain Python. Only short runs go in its selection (the
+# comparisons with the full model take minutes without numba); the numba cache test needs numba.
+SEPARATE = {
+    "slaved": {
+        "env": {"NUMBA_DISABLE_JIT": "1"},
+        "tests": [
+            "tests/test_slaved_steps.py",
+            "tests/test_slaved.py::test_tables_follow_mujoco_geometry",
+            "tests/test_slaved.py::test_pulley_poses_and_telemetry_keys_follow_the_hinge",
+            "tests/test_slaved.py::test_a_slack_wire_pushes_nothing",
+            "tests/test_slaved.py::test_slack_wire_on_heating_side_does_not_pull_back",
+            "tests/test_slaved.py::test_time_step_above_the_stable_limit_is_refused",
+            "tests/test_slaved.py::test_the_cli_stops_with_one_line_naming_the_limit",
+            "tests/test_slaved.py::test_the_limit_is_where_the_integrator_diverges",
+        ],
+    },
+}
+MODULES["slaved"] = "smajoint_mj.slaved"
 KILLED = {1, 3, 37}  # mutmut: a failing test, pytest's internal error, the type checker
 TIMEOUT = {36, -24, 24, 152, 255}  # a mutant that hangs the tests is caught too
 
 
+def project_dir(short: str) -> Path:
+    """Where mutmut runs for module ``short``: this tree, or a project of its own (SEPARATE)."""
+    return ROOT / f"mutants-{short}" if short in SEPARATE else ROOT
+
+
+def make_separate_project(short: str) -> Path:
+    """A directory of links to this tree with a pyproject.toml that mutates only ``short``."""
+    spec, proj = SEPARATE[short], project_dir(short)
+    proj.mkdir(exist_ok=True)
+    for name in ("smajoint_mj", "controllers", "hardware", "models", "tests"):
+        link = proj / name
+        if not link.exists():
+            link.symlink_to(ROOT / name)
+    main = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]
+    cfg = dict(main["mutmut"], only_mutate=[MODULES[short].replace(".", "/") + ".py"],
+               pytest_add_cli_args_test_selection=spec["tests"])
+    lines = ["[tool.mutmut]"] + [f"{k} = {json.dumps(v)}" for k, v in cfg.items()]
+    lines += ["", "[tool.pytest.ini_options]"] + [f"{k} = {json.dumps(v)}" for k, v in
+                                                 main["pytest"]["ini_options"].items() if k != "testpaths"]
+    text = "\n".join(lines) + "\n"
+    path = proj / "pyproject.toml"
+    if not path.exists() or path.read_text() != text:  # unchanged: mutmut keeps its results
+        path.write_text(text)
+    return proj
+
+
 def results(module: str) -> dict[str, int | None]:
-    meta = ROOT / "mutants" / (module.replace(".", "/") + ".py.meta")
+    short = next(k for k, v in MODULES.items() if v == module)
+    meta = project_dir(short) / "mutants" / (module.replace(".", "/") + ".py.meta")
     if not meta.exists():
         return {}
     return json.loads(meta.read_text())["exit_code_by_key"]
@@ -102,21 +152,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown module '{unknown[0]}' (known: {', '.join(MODULES)})", file=sys.stderr)
         return 2
     if not args.report:
-        # One mutmut run for all the modules asked for: mutmut re-collects its test statistics
-        # whenever the tests changed, and that resets earlier results, so modules run apart
-        # after a test edit would not add up.
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        patterns = [f"{MODULES[short]}.*" for short in modules]
-        cmd = ["nice", "-n", str(args.nice), sys.executable, "-m", "mutmut", "run",
-               "--max-children", str(args.jobs), *patterns]
-        (ROOT / "mutants").mkdir(exist_ok=True)
-        log = ROOT / "mutants" / "run.log"  # mutmut's own progress output
-        print(f"mutmut on {', '.join(modules)} (progress in {log})", flush=True)
-        with open(log, "w") as out:
-            proc = subprocess.run(cmd, check=False, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-        if proc.returncode != 0:
-            print(f"mutmut failed (exit {proc.returncode}); see {log}", file=sys.stderr)
-            return 1
+        # One mutmut run for all the modules asked for (of this tree; one more per SEPARATE
+        # module): mutmut re-collects its test statistics whenever the tests changed, and that
+        # resets earlier results, so modules run apart after a test edit would not add up.
+        here = [m for m in modules if m not in SEPARATE]
+        runs = ([(ROOT, here, {})] if here else []) + [
+            (make_separate_project(m), [m], SEPARATE[m]["env"]) for m in modules if m in SEPARATE]
+        for cwd, group, extra_env in runs:
+            env = {**os.environ, "PYTHONPATH": str(cwd), **extra_env}
+            patterns = [f"{MODULES[short]}.*" for short in group]
+            cmd = ["nice", "-n", str(args.nice), sys.executable, "-m", "mutmut", "run",
+                   "--max-children", str(args.jobs), *patterns]
+            (cwd / "mutants").mkdir(exist_ok=True)
+            log = cwd / "mutants" / "run.log"  # mutmut's own progress output
+            print(f"mutmut on {', '.join(group)} (progress in {log})", flush=True)
+            with open(log, "w") as out:
+                proc = subprocess.run(cmd, check=False, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
+            if proc.returncode != 0:
+                print(f"mutmut failed (exit {proc.returncode}); see {log}", file=sys.stderr)
+                return 1
     return report(modules)
 
 
