@@ -64,7 +64,9 @@ SEPARATE = {
     },
 }
 MODULES["slaved"] = "smajoint_mj.slaved"
-KILLED = {1, 3, 37}  # mutmut: a failing test, pytest's internal error, the type checker
+# mutmut: a failing test, pytest's internal error, the type checker, and a test process that
+# crashed (-11, SIGSEGV: e.g. mj_name2id given None); a crash fails the suite as surely as a red test
+KILLED = {1, 3, 37, -11}
 TIMEOUT = {36, -24, 24, 152, 255}  # a mutant that hangs the tests is caught too
 
 

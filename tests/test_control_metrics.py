@@ -195,12 +195,14 @@ def _record(t, err, temp_left, temp_right):
 def test_control_metrics_of_a_built_run():
     t = _grid(4.0)  # 401 samples, 200 before the 2 s cold start
     err = np.where(t < 2.0, 2.0, -1.0)
+    err[t == 2.0] = -1.5  # the sample at 2 s is the first after the cold start
     hot_left = np.where(t == 1.0, 130.0, 60.0)
     rec = _record(t, err, hot_left, np.full_like(t, 120.0))
     p = JointParams()
     m = control_metrics(rec, p)
-    assert m["rmse_deg"] == pytest.approx(math.sqrt((200 * 4.0 + 201 * 1.0) / 401), rel=1e-12)
-    assert m["rmse_after_start_deg"] == pytest.approx(1.0) and m["peak_abs_error_after_start_deg"] == 1.0
+    assert m["rmse_deg"] == pytest.approx(math.sqrt((200 * 4.0 + 200 * 1.0 + 2.25) / 401), rel=1e-12)
+    assert m["rmse_after_start_deg"] == pytest.approx(math.sqrt((200 * 1.0 + 2.25) / 201), rel=1e-12)
+    assert m["peak_abs_error_after_start_deg"] == 1.5
     assert m["peak_temp_c"] == 130.0
     assert control_metrics(_record(t, err, np.full_like(t, 60.0), hot_left + 5), p)["peak_temp_c"] == 135.0
     # series, 2.25 V per wire at duty 0.5 on the left only, 401 samples of 10 ms
@@ -209,11 +211,13 @@ def test_control_metrics_of_a_built_run():
     with_steps = control_metrics(rec, p, step_period_s=2.0)
     assert {k: with_steps[k] for k in m} == m
     assert with_steps["overshoot_max_deg"] == step_response(t, rec["theta_deg"], rec["theta_ref_deg"], 2.0)[
-        "overshoot_max_deg"] == pytest.approx(1.0)  # step 1: 21 deg against 20
+        "overshoot_max_deg"] == pytest.approx(1.5)  # step 1: 21.5 deg at 2 s against 20
 
 
 def test_control_metrics_of_a_run_inside_the_cold_start():
     t = _grid(1.5)
-    m = control_metrics(_record(t, np.ones_like(t), np.zeros_like(t), np.zeros_like(t)), JointParams())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "mean of empty slice" either
+        m = control_metrics(_record(t, np.ones_like(t), np.zeros_like(t), np.zeros_like(t)), JointParams())
     assert m["rmse_deg"] == pytest.approx(1.0)
     assert math.isnan(m["rmse_after_start_deg"]) and math.isnan(m["peak_abs_error_after_start_deg"])

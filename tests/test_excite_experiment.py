@@ -39,6 +39,15 @@ def test_excite_metrics_of_a_built_record():
     assert m["peak_wire_temp_c"] == 153.0 and m["time_over_ceiling_s"] == pytest.approx(0.02, abs=1e-12)
 
 
+def test_time_over_the_ceiling_of_a_log_that_starts_late_or_has_two_samples():
+    late = _record()
+    late.columns["time_s"] = late.columns["time_s"] + 5.0  # a board's log starts where its clock was
+    assert excite_metrics(late, RunOptions(seed=0))["time_over_ceiling_s"] == pytest.approx(0.04, abs=1e-12)
+    two = _record(n=2)
+    two.columns["temp_left_c"][:] = 151.0
+    assert excite_metrics(two, RunOptions(seed=0))["time_over_ceiling_s"] == pytest.approx(0.02, abs=1e-12)
+
+
 def test_excite_metrics_without_temperatures_or_with_one_sample():
     m = excite_metrics(_record(with_temps=False), RunOptions(seed=0))
     assert set(m) == {"angle_min_deg", "angle_max_deg", "heated_fraction", "wire_temp_ceiling_c"}

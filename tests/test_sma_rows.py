@@ -54,3 +54,14 @@ def test_copy_is_independent_and_unknown_rows_are_attribute_errors():
     with pytest.raises(AttributeError, match="^nope$"):
         _ = s.nope
     assert math.isfinite(c.wire_power(1.0)[0])
+
+
+def test_drive_losses_act_as_a_larger_resistance():
+    """P = eta V^2 / R: an efficiency of 0.8 puts R / 0.8 in the resistance row (and 80 % of the power in)."""
+    base = JointParams().si()
+    lossy = JointParams().with_overrides({"drive.efficiency": 0.8}).si()
+    c = WireConstants.from_si([base, lossy])
+    assert c.resistance[0] == pytest.approx(12.2 * 0.08, rel=1e-12)
+    assert c.resistance[1] == pytest.approx(12.2 * 0.08 / 0.8, rel=1e-12)
+    power = c.wire_power(np.array([1.0, 1.0]))
+    assert power[1] / power[0] == pytest.approx(0.8, rel=1e-12)

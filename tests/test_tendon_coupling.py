@@ -24,12 +24,17 @@ def test_full_scheme_limit_is_the_pulley_mode_on_its_wire():
     assert want == pytest.approx(0.211e-3, abs=0.001e-3)  # the docstring's 0.211 ms
     assert full_max_stable_timestep(si, 4.0) == pytest.approx(2 * want, rel=1e-12)  # sqrt(m)
     assert max_stable_timestep(FULL) == pytest.approx(want, rel=1e-12)
+    heavy = FULL.with_overrides({"sim.pulley_mass_scale": 4.0})  # mass scaling: the full scheme's speed trick
+    assert max_stable_timestep(heavy) == pytest.approx(2 * want, rel=1e-12)
     assert max_stable_timestep(JointParams()) == slaved_limit(JointParams())
 
 
 def test_a_time_step_above_the_limit_names_the_scheme_and_why():
     limit = full_max_stable_timestep(FULL.si())
     check_timestep(FULL.with_overrides({"sim.timestep_s": limit}))  # at the limit: allowed
+    check_timestep(FULL.with_overrides({"sim.timestep_s": limit * (1 + 1e-9)}))  # and within its 1e-9 slack
+    with pytest.raises(ParamError):  # a joint checks its time step unless told not to
+        SimJoint(JointParams().with_overrides({"sim.timestep_s": 5e-3}))
     with pytest.raises(ParamError) as err:
         check_timestep(FULL.with_overrides({"sim.timestep_s": 2.5e-4}))
     assert str(err.value) == (f"'sim.timestep_s' = 0.00025 s is above the stable limit {limit:.3g} s of the full "
@@ -88,6 +93,12 @@ def test_drive_is_clipped_and_the_fan_switches_both_sides():
     j.set_drive(0.25, 0.5, True)
     np.testing.assert_array_equal(j.wires.duty, [0.25, 0.5])
     np.testing.assert_array_equal(j.wires.fan, [1.0, 1.0])
+    j.set_drive(-1.0, 3.0, True)
+    np.testing.assert_array_equal(j.wires.duty, [0.0, 1.0])
+    j.advance(0.0, 0.0, 0.0, fan=False)
+    np.testing.assert_array_equal(j.wires.fan, [0.0, 0.0])
+    j.advance(0.0, 0.0, 0.0)  # the fan is on unless asked otherwise
+    np.testing.assert_array_equal(j.wires.fan, [1.0, 1.0])
 
 
 def test_advance_rounds_to_whole_steps_and_advance_to_reaches_the_time():
@@ -115,3 +126,61 @@ def test_readings_and_telemetry_in_the_units_of_the_files():
         "temp_left_c": 90.0, "temp_right_c": 40.0, "xi_left": 0.25, "xi_right": 1.0,
         "stress_left_mpa": 120.0, "stress_right_mpa": 0.0, "strain_left": 0.018, "strain_right": 0.021,
         "tension_left_n": 10.0, "tension_right_n": 0.0}, abs=1e-9)
+
+
+def test_run_is_that_many_steps_compiled_or_not():
+    """run(n) on the full scheme: n Python steps, or one compiled call giving the same numbers."""
+    stepped, ran, compiled = SimJoint(FULL), SimJoint(FULL), SimJoint(FULL.with_overrides({"sim.stepping": "compiled"}))
+    assert compiled.compiled and not ran.compiled
+    for j in (stepped, ran, compiled):
+        j.set_drive(1.0, 0.2, True)
+        j.data.qvel[j.hinge_dof] = 0.5  # moving, so that the steps differ
+    for _ in range(6):
+        stepped.step()
+    ran.run(6)
+    compiled.run(6)
+    for j in (ran, compiled):
+        assert j.time_s == pytest.approx(6 * 2e-4)
+        np.testing.assert_array_equal(j.data.qpos, stepped.data.qpos)
+        np.testing.assert_array_equal(j.state.array, stepped.state.array)
+    before = ran.data.qpos.copy()
+    ran.run(0)
+    ran.run(-2)
+    np.testing.assert_array_equal(ran.data.qpos, before)
+
+
+def test_a_model_without_the_named_tendons_or_motors_is_refused():
+    j = SimJoint(FULL)
+    from smajoint_mj.joint import SmaTendons
+
+    si = FULL.si()
+    with pytest.raises(ValueError, match=r"^model lacks one of the tendons \['nope', 'sma_right'\] or actuators"):
+        SmaTendons(j.model, j.data, ["nope", "sma_right"], ["sma_left", "sma_right"], [si, si])
+    with pytest.raises(ValueError, match="model lacks one of the tendons"):
+        SmaTendons(j.model, j.data, ["sma_left", "sma_right"], ["sma_left", "nope"], [si, si])
+
+
+def test_a_given_model_is_used_and_the_hinge_is_read_by_name():
+    from smajoint_mj.model import load_model
+
+    p = JointParams().with_overrides({"sim.stepping": "python"})
+    m = load_model(p)
+    j = SimJoint(p, model=m)
+    assert j.model is m
+    hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "pulley_hinge")
+    assert (j.hinge_qpos, j.hinge_dof) == (m.jnt_qposadr[hinge], m.jnt_dofadr[hinge])
+    j.wires.theta[0] = 0.05
+    j.run(20)
+    assert j.theta_rad == j.wires.theta[0] and j.omega_rad_s == j.wires.omega[0] != 0.0
+
+
+def test_forward_makes_the_slaved_scenes_tendons_match_the_pose():
+    j = SimJoint(JointParams().with_overrides({"sim.stepping": "python"}))
+    j.wires.theta[0] = 0.05
+    j.run(20)  # the slaved scheme keeps only qpos, qvel and time current
+    check = mujoco.MjData(j.model)
+    check.qpos[:] = j.data.qpos
+    mujoco.mj_forward(j.model, check)
+    assert not np.allclose(j.data.ten_length, check.ten_length, rtol=0, atol=1e-12)
+    j.forward()
+    np.testing.assert_allclose(j.data.ten_length, check.ten_length, rtol=0, atol=1e-15)
