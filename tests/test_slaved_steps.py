@@ -163,22 +163,24 @@ def test_the_pose_time_and_pulleys_are_written_back_to_mujoco():
 
 
 def test_joints_batched_in_one_call_move_as_they_do_alone():
-    a = P
-    b = P.with_overrides({"wire.length_mm": 100.0, "joint.r2_mm": 10.2})
-    both = SlavedJoints([a, b], 5e-4)
-    alone = [SlavedJoints([a], 5e-4), SlavedJoints([b], 5e-4)]
-    both.duty[:] = [1.0, 0.0, 0.3, 0.8]  # joint 0 left, joint 0 right, joint 1 left, joint 1 right
-    alone[0].duty[:], alone[1].duty[:] = [1.0, 0.0], [0.3, 0.8]
-    both.theta[:] = [0.04, -0.03]  # released from different angles
-    alone[0].theta[0], alone[1].theta[0] = 0.04, -0.03
+    variants = [P, P.with_overrides({"wire.length_mm": 100.0, "joint.r2_mm": 10.2}),
+                P.with_overrides({"joint.r1_mm": 14.0})]
+    duties = [[1.0, 0.0], [0.3, 0.8], [0.0, 0.5]]
+    starts = [0.04, -0.03, 0.01]  # released from different angles
+    both = SlavedJoints(variants, 5e-4)
+    alone = [SlavedJoints([v], 5e-4) for v in variants]
+    both.duty[:] = np.concatenate(duties)  # joint j's left and right are bundles 2j and 2j + 1
+    both.theta[:] = starts
+    for s, d, th in zip(alone, duties, starts):
+        s.duty[:], s.theta[0] = d, th
     both.run(60, compiled=False)
     for s in alone:
         s.run(60, compiled=False)
-    np.testing.assert_array_equal(both.theta, [alone[0].theta[0], alone[1].theta[0]])
-    np.testing.assert_array_equal(both.omega, [alone[0].omega[0], alone[1].omega[0]])
+    np.testing.assert_array_equal(both.theta, [s.theta[0] for s in alone])
+    np.testing.assert_array_equal(both.omega, [s.omega[0] for s in alone])
     np.testing.assert_array_equal(both.pulley_slides(), np.vstack([s.pulley_slides() for s in alone]))
-    assert both.omega[0] < 0 and both.omega[1] != both.omega[0]  # both moved, differently
-    one, ref = SlavedJoints([a], 5e-4), SlavedJoints([a], 5e-4)
+    assert len(set(both.omega)) == 3  # all three moved, each its own way
+    one, ref = SlavedJoints([P], 5e-4), SlavedJoints([P], 5e-4)
     one.theta[0] = ref.theta[0] = 0.04
     one.step()  # step() is one plain-Python step
     ref.run(1, compiled=False)
@@ -208,5 +210,6 @@ def test_a_model_whose_qpos_and_qvel_addresses_differ_is_refused():
       <body><joint name="pulley_2_slide" type="slide"/><geom size="0.01"/></body>
     </worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
-    with pytest.raises(ValueError, match="expects qpos and qvel addresses to agree"):
+    with pytest.raises(ValueError) as err:
         SlavedJoints([P], 5e-4, m, mujoco.MjData(m))
+    assert str(err.value) == "the slaved scheme expects qpos and qvel addresses to agree (hinge and slides)"
