@@ -15,6 +15,7 @@ from smajoint_mj.params import (
     PulleyParams,
     SensorParams,
     WireParams,
+    _check_value,
     _p,
     bounds_text,
 )
@@ -43,6 +44,14 @@ def test_bounds_text_of_a_field_without_a_range_is_empty():
         gain: float = _p(1.0, "test", ">0")
 
     assert bounds_text(_field(Extra, "label")) == "" and bounds_text(_field(Extra, "gain")) == ""
+    # and _p keeps what it was given: the default, the source and the check (none unless asked)
+    assert Extra() == Extra("x", 1.0)
+    label, gain = _field(Extra, "label"), _field(Extra, "gain")
+    assert (label.metadata["source"], label.metadata["check"], label.metadata["choices"]) == ("test", "", ())
+    assert gain.metadata["check"] == ">0" and gain.metadata["bounds"] is None
+    _check_value("extra.label", label, "anything")  # no check: any value
+    with pytest.raises(ParamError, match=r"^'extra.gain' = -1.0 must be > 0$"):
+        _check_value("extra.gain", gain, -1.0)
 
 
 def test_steps_per_tick_limit_is_inclusive_and_named_in_one_line():

@@ -86,6 +86,7 @@ def test_one_step_uses_the_lengths_of_its_own_start_and_drives_the_motors():
 
 def test_drive_is_clipped_and_the_fan_switches_both_sides():
     j = SimJoint(FULL)
+    assert j.fan is True  # a joint starts with the fan on (Section 4: every run has it on)
     j.set_drive(1.7, -0.4, False)
     np.testing.assert_array_equal(j.wires.duty, [1.0, 0.0])
     np.testing.assert_array_equal(j.wires.fan, [0.0, 0.0])
@@ -118,13 +119,13 @@ def test_readings_and_telemetry_in_the_units_of_the_files():
     s = j.state
     s.temp[:] = [ZERO_C_K + 90.0, ZERO_C_K + 40.0]
     s.xi[:] = [0.25, 1.0]
-    s.stress[:] = [120e6, -3e6]  # a slack right wire carries nothing
+    s.stress[:] = [-3e6, 120e6]  # a slack left wire carries nothing
     s.strain[:] = [0.018, 0.021]
     j.wires.tension[:] = [10.0, 0.0]
     tel = j.telemetry()
     assert tel == pytest.approx({
         "temp_left_c": 90.0, "temp_right_c": 40.0, "xi_left": 0.25, "xi_right": 1.0,
-        "stress_left_mpa": 120.0, "stress_right_mpa": 0.0, "strain_left": 0.018, "strain_right": 0.021,
+        "stress_left_mpa": 0.0, "stress_right_mpa": 120.0, "strain_left": 0.018, "strain_right": 0.021,
         "tension_left_n": 10.0, "tension_right_n": 0.0}, abs=1e-9)
 
 
