@@ -127,6 +127,9 @@ def test_readings_and_telemetry_in_the_units_of_the_files():
         "temp_left_c": 90.0, "temp_right_c": 40.0, "xi_left": 0.25, "xi_right": 1.0,
         "stress_left_mpa": 0.0, "stress_right_mpa": 120.0, "strain_left": 0.018, "strain_right": 0.021,
         "tension_left_n": 10.0, "tension_right_n": 0.0}, abs=1e-9)
+    s.stress[:] = [80e6, -1e6]  # and the other way round
+    tel = j.telemetry()
+    assert (tel["stress_left_mpa"], tel["stress_right_mpa"]) == pytest.approx((80.0, 0.0), abs=1e-9)
 
 
 def test_run_is_that_many_steps_compiled_or_not():
