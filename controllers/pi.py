@@ -109,3 +109,55 @@ class AntagonisticPI:
     def reset(self) -> None:
         self.left.reset()
         self.right.reset()
+
+
+class DifferentialPI:
+    """One PI on the error whose signed output drives one wire at a time (not in the paper).
+
+    The law, with ``e = theta_ref - theta`` in degrees::
+
+        u   = kP e + I + kFF d(theta_ref)/dt
+        u_s = clip(u, -1, 1)
+        dI/dt = kI e + kC (u_s - u)            (back-calculation, kC = kI / kP)
+        duty_left = max(u_s, 0),  duty_right = max(-u_s, 0)
+
+    Why: the paper's two PIs (:class:`AntagonisticPI`) integrate ``e`` and ``-e`` separately, so
+    in their linear range ``I_left + I_right`` is whatever the history left it: both wires are
+    heated at once by an amount no loop controls. That co-contraction raises the stress, the
+    stress raises the transformation temperatures (Eq. 5-8: A_s + sigma / C_A), and the loop
+    answers with more heat. On a plant that keeps more heat than the design (convection x0.5)
+    or under one ADC count of noise, the tuned per-side PI ratchets to 380 C and 1 GPa
+    (``smajoint compare-controllers``); one integrator with one sign cannot co-contract, only the
+    residual heat of the wire that is letting go remains.
+    """
+
+    fan = None
+
+    def __init__(self, kp: float, ki: float, kc: float | None = None, kff: float = 0.0) -> None:
+        self.kp, self.ki, self.kff = kp, ki, kff
+        if kc is None:
+            kc = np.where(np.asarray(kp) > 0, np.asarray(ki) / np.where(np.asarray(kp) > 0, kp, 1.0), 0.0)
+            kc = float(kc) if np.ndim(kc) == 0 else kc
+        self.kc = kc
+        self.reset()
+
+    def update(self, theta_ref_deg: float, theta_deg: float, dt: float) -> tuple[float, float]:
+        error = np.asarray(theta_ref_deg, float) - np.asarray(theta_deg, float)
+        rate = 0.0 if self.prev_ref is None else (theta_ref_deg - self.prev_ref) / dt
+        self.prev_ref = theta_ref_deg
+        self.p_term, self.i_term, self.ff_term = self.kp * error, self.integral, self.kff * rate
+        u = self.p_term + self.i_term + self.ff_term
+        u_s = np.clip(u, -1.0, 1.0)
+        self.integral = self.integral + dt * (self.ki * error + self.kc * (u_s - u))
+        self.output = u_s
+        left, right = np.maximum(u_s, 0.0), np.maximum(-u_s, 0.0)
+        if np.ndim(left) == 0:
+            return float(left), float(right)
+        return left, right
+
+    def terms(self) -> dict[str, float]:
+        return {"p": self.p_term, "i": self.i_term, "ff": self.ff_term, "u": self.output}
+
+    def reset(self) -> None:
+        self.integral = self.p_term = self.i_term = self.ff_term = self.output = 0.0
+        self.prev_ref = None

@@ -18,7 +18,7 @@ import numpy as np
 from .cascade import BiasedPI, ThermalCascade
 from .excitation import ExcitationProgram
 from .open_loop import OpenLoopPulse
-from .pi import AntagonisticPI
+from .pi import AntagonisticPI, DifferentialPI
 
 
 class ControllerParamError(ValueError):
@@ -70,6 +70,15 @@ def _make_pi(params=None, kp: float = 0.3, ki: float = 0.1, kc: float = math.nan
     return AntagonisticPI(kp, ki, None if math.isnan(kc) else kc)
 
 
+def _make_differential_pi(params=None, kp: float = 0.8, ki: float = 0.5, kc: float = math.nan,
+                          kff: float = 0.0) -> DifferentialPI:
+    if np.ndim(kp) or np.ndim(ki) or np.ndim(kc) or np.ndim(kff):  # one gain per batched variant
+        kp, ki, kc, kff = np.broadcast_arrays(*(np.asarray(g, float) for g in (kp, ki, kc, kff)))
+        kc = np.where(np.isnan(kc), np.where(kp > 0, ki / np.where(kp > 0, kp, 1.0), 0.0), kc)
+        return DifferentialPI(kp, ki, kc, kff)
+    return DifferentialPI(kp, ki, None if math.isnan(kc) else kc, kff)
+
+
 def _make_cascade(params=None, **gains) -> ThermalCascade:
     return ThermalCascade(params, **gains)
 
@@ -97,6 +106,13 @@ register(ControllerSpec(
     {"kp": Gain(0.3, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
      "ki": Gain(0.1, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
      "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)")}))
+register(ControllerSpec(
+    "signed-pi", "one PI whose signed output heats one wire at a time: no co-contraction from two "
+                 "integrators (controllers/pi.py: DifferentialPI)", _make_differential_pi,
+    {"kp": Gain(0.8, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
+     "ki": Gain(0.5, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
+     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1))}))
 register(ControllerSpec(
     "cascade", "model-based: angle loop in kelvin over wires biased below A_s, heat-law inverse, wire-model "
                "observer on the sent duties and the measured angle (controllers/cascade.py)", _make_cascade,

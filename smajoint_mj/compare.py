@@ -89,7 +89,7 @@ def tuned_entry(label: str, name: str, runs=RUNS) -> Entry:
 def default_entries(runs=RUNS) -> list[Entry]:
     return [Entry("pi-paper", "pi", None, "the paper's gains (Section 4.3 for the staircase, 4.4 for the sines)"),
             tuned_entry("pi-tuned", "pi", runs), tuned_entry("bias-pi", "bias-pi", runs),
-            tuned_entry("cascade", "cascade", runs)]
+            tuned_entry("cascade", "cascade", runs), tuned_entry("signed-pi", "signed-pi", runs)]
 
 
 def run_key(experiment: str, freq: float | None) -> str:
@@ -170,6 +170,7 @@ NOMINAL_COLUMNS = (
     ("rmse_deg", "RMSE", "{:.2f}"), ("peak_abs_error_after_start_deg", "peak>2s", "{:.2f}"),
     ("response_time_mean_s", "t_resp", "{:.2f}"), ("overshoot_max_deg", "oversh", "{:.2f}"),
     ("settle_one_count_max_s", "t_1cnt", "{:.2f}"), ("peak_temp_c", "T_peak", "{:.1f}"),
+    ("peak_stress_mpa", "s_peak", "{:.0f}"),
     ("energy_j", "energy_J", "{:.0f}"),
 )
 
@@ -197,7 +198,7 @@ def robustness_table(rows: list[dict], plant_labels: list[str]) -> str:
     """RMSE on every plant; '*' where it is more than twice the nominal, '~' for a limit cycle."""
     short = [p.replace("ambient", "amb").replace("prestress", "ps").replace("noise1count", "noise")
              for p in plant_labels]
-    head = f"{'controller':10s} {'run':9s} " + " ".join(f"{s:>9s}" for s in short) + f" {'T_max':>6s}"
+    head = f"{'controller':10s} {'run':9s} " + " ".join(f"{s:>9s}" for s in short) + f" {'T_max':>6s} {'s_max':>6s}"
     lines = [head, "-" * len(head)]
     keys = list(dict.fromkeys((r["controller"], r["run"]) for r in rows))
     for c, run in keys:
@@ -212,7 +213,8 @@ def robustness_table(rows: list[dict], plant_labels: list[str]) -> str:
             mark = ("*" if r["rmse_deg"] > 2 * nom else "") + ("~" if r.get("limit_cycle", 0) > 0 else "")
             cells.append(f"{r['rmse_deg']:.2f}{mark}".rjust(9))
         t_max = max(r["peak_temp_c"] for r in by.values())
-        lines.append(f"{c:10s} {run:9s} " + " ".join(cells) + f" {t_max:6.1f}")
+        s_max = max(r["peak_stress_mpa"] for r in by.values())
+        lines.append(f"{c:10s} {run:9s} " + " ".join(cells) + f" {t_max:6.1f} {s_max:6.0f}")
     return "\n".join(lines)
 
 

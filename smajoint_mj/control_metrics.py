@@ -8,7 +8,9 @@ Beside the paper's RMSE and response time (``metrics.py``) a controller comparis
   +-``band`` of the new level for the rest of the hold (one ADC count, 0.352 deg, by default);
 * **hold ripple**: the peak-to-peak measured angle over the last ``HOLD_WINDOW_S`` of each hold;
   a ripple above ``LIMIT_CYCLE_COUNTS`` ADC counts is called a limit cycle;
-* **peak wire temperature** and the **electrical energy** the drive delivered (the duties the
+* **peak wire temperature**, **peak wire stress** (co-contraction shows here first: the stress
+  shifts the transformation temperatures, Eq. 5-8, and NiTi's fatigue life falls steeply above a
+  few hundred MPa) and the **electrical energy** the drive delivered (the duties the
   board applied, through the plant's own heat law: n wires per side, Eq. 9 and 19).
 """
 from __future__ import annotations
@@ -82,6 +84,7 @@ def control_metrics(rec, params: JointParams, step_period_s: float | None = None
         "rmse_after_start_deg": float(np.sqrt(np.mean(err[warm] ** 2))) if warm.any() else math.nan,
         "peak_abs_error_after_start_deg": float(np.max(np.abs(err[warm]))) if warm.any() else math.nan,
         "peak_temp_c": float(max(np.max(rec["temp_left_c"]), np.max(rec["temp_right_c"]))),
+        "peak_stress_mpa": float(max(np.max(rec["stress_left_mpa"]), np.max(rec["stress_right_mpa"]))),
         "energy_j": electrical_energy_j(t, rec["duty_left"], rec["duty_right"], params),
     }
     if step_period_s is not None:
