@@ -228,3 +228,64 @@ class BiasedPI(ThermalCascade):
         pr = np.minimum(pr, self.heat.duty_to_reach(temp[:, 1], self.t_max, dt, self._hs))
         self._terms = {k: v for k, v in self.pi.terms().items()}
         return np.maximum(pl, hold_l), np.maximum(pr, hold_r)
+
+
+class SafeBiasPI(ThermalCascade):
+    """The signed PI (:class:`~controllers.pi.DifferentialPI`) on wires biased at a level that is safe
+    even if the real joint loses heat more slowly than the design model says.
+
+    :class:`BiasedPI` holds each wire 2-5 K below its stress-shifted A_s by the design model's heat
+    law. The hold duty that does that on the design model takes a wire with half the convection
+    tens of kelvin *above* A_s: both wires contract, the stress ratchets and the wires reach 157 C
+    (``smajoint compare-controllers``, h0 x0.5). Here the bias temperature is lowered until the
+    power that holds it on the design model would still leave a plant with ``conv_margin`` times
+    the design's convection coefficient at or below the margin under A_s::
+
+        T_b      = A_s + sigma_ff / C_A - margin           (as in BiasedPI; sigma_ff: static model)
+        P_safe   = conv_margin h(T_b) S (T_b - T_amb)      (what the worst plant takes at T_b)
+        T_bias   = min(T_b, T such that h(T) S (T - T_amb) = P_safe)
+
+    On the design model that is ~53 C instead of ~81 C for conv_margin = 0.5: half the dead zone is
+    gone, and on the worst plant the wire sits below A_s. The heat-law inverse still takes a wire to
+    its bias at full duty (a capacity-dominated transient, the same on any plant), and the duty the
+    PI asks for is not capped on the observer's temperature: such a cap stops a plant that cools
+    faster than the model short (18 deg RMSE on h0 x2 for BiasedPI) and does not protect one that
+    cools slower; with one signed integrator the peak temperature is bounded by the loop itself.
+    """
+
+    def __init__(self, params: JointParams | None = None, kp: float = 0.9, ki: float = 0.6, kc: float = np.nan,
+                 kff: float = 0.0, margin_k: float = 2.0, conv_margin: float = 0.5,
+                 t_max_c: float = 115.0) -> None:
+        super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c)
+        from .pi import DifferentialPI
+
+        kp_a, ki_a, kc_a, kff_a = (np.asarray(g, float) for g in (kp, ki, kc, kff))
+        kc_a = np.where(np.isnan(kc_a), np.where(kp_a > 0, ki_a / np.where(kp_a > 0, kp_a, 1.0), 0.0), kc_a)
+        if not (np.ndim(kp_a) or np.ndim(ki_a) or np.ndim(kc_a) or np.ndim(kff_a)):
+            kp_a, ki_a, kc_a, kff_a = float(kp_a), float(ki_a), float(kc_a), float(kff_a)
+        self.pi = DifferentialPI(kp_a, ki_a, kc_a, kff_a)
+        self.conv_margin = np.asarray(conv_margin, float)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "pi"):
+            self.pi.reset()
+
+    def safe_bias(self, t_bias_k):
+        """The bias temperature (K) the worst plant (``conv_margin`` x the convection) still holds below
+        ``t_bias_k`` at the design model's hold power (fixed point of the design's heat balance)."""
+        h, amb = self.heat, self.heat.t_ambient
+        p_safe = _col(self.conv_margin) * h.conductance(t_bias_k) * (t_bias_k - amb)
+        t = t_bias_k
+        for _ in range(6):  # h(T) varies slowly (h2 T^2 is ~10 % of h0): a few iterations converge
+            t = amb + p_safe / h.conductance(t)
+        return np.minimum(t_bias_k, t)
+
+    def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
+        pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
+        target = self.safe_bias(np.minimum(bias, self.t_max))
+        hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
+        hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
+        self._terms = {**{k: v for k, v in self.pi.terms().items()},
+                       "t_safe_left_c": target[:, 0] - ZERO_C_K, "t_safe_right_c": target[:, 1] - ZERO_C_K}
+        return np.maximum(pl, hold_l), np.maximum(pr, hold_r)

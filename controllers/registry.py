@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .cascade import BiasedPI, ThermalCascade
+from .cascade import BiasedPI, SafeBiasPI, ThermalCascade
 from .excitation import ExcitationProgram
 from .open_loop import OpenLoopPulse
 from .pi import AntagonisticPI, DifferentialPI
@@ -87,6 +87,10 @@ def _make_biased_pi(params=None, **gains) -> BiasedPI:
     return BiasedPI(params, **gains)
 
 
+def _make_safe_bias_pi(params=None, **gains) -> SafeBiasPI:
+    return SafeBiasPI(params, **gains)
+
+
 def _make_pulse(params=None, on_time_s: float = 2.0, duty: float = 1.0, side: float = 0.0) -> OpenLoopPulse:
     return OpenLoopPulse(on_time_s=on_time_s, duty=duty, side="left" if side == 0 else "right")
 
@@ -139,6 +143,18 @@ register(ControllerSpec(
      "adapt_rate": Gain(0.0, 0.0, 20.0, "1/s", "rate of the observer's convection correction from the angle "
                         "(0: off; experimental, see controllers/cascade.py)"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is pushed above this")}))
+register(ControllerSpec(
+    "safe-bias-pi", "model-based: the signed PI on wires biased below A_s at a level that stays below A_s even "
+                    "with conv_margin x the design's convection (controllers/cascade.py)", _make_safe_bias_pi,
+    {"kp": Gain(0.9, 0.0, 100.0, "1/deg", "proportional gain", search=(0.1, 5.0)),
+     "ki": Gain(0.6, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.01, 5.0)),
+     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1)),
+     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s (before the safety rule)",
+                      search=(0.0, 8.0)),
+     "conv_margin": Gain(0.5, 0.05, 1.0, "", "the lowest convection, as a share of the design's, on which the "
+                         "bias must stay below A_s (1: trust the design model)"),
+     "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no bias above this")}))
 register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),

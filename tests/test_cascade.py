@@ -149,3 +149,46 @@ def test_biased_pi_is_the_pi_on_the_working_wire_and_holds_the_idle_one_at_its_b
     # ~0.3 holds 81 C (Eq. 9); here a little more: the bias rises 0.33 K with the stress expected at 1 deg
     assert 0.25 < hold_r < 0.7 and right == pytest.approx(hold_r, abs=1e-12)
     assert c.terms()["p_left"] == pytest.approx(0.8) and c.terms()["p_right"] == pytest.approx(-0.8)
+
+
+def _steady_temp_k(law: HeatLaw, duty: float, t0_k: float) -> float:
+    """Where ``law`` settles at a constant ``duty``: its own forward step run for 200 s."""
+    t = t0_k
+    for _ in range(2000):
+        t = law.step(t, duty, 0.1)
+    return float(t)
+
+
+@pytest.mark.parametrize("conv_margin", [0.5, 0.3])
+def test_safe_bias_keeps_the_slowest_cooling_plant_at_the_margin_below_a_s(conv_margin):
+    """The design's hold power at the safe bias, applied to a wire with conv_margin x the convection
+    (h0 and h2 of Eq. 9 both scaled), settles at the unsafe bias (A_s + sigma/C_A - margin), not above."""
+    from dataclasses import replace
+
+    from controllers.cascade import SafeBiasPI
+
+    c = SafeBiasPI(P, conv_margin=conv_margin)
+    law = c.heat
+    worst = replace(law, h0=law.h0 * conv_margin, h2=law.h2 * conv_margin)
+    t_b = P.si().As + 50e6 / P.si().C_A - 2.0  # the pre-stress's A_s (83.3 C) less the 2 K margin
+    t_safe = float(c.safe_bias(t_b))
+    hold = float(law.duty_to_reach(t_safe, t_safe, DT))  # what holds t_safe on the design model
+    assert _steady_temp_k(law, hold, t_safe) == pytest.approx(t_safe, abs=0.01)
+    assert _steady_temp_k(worst, hold, t_safe) == pytest.approx(t_b, abs=0.05)
+    # measured: 52.1 C for conv_margin 0.5 (the design's 81.3 C bias lowered by 29 K), 39.5 C for 0.3;
+    # a smaller share of the convection must give a lower bias
+    assert P.si().T_ambient < t_safe < t_b - 20.0
+    assert float(SafeBiasPI(P, conv_margin=conv_margin * 0.9).safe_bias(t_b)) < t_safe
+    assert float(SafeBiasPI(P, conv_margin=1.0).safe_bias(t_b)) == pytest.approx(t_b)  # trust the model
+
+
+def test_safe_bias_pi_drives_one_wire_above_its_bias():
+    """Signed PI: a +5 deg error heats the left wire (flexion) at full duty and the right one only to its bias."""
+    from controllers.cascade import SafeBiasPI
+
+    c = SafeBiasPI(P, kp=0.9, ki=0.6)
+    for _ in range(100):  # 1 s of a held +5 deg error from the cold start
+        left, right = c.update(5.0, 0.0, DT)
+    assert left == 1.0
+    t_right = c.terms()["t_est_right_c"]
+    assert 0.0 < right < 0.5 and t_right == pytest.approx(c.terms()["t_safe_right_c"], abs=1.0)
