@@ -283,7 +283,7 @@ class SafeBiasPI(ThermalCascade):
 
     def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
         pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
-        target = self.safe_bias(np.minimum(bias, self.t_max))
+        target = self.safe_bias(np.minimum(bias, _col(self.t_max)))
         hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
         hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
         self._terms = {**{k: v for k, v in self.pi.terms().items()},

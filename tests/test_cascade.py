@@ -192,3 +192,20 @@ def test_safe_bias_pi_drives_one_wire_above_its_bias():
     assert left == 1.0
     t_right = c.terms()["t_est_right_c"]
     assert 0.0 < right < 0.5 and t_right == pytest.approx(c.terms()["t_safe_right_c"], abs=1.0)
+
+
+def test_safe_bias_pi_with_array_gains_runs_each_candidate_as_its_scalar_controller():
+    """How `smajoint tune` evaluates candidates: every gain an array, one entry per variant."""
+    from controllers.registry import spec
+
+    s = spec("safe-bias-pi")
+    sets = [s.check({"kp": 0.9, "ki": 0.6}), s.check({"kp": 0.4, "ki": 0.2, "margin_k": 6.0, "conv_margin": 0.3,
+                                                       "kff": 0.02, "t_max_c": 70.0})]
+    batched = s.make(P, **{k: np.array([g[k] for g in sets]) for k in sets[0]})
+    scalars = [s.make(P, **g) for g in sets]
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        ref, theta = 20.0 * math.sin(k / 40), rng.uniform(-25, 25, size=2)
+        left, right = batched.update(ref, theta, DT)
+        for i, c in enumerate(scalars):
+            assert (left[i], right[i]) == pytest.approx(c.update(ref, float(theta[i]), DT), abs=1e-12)
