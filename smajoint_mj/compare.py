@@ -90,7 +90,9 @@ def default_entries(runs=RUNS) -> list[Entry]:
     return [Entry("pi-paper", "pi", None, "the paper's gains (Section 4.3 for the staircase, 4.4 for the sines)"),
             tuned_entry("pi-tuned", "pi", runs), tuned_entry("bias-pi", "bias-pi", runs),
             tuned_entry("cascade", "cascade", runs), tuned_entry("signed-pi", "signed-pi", runs),
-            tuned_entry("safe-bias", "safe-bias-pi", runs)]
+            # ours: one gain set for every run, the registry's (bias-pi's tuned 0.1 Hz gains, rounded)
+            Entry("safe-bias", "safe-bias-pi", {}, "registry defaults"),
+            tuned_entry("safe-tuned", "safe-bias-pi", runs)]
 
 
 def run_key(experiment: str, freq: float | None) -> str:

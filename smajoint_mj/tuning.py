@@ -3,6 +3,7 @@
 Objective (lower is better), from one run of the experiment on the design parameters::
 
     J = RMSE + peak error + TEMP_WEIGHT * max(0, peak wire temperature - limit)
+          + STRESS_WEIGHT * max(0, peak wire stress - STRESS_LIMIT_MPA)
 
 with the peak error taken after the cold start (the first 2 s) on the sines, and as the
 largest overshoot on the staircase (its error right at a step is the step itself, whatever
@@ -32,6 +33,14 @@ from .params import JointParams
 
 TEMP_WEIGHT = 1.0  # deg of objective per kelvin above the limit
 TEMP_LIMIT_C = 110.0  # default: 10 K below the 120 C the wires must never reach
+# Co-contraction shows as stress before it shows as heat: both wires pulling raise the stress, which
+# raises the transformation temperatures (Eq. 5-8), which asks for more heat. Holding 30 deg needs
+# ~200 MPa by the geometry alone (the antagonist stretched elastically, E_M a); gains that go well
+# past it on the nominal twin are the ones that ratchet to 350-380 C on a plant that keeps more heat
+# or under one count of ADC noise (README: the controller comparison). NiTi actuator wire is
+# usually rated for ~170 MPa for long cycle life, so 300 MPa is a loose ceiling, not a design point.
+STRESS_LIMIT_MPA = 300.0
+STRESS_WEIGHT = 0.01  # deg of objective per MPa above the limit (100 MPa over costs 1 deg)
 MAX_BATCH = 32  # candidates per MuJoCo model
 
 
@@ -52,6 +61,7 @@ def objective(m: dict, experiment: str, temp_limit_c: float = TEMP_LIMIT_C) -> f
     peak = m.get("overshoot_max_deg") if experiment == "step" else m.get("peak_abs_error_after_start_deg")
     j = m["rmse_deg"] + (peak if peak is not None and math.isfinite(peak) else 0.0)
     j += TEMP_WEIGHT * max(0.0, m["peak_temp_c"] - temp_limit_c)
+    j += STRESS_WEIGHT * max(0.0, m.get("peak_stress_mpa", 0.0) - STRESS_LIMIT_MPA)
     return float(j) if math.isfinite(j) else math.inf
 
 

@@ -34,8 +34,8 @@ def _tuned(label, run):
 
 @pytest.mark.slow
 def test_model_based_controllers_track_the_fast_sine_better_than_the_pis():
-    # measured, 8 s of the 0.1 Hz sine: rmse / peak |error| after 2 s: paper PI 1.91 / 5.78, tuned PI
-    # 1.42 / 0.80, bias-pi 1.19 / 0.63, cascade 1.22 / 0.95 deg
+    # measured, 8 s of the 0.1 Hz sine: rmse / peak |error| after 2 s: paper PI 1.89 / 5.14, tuned PI
+    # 1.41 / 1.18, bias-pi 1.16 / 0.76, cascade 1.22 / 1.00 deg
     runs = {label: _run("sine", _tuned(label, "sine-0.1") if label != "pi-paper" else make_controller("sine"),
                         8.0, 0.1)[1]
             for label in ("pi-paper", "pi-tuned", "bias-pi", "cascade")}

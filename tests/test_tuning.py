@@ -78,3 +78,14 @@ def test_bad_controller_input_is_one_line_and_exit_2(tmp_path, capsys, argv, mes
     assert main(argv + ["--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_objective_adds_a_degree_per_100_mpa_of_stress_above_the_limit_and_a_degree_per_kelvin():
+    from smajoint_mj.tuning import STRESS_LIMIT_MPA, TEMP_LIMIT_C
+
+    m = {"rmse_deg": 1.0, "peak_abs_error_after_start_deg": 2.0, "overshoot_max_deg": 0.5,
+         "peak_temp_c": TEMP_LIMIT_C - 5.0, "peak_stress_mpa": STRESS_LIMIT_MPA - 10.0}
+    assert objective(m, "sine") == pytest.approx(3.0)  # within both limits: RMSE + peak after 2 s
+    assert objective(m, "step") == pytest.approx(1.5)  # the staircase's peak is its overshoot
+    assert objective({**m, "peak_stress_mpa": STRESS_LIMIT_MPA + 100.0}, "sine") == pytest.approx(4.0)
+    assert objective({**m, "peak_temp_c": TEMP_LIMIT_C + 2.0}, "sine") == pytest.approx(5.0)
