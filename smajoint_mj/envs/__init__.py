@@ -1,33 +1,29 @@
 """Gymnasium environments of the SMA joint: ``smajoint/Joint-v0`` and its vectorised form.
 
-Importing this package registers the environment (gymnasium 1.x loads no plugin entry points
-by itself, so ``import smajoint_mj.envs`` or ``gymnasium.make("smajoint_mj.envs:smajoint/Joint-v0")``
-is needed; the ``gymnasium.envs`` entry point in pyproject.toml names :func:`register_envs` for
-tools, and gymnasium < 1.0, that do load them)::
+After ``pip install`` (``-e`` or a wheel) nothing needs importing first: the installed startup
+hook ``smajoint_gym_hook.pth`` (:mod:`smajoint_mj.gym_hook`) registers the id, with string entry
+points, as soon as gymnasium is imported (gymnasium 1.x loads no plugin entry points itself).
+``SMAJOINT_NO_GYM_HOOK=1`` turns the hook off; then ``import smajoint_mj.envs`` (this package
+registers the id on import) or the id ``"smajoint_mj.envs:smajoint/Joint-v0"`` does it. The
+``gymnasium.envs`` entry point in pyproject.toml names :func:`register_envs` for tools, and
+gymnasium < 1.0, that load them::
 
     import gymnasium as gym
-    import smajoint_mj.envs  # noqa: F401
     env = gym.make("smajoint/Joint-v0", reference="sine-0.1")
     envs = gym.make_vec("smajoint/Joint-v0", num_envs=64, vectorization_mode="vector_entry_point")
 """
 from __future__ import annotations
 
-ENV_ID = "smajoint/Joint-v0"
+from ..gym_hook import ENV_ID, register
+
+__all__ = ["ENV_ID", "register_envs"]
 
 
 def register_envs() -> None:
-    """Register ``smajoint/Joint-v0`` with gymnasium (idempotent)."""
+    """Register ``smajoint/Joint-v0`` with gymnasium (idempotent; the hook's own registration)."""
     import gymnasium
 
-    if ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="smajoint_mj.envs.env:JointEnv",
-        vector_entry_point="smajoint_mj.envs.vector:JointVectorEnv",
-        # no max_episode_steps: the env truncates at its reference's length itself
-        disable_env_checker=False,
-    )
+    register(gymnasium)
 
 
 register_envs()
