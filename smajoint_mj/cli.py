@@ -29,6 +29,7 @@ from .cli_common import (
     add_common,
     add_jobs,
     add_param_options,
+    add_ray,
     add_run_options,
     check_run_length,
     command_group,
@@ -66,9 +67,7 @@ def register(sub) -> None:
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=A:B:N|V1,V2",
                    help="a parameter and its values (repeatable; the sweep is every combination)")
     add_jobs(p, what="worker processes, and the number of chunks the variants are split into")
-    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
-                   help="run the chunks as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
-                        "auto), on a running cluster")
+    add_ray(p, "chunks of variants")
     p.add_argument("--metric", help="metric to plot (default: the experiment's)")
     p.add_argument("--out", type=path_arg("--out"), help="output folder (default: a new folder under runs/)")
     add_param_options(p)
@@ -218,7 +217,6 @@ def cmd_sweep(args) -> int:
     from tqdm import tqdm
 
     from .output import atomic_path, write_text_atomic
-    from .parallel import ClusterError
     from .sweep import (
         MAX_VARIANT_TICKS,
         common_stable_timestep,
@@ -253,12 +251,9 @@ def cmd_sweep(args) -> int:
     t0 = time.perf_counter()
     with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
               file=sys.stderr) as bar:
-        try:
-            results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration,
-                                                 freq=opts["freq"], jobs=args.jobs, progress=bar.update,
-                                                 seed=opts["seed"], ray=args.ray)
-        except ClusterError as err:
-            raise UserError(str(err)) from None
+        results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration,
+                                             freq=opts["freq"], jobs=args.jobs, progress=bar.update,
+                                             seed=opts["seed"], ray=args.ray)
     wall = time.perf_counter() - t0
     keys = [a.key for a in axes]
     empty = {n: math.nan for n in names}

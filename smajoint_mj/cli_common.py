@@ -19,6 +19,7 @@ from controllers.registry import CONTROLLERS, ControllerParamError, load_control
 from . import signals
 from .cli_checks import CheckError, check_out_dir, check_viewer, path_arg
 from .experiments import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
+from .parallel import ClusterError
 from .params import PRESETS, JointParams, ParamError
 
 # --- reliability bounds (issue 13): a run never outgrows memory or time unasked -------------
@@ -109,6 +110,15 @@ def add_jobs(p: argparse.ArgumentParser, default: str = "all cores", what: str =
     """--jobs, bounded by MAX_JOBS for every command (a huge value once left hundreds of workers)."""
     p.add_argument("--jobs", type=number("--jobs", lo=1, hi=MAX_JOBS, inclusive_lo=True, integer=True),
                    help=f"{what} (default: {default})")
+
+
+def add_ray(p: argparse.ArgumentParser, what: str = "chunks") -> None:
+    """--ray [ADDRESS], the same for sweep, tune and identify (:mod:`smajoint_mj.parallel`): alone, a
+    local Ray runtime; ``auto`` or HOST:PORT, a running cluster; absent, local processes. An
+    unreachable address is a :class:`~smajoint_mj.parallel.ClusterError`: one line, exit 2 (run_main)."""
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help=f"run the {what} as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
+                        "auto), on a running cluster")
 
 
 def add_viewer(p: argparse.ArgumentParser) -> None:
@@ -343,7 +353,7 @@ def _run(argv: list[str] | None, description: str) -> int:
             print(f"smajoint: interrupted ({late}); the results were written whole", file=sys.stderr)
             return 130
         return code
-    except (UserError, ParamError, ControllerParamError, CheckError) as err:
+    except (UserError, ParamError, ControllerParamError, CheckError, ClusterError) as err:
         print(f"smajoint: error: {err}", file=sys.stderr, flush=True)
         return getattr(err, "code", 2)
     except OSError as err:  # e.g. an output folder that cannot be written

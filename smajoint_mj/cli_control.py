@@ -16,6 +16,7 @@ from .cli_common import (
     UserError,
     add_jobs,
     add_param_options,
+    add_ray,
     command_group,
     load_params,
     number,
@@ -45,7 +46,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=number("--seed", lo=0, inclusive_lo=True, integer=True), default=0)
     p.add_argument("--temp-limit-c", type=number("--temp-limit-c", lo=20, hi=200), default=110.0,
                    help="wire temperature above which the objective is penalised (default 110)")
-    add_jobs(p)
+    add_jobs(p, what="worker processes, and the number of batches a generation is split into")
+    add_ray(p, "batches of candidates")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     add_param_options(p)
     p.set_defaults(handler=cmd_tune)
@@ -77,6 +79,7 @@ def _experiment_and_freq(args):
 def cmd_tune(args) -> int:
     from controllers.registry import ControllerParamError, load_gains, spec
 
+    from .parallel import ray_session
     from .tuning import gains_toml, tune
 
     try:
@@ -92,17 +95,18 @@ def cmd_tune(args) -> int:
     freq = _experiment_and_freq(args)
     params = load_params(args)
     out = out_dir(args, f"tune-{args.controller}-{args.experiment}")
-    out.mkdir(parents=True, exist_ok=True)
     total = args.generations * args.population
-    bar = progress_bar(total, f"tune {args.controller}", unit="candidate")
-    t0 = time.perf_counter()
-    try:
-        result = tune(args.controller, args.experiment, params, start=start, generations=args.generations,
-                      population=args.population, seed=args.seed, duration=args.duration, freq=freq,
-                      jobs=args.jobs, temp_limit_c=args.temp_limit_c, progress=bar.update)
-    finally:
-        bar.close()
-    wall = time.perf_counter() - t0
+    with ray_session(args.ray, args.jobs):  # an unreachable --ray fails here, before any folder or work
+        out.mkdir(parents=True, exist_ok=True)
+        bar = progress_bar(total, f"tune {args.controller}", unit="candidate")
+        t0 = time.perf_counter()
+        try:
+            result = tune(args.controller, args.experiment, params, start=start, generations=args.generations,
+                          population=args.population, seed=args.seed, duration=args.duration, freq=freq,
+                          jobs=args.jobs, temp_limit_c=args.temp_limit_c, progress=bar.update, ray=args.ray)
+        finally:
+            bar.close()
+        wall = time.perf_counter() - t0
     what = f" {freq:g} Hz" if freq is not None else ""
     note = f"{what}, {args.generations} x {args.population} candidates, seed {args.seed}"
     toml_path = out / f"{args.controller}.toml"
@@ -114,13 +118,14 @@ def cmd_tune(args) -> int:
     (out / "summary.json").write_text(json.dumps({
         "controller": args.controller, "experiment": args.experiment, "freq_hz": freq, "start": result.start,
         "best": result.best, "start_metrics": result.start_metrics, "best_metrics": result.best_metrics,
-        "wall_s": wall}, indent=2, default=lambda v: None) + "\n")
+        "wall_s": wall, "backend": f"ray ({args.ray})" if args.ray else "local"}, indent=2, default=lambda v: None) + "\n")
     print(f"{'':14s} {'objective':>10s} {'rmse_deg':>9s} {'peak_deg':>9s} {'T_peak_c':>9s}  gains")
     for label, g, m in (("start", result.start, result.start_metrics), ("best", result.best, result.best_metrics)):
         peak = m.get("overshoot_max_deg") if args.experiment == "step" else m.get("peak_abs_error_after_start_deg")
         gains = ", ".join(f"{k}={v:.4g}" for k, v in g.items() if math.isfinite(v))
         print(f"{label:14s} {m['objective']:10.3f} {m['rmse_deg']:9.3f} {peak:9.3f} {m['peak_temp_c']:9.1f}  {gains}")
-    print(f"{total} candidates in {wall:.1f} s; wrote {toml_path} (use it with --controller-params)")
+    where = f" on ray ({args.ray})" if args.ray else ""
+    print(f"{total} candidates in {wall:.1f} s{where}; wrote {toml_path} (use it with --controller-params)")
     return 0
 
 

@@ -17,6 +17,7 @@ from .cli_common import (
     UserError,
     add_jobs,
     add_param_options,
+    add_ray,
     command_group,
     load_params,
     number,
@@ -36,7 +37,8 @@ def register(sub) -> None:
     p.add_argument("--targets", choices=("paper",), help="fit the paper's reported numbers instead of logs")
     p.add_argument("--max-evals", type=number("--max-evals", lo=1, inclusive_lo=True, integer=True), default=25,
                    help="at most this many Jacobians (each one batched run of k + 1 variants; default 25)")
-    add_jobs(p)
+    add_jobs(p, what="worker processes, and the number of chunks each Jacobian's variants are split into")
+    add_ray(p, "replays of each Jacobian")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip identify.png")
     add_param_options(p)
@@ -53,6 +55,7 @@ def cmd_identify(args) -> int:
     from .identify import replay as R
     from .identify.fit import parse_fit, run_fit, with_values
     from .identify.logs import LogError, read_log
+    from .parallel import ray_session
 
     if args.targets:
         if args.logs or args.validate:
@@ -73,17 +76,18 @@ def cmd_identify(args) -> int:
     out = out_dir(args, "identify")
     from .identify.problems import log_problem, rms_per_log
 
-    problem = log_problem(base, fit, logs, jobs)
-    bar = _progress(args.max_evals + 1, "identify")
-    try:
-        result = run_fit(problem, max_evals=args.max_evals, on_eval=lambda: bar.update(1))
-        fitted = with_values(base, fit, result.x)
-        t0 = time.perf_counter()
-        val_traces = R.replay([base, fitted], val_logs, jobs) if val_logs else []
-        val_wall = time.perf_counter() - t0
-    finally:
-        bar.close()
-        R.shutdown()
+    problem = log_problem(base, fit, logs, jobs, args.ray)
+    with ray_session(args.ray, jobs):  # one runtime for every Jacobian; an unreachable --ray fails first
+        bar = _progress(args.max_evals + 1, "identify")
+        try:
+            result = run_fit(problem, max_evals=args.max_evals, on_eval=lambda: bar.update(1))
+            fitted = with_values(base, fit, result.x)
+            t0 = time.perf_counter()
+            val_traces = R.replay([base, fitted], val_logs, jobs, args.ray) if val_logs else []
+            val_wall = time.perf_counter() - t0
+        finally:
+            bar.close()
+            R.shutdown()
     return write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_traces, val_wall,
                             rms_per_log)
 

@@ -1,6 +1,7 @@
 """One executor for every command that fans chunks of work out: local processes, or Ray.
 
-``smajoint sweep`` uses it (and ``identify`` / ``tune`` should: one contract, below). Without
+``smajoint sweep``, ``tune`` and ``identify`` use it (one contract, below; their ``--ray`` option is
+``cli_common.add_ray``). Without
 ``ray`` the work runs in local worker processes as before; with ``ray`` it runs as Ray tasks on
 a local Ray runtime (``ray="local"``) or on a running cluster (``ray="auto"`` or ``"HOST:PORT"``),
 so the same chunks give the same numbers on a laptop and on a cluster: a chunk's result depends
@@ -11,8 +12,9 @@ from __future__ import annotations
 import logging
 import os
 import socket
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from typing import Any
 
 RETRIES = 3  # resubmissions per chunk whose worker died (a bug in fn is never retried)
@@ -20,7 +22,12 @@ CONNECT_TIMEOUT_S = 5.0
 
 
 class ClusterError(RuntimeError):
-    """Ray cannot be started or reached; the message is one line for the user."""
+    """Ray cannot be started or reached (exit status 2: the user's address or setup), or a chunk's
+    workers kept dying (``code=1``); the message is one line, printed by ``cli_common.run_main``."""
+
+    def __init__(self, message: str, code: int = 2) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class Results(list):
@@ -115,6 +122,27 @@ def start_ray(ray_address: str, jobs: int | None = None) -> bool:
     return True
 
 
+@contextmanager
+def ray_session(ray_address: str | None, jobs: int | None = None) -> Iterator[None]:
+    """One Ray runtime for a whole command that calls :func:`map_chunks` many times (``tune``: once
+    per generation; ``identify``: once per Jacobian). Inside, ``map_chunks(ray=...)`` finds Ray
+    initialised and uses it, so a local runtime is started once and its workers (with mujoco and
+    numba's compiled kernels loaded) serve every call; it is shut down on leaving if this started
+    it. ``ray_address`` None: nothing (the local path). Raises :class:`ClusterError` at once for an
+    unreachable address, before any work."""
+    if ray_address is None:
+        yield
+        return
+    started = start_ray(ray_address, jobs)
+    try:
+        yield
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+
+
 def _map_ray(fn, chunks, jobs, ray_address, progress, retries) -> Results:
     import ray
     from ray.exceptions import RayTaskError
@@ -139,7 +167,7 @@ def _map_ray(fn, chunks, jobs, ray_address, progress, retries) -> Results:
             except ray.exceptions.RayError:  # the worker or its node died: run the chunk again
                 attempts[i] += 1
                 if attempts[i] > retries:
-                    raise ClusterError(f"chunk {i}: its worker died {attempts[i]} times; giving up") from None
+                    raise ClusterError(f"chunk {i}: its worker died {attempts[i]} times; giving up", code=1) from None
                 out.retries += 1
                 refs[task.remote(chunks[i])] = i
                 continue

@@ -35,17 +35,18 @@ TEMP_LIMIT_C = 110.0  # default: 10 K below the 120 C the wires must never reach
 MAX_BATCH = 32  # candidates per MuJoCo model
 
 
-def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None) -> list:
+def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None,
+                 ray: str | None = None) -> list:
     """``[fn(t) for t in tasks]`` over ``jobs`` worker processes (1: in this process), in order.
 
     The one place `tune` and `compare-controllers` spread work: the shared executor
-    (:func:`smajoint_mj.parallel.map_chunks`, local processes or Ray). ``progress(task)`` is
-    called as each task finishes.
+    (:func:`smajoint_mj.parallel.map_chunks`, local processes, or Ray tasks with ``ray``).
+    ``progress(task)`` is called as each task finishes.
     """
     from .parallel import map_chunks
 
     tasks = list(tasks)
-    return list(map_chunks(fn, tasks, jobs, progress=(lambda i: progress(tasks[i])) if progress else None))
+    return list(map_chunks(fn, tasks, jobs, ray=ray, progress=(lambda i: progress(tasks[i])) if progress else None))
 
 
 def objective(m: dict, experiment: str, temp_limit_c: float = TEMP_LIMIT_C) -> float:
@@ -79,13 +80,16 @@ def _eval_chunk(task) -> list[dict]:
 
 
 def evaluate(name: str, gain_sets: list[dict], experiment: str, params: JointParams, duration=None, freq=None,
-             jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None) -> list[dict]:
-    """Metrics (with ``objective``) of every gain set, in order, in batches over the worker processes."""
+             jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None,
+             ray: str | None = None) -> list[dict]:
+    """Metrics (with ``objective``) of every gain set, in order, in batches over the worker processes
+    (or Ray tasks, ``ray`` as in :func:`smajoint_mj.parallel.map_chunks`). The batches depend only on
+    ``jobs`` and the gain sets, never on where they run: the same ``jobs`` gives the same numbers."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(gain_sets)))
     size = max(1, min(MAX_BATCH, math.ceil(len(gain_sets) / jobs)))
     tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c)
              for i in range(0, len(gain_sets), size)]
-    done = parallel_map(_eval_chunk, tasks, jobs, (lambda t: progress(len(t[1]))) if progress else None)
+    done = parallel_map(_eval_chunk, tasks, jobs, (lambda t: progress(len(t[1]))) if progress else None, ray)
     return [m for chunk in done for m in chunk]
 
 
@@ -129,8 +133,11 @@ class _Space:
 
 def tune(name: str, experiment: str, params: JointParams, start: dict | None = None, generations: int = 4,
          population: int = 16, seed: int = 0, duration=None, freq=None, jobs: int | None = None,
-         temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None) -> TuneResult:
-    """Cross-entropy search of controller ``name``'s gains; see the module docstring."""
+         temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None,
+         ray: str | None = None) -> TuneResult:
+    """Cross-entropy search of controller ``name``'s gains; see the module docstring. ``ray``: each
+    generation's batches as Ray tasks (wrap the call in :func:`smajoint_mj.parallel.ray_session` to
+    keep one runtime for all generations)."""
     s = controller_spec(name)
     space = _Space(s, only)
     if not space.names:
@@ -146,7 +153,7 @@ def tune(name: str, experiment: str, params: JointParams, start: dict | None = N
         gains = [{**fixed, **space.from_unit(u)} for u in cands_u]
         if gen == 0:
             gains[0] = dict(base)  # the starting point exactly as given
-        metrics = evaluate(name, gains, experiment, params, duration, freq, jobs, temp_limit_c, progress)
+        metrics = evaluate(name, gains, experiment, params, duration, freq, jobs, temp_limit_c, progress, ray)
         if gen == 0:
             start_metrics = metrics[0]
         for g, m in zip(gains, metrics):

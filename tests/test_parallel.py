@@ -1,7 +1,9 @@
-"""map_chunks and `smajoint sweep --ray`: a local Ray runtime gives the local path's sweep.csv, and a
-worker killed mid-sweep has its chunk retried without losing or duplicating a variant."""
+"""map_chunks and `--ray` on sweep, tune and identify: a local Ray runtime gives the local path's
+sweep.csv, history.csv and fitted parameters; a worker killed mid-sweep has its chunk retried without
+losing or duplicating a variant; an unreachable address is one line, exit 2, on every command."""
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -35,12 +37,29 @@ def test_local_map_keeps_order_and_reports_progress():
         map_chunks(_fails, [1, 2], jobs=2)
 
 
-def test_unreachable_ray_address_is_one_line(tmp_path, capsys):
+TUNE = ["tune", "sine", "--freq", "0.1", "--duration", "2", "--generations", "2", "--population", "4",
+        "--jobs", "2"]
+
+
+def _a_log(tmp_path: Path) -> Path:
+    """A short log identify accepts: a 0.5 s pulse on the left wire, 2 s at 10 ms."""
+    rows = ["time_s,theta_deg,duty_left,duty_right,fan"]
+    rows += [f"{k * 0.01:.2f},{10.0 if k < 50 else 0.0:.3f},{1.0 if k < 50 else 0.0:.3f},0,1" for k in range(200)]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune", "identify", "identify-paper"])
+def test_unreachable_ray_address_is_one_line(command, tmp_path, capsys):
+    argv = {"sweep": SWEEP, "tune": TUNE, "identify": ["identify", str(_a_log(tmp_path))],
+            "identify-paper": ["identify", "--targets", "paper"]}[command]
     t0 = time.perf_counter()
-    assert main([*SWEEP, "--out", str(tmp_path), "--ray", "127.0.0.1:1"]) == 2  # nothing listens on port 1
+    assert main([*argv, "--out", str(tmp_path / "out"), "--ray", "127.0.0.1:1"]) == 2  # nothing listens on port 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("smajoint: error: --ray 127.0.0.1:1: no Ray cluster reachable")
+    assert err[-1].startswith("smajoint: error: --ray 127.0.0.1:1: no Ray cluster reachable"), err
     assert len([line for line in err if line.startswith("smajoint: error")]) == 1
+    assert not (tmp_path / "out").exists()  # refused before any work or folder
     assert time.perf_counter() - t0 < 60
     with pytest.raises(ClusterError, match="HOST:PORT"):
         map_chunks(_square, [1], ray="nonsense")
@@ -106,3 +125,42 @@ def test_ray_sweep_equals_local_and_survives_a_killed_worker(tmp_path, capsys):
         assert json.loads((tmp_path / "killed" / "summary.json").read_text())["retries"] == 1
     finally:
         ray.shutdown()
+
+
+def _excite_log(tmp_path: Path) -> Path:
+    assert main(["excite", "--preset", "fast", "--duration", "6", "--no-figure", "--out", str(tmp_path / "excite")]) == 0
+    return tmp_path / "excite" / "excite.csv"
+
+
+@pytest.mark.slow
+def test_tune_and_identify_on_ray_equal_the_local_path(tmp_path, capsys):
+    """Each command starts its own 2-CPU local Ray runtime (--ray --jobs 2), keeps it for all its
+    map_chunks calls (tune: 2 generations; identify: every Jacobian) and shuts it down after; the
+    batches depend only on --jobs, so the numbers are the local path's to the last digit."""
+    import ray
+
+    assert not ray.is_initialized()
+    runs = {}
+    for where, extra in (("local", []), ("ray", ["--ray"])):
+        assert main([*TUNE, "--out", str(tmp_path / f"tune-{where}"), *extra]) == 0
+        out = capsys.readouterr().out
+        assert ("on ray (local)" in out) == (where == "ray")
+        assert not ray.is_initialized()  # the command's own runtime is gone
+        runs[where] = [(tmp_path / f"tune-{where}" / name).read_text() for name in ("history.csv", "pi.toml")]
+    assert runs["ray"] == runs["local"]
+    assert len(runs["local"][0].splitlines()) == 1 + 2 * 4  # header + generations x population
+
+    log = _excite_log(tmp_path)
+    fits = {}
+    for where, extra in (("local", []), ("ray", ["--ray"])):
+        out = tmp_path / f"identify-{where}"
+        code = main(["identify", str(log), "--preset", "fast", "--fit", "thermal.h0_forced_w_m2_c,wire.prestress_mpa",
+                     "--max-evals", "2", "--jobs", "2", "--no-figure", "--out", str(out), *extra])
+        assert code in (0, 1)  # 2 Jacobians may stop short of convergence: the same on both paths
+        assert not ray.is_initialized()
+        report = json.loads((out / "identify.json").read_text())
+        fitted = [line for line in (out / "fitted.toml").read_text().splitlines() if not line.startswith("#")]
+        fits[where] = (code, fitted, [p["fitted"] for p in report["parameters"]], report["model_evals"],
+                       [r["rms_after_deg"] for r in report["logs"]])
+    assert fits["ray"] == fits["local"]
+    assert fits["local"][2] != [80.0, 50.0]  # the fit moved from Table 2's start: the comparison means something

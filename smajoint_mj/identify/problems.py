@@ -9,10 +9,11 @@ from .logs import Log
 from .replay import replay
 
 
-def log_problem(base: JointParams, fit: list[FitParam], logs: list[Log], jobs: int) -> Problem:
-    """Residual: twin angle minus measured angle (deg), every tick of every log, one after the other."""
+def log_problem(base: JointParams, fit: list[FitParam], logs: list[Log], jobs: int, ray: str | None = None) -> Problem:
+    """Residual: twin angle minus measured angle (deg), every tick of every log, one after the other.
+    ``ray``: replay on Ray (:func:`~smajoint_mj.identify.replay.parallel_map`)."""
     def evaluate(variants: list[JointParams]):
-        traces = replay(variants, logs, jobs)  # per log: (len(variants), len(log))
+        traces = replay(variants, logs, jobs, ray)  # per log: (len(variants), len(log))
         residuals = [np.concatenate([t[v] - log.theta_deg for t, log in zip(traces, logs)])
                      for v in range(len(variants))]
         extras = [[t[v] for t in traces] for v in range(len(variants))]

@@ -46,7 +46,7 @@ def _run(args):
     return [r.metrics for r in run_batch(name, variants, freq=freq)]
 
 
-def paper_metrics(variants: list[JointParams], jobs: int) -> list[dict[str, dict[str, float]]]:
+def paper_metrics(variants: list[JointParams], jobs: int, ray: str | None = None) -> list[dict[str, dict[str, float]]]:
     """Per variant: {run key: metrics} of the four paper experiments."""
     size = max(1, -(-len(variants) // max(1, jobs // len(RUNS) or 1)))
     tasks, where = [], []
@@ -54,7 +54,7 @@ def paper_metrics(variants: list[JointParams], jobs: int) -> list[dict[str, dict
         for s in range(0, len(variants), size):
             tasks.append((key, freq, variants[s:s + size]))
             where.append((key, s))
-    results = parallel_map(_run, tasks, jobs)
+    results = parallel_map(_run, tasks, jobs, ray)
     out: list[dict[str, dict[str, float]]] = [{} for _ in variants]
     for (key, s), metrics in zip(where, results):
         for j, m in enumerate(metrics):
@@ -71,9 +71,9 @@ def target_residuals(metrics: dict[str, dict[str, float]]) -> np.ndarray:
     return np.array(r)
 
 
-def target_problem(base: JointParams, fit: list[FitParam], jobs: int) -> Problem:
+def target_problem(base: JointParams, fit: list[FitParam], jobs: int, ray: str | None = None) -> Problem:
     def evaluate(variants):
-        ms = paper_metrics(variants, jobs)
+        ms = paper_metrics(variants, jobs, ray)
         return [target_residuals(m) for m in ms], ms
 
     return Problem(base, fit, evaluate, rel_step=TARGET_REL_STEP)
@@ -91,6 +91,7 @@ def target_table(metrics_before, metrics_after) -> list[dict]:
 
 def cmd_targets(args) -> int:
     from ..cli_common import load_params, out_dir
+    from ..parallel import ray_session
     from .report import params_toml, print_table, write_json
 
     base = load_params(args)
@@ -103,7 +104,9 @@ def cmd_targets(args) -> int:
                file=sys.stderr, leave=False)
     t0 = time.perf_counter()
     try:
-        result = run_fit(target_problem(base, fit, jobs), max_evals=args.max_evals, on_eval=lambda: bar.update(1))
+        with ray_session(args.ray, jobs):  # one runtime for every Jacobian; an unreachable --ray fails first
+            result = run_fit(target_problem(base, fit, jobs, args.ray), max_evals=args.max_evals,
+                             on_eval=lambda: bar.update(1))
     finally:
         bar.close()
         shutdown()
