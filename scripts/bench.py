@@ -4,7 +4,7 @@
     python scripts/bench.py            # the table
     python scripts/bench.py --json     # one JSON object (the keys of issue 5)
     python scripts/bench.py --quick    # shorter runs, for a smoke test
-    python scripts/bench.py --only learning   # only the gymnasium env and Ray sweep figures
+    python scripts/bench.py --only learning   # only the gymnasium env, and sweep and tune with / without Ray
     python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
@@ -42,6 +42,7 @@ from smajoint_mj.joint import SimJoint  # noqa: E402
 from smajoint_mj.params import JointParams  # noqa: E402
 from smajoint_mj.sim_plant import SimPlant  # noqa: E402
 from smajoint_mj.sweep import run_sweep  # noqa: E402
+from smajoint_mj.tuning import tune  # noqa: E402
 
 
 def with_dt(p: JointParams, dt: float) -> JointParams:
@@ -366,7 +367,7 @@ def report(r: dict, args, rows) -> int:
 
 
 def learning_and_cluster(quick: bool, log) -> dict:
-    """8. The gymnasium environment (one env step = one control period) and sweeps on Ray."""
+    """8. The gymnasium environment (one env step = one control period); sweeps and tune on Ray."""
     import logging
 
     from smajoint_mj.envs.env import JointEnv
@@ -407,14 +408,29 @@ def learning_and_cluster(quick: bool, log) -> dict:
     base = JointParams()
     variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(32 if quick else 128)]
     dur = 1.0 if quick else 3.0
+    # `smajoint tune`: generations x population candidates of the PI on a 0.1 Hz sine, each
+    # generation one map_chunks call (2 batches on 2 workers), as `tune --jobs 2 [--ray]` runs it
+    gens, pop = 2, (8 if quick else 16)
+
+    def tune_run(ray_address=None):
+        return tune("pi", "sine", base, generations=gens, population=pop, duration=dur, freq=0.1, jobs=2,
+                    ray=ray_address)
     _, w_local = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2), 2)
+    tuned_local, w_tune_local = timed(tune_run, 2)
     t0 = time.perf_counter()
     ray.init(address="local", num_cpus=2, logging_level=logging.ERROR, log_to_driver=False, include_dashboard=False)
     r["ray_start_s"] = time.perf_counter() - t0
     try:
         _, w_ray = timed(lambda: run_sweep("step", variants, duration=dur, jobs=2, ray="local"), 2)
+        tuned_ray, w_tune_ray = timed(lambda: tune_run("local"), 2)
     finally:
         ray.shutdown()
+    assert tuned_ray.history == tuned_local.history  # the same candidates and numbers on both paths
+    r["tune_candidates_per_s_local"] = gens * pop / w_tune_local
+    r["tune_candidates_per_s_ray"] = gens * pop / w_tune_ray
+    r["tune_ray_overhead_ratio"] = w_tune_ray / w_tune_local
+    log(f"tune of {gens} x {pop} PI candidates x {dur:g} s on 2 workers: local processes {w_tune_local:.2f} s, "
+        f"Ray {w_tune_ray:.2f} s -> Ray / local = {r['tune_ray_overhead_ratio']:.2f}")
     r["sweep_variants_per_s_local"] = len(variants) / w_local
     r["sweep_variants_per_s_ray"] = len(variants) / w_ray
     r["ray_overhead_ratio"] = w_ray / w_local
@@ -432,6 +448,9 @@ LEARNING_ROWS = [
     ("sweep variants/s, Ray local runtime (2)", "sweep_variants_per_s_ray", ""),
     ("Ray / local sweep wall time", "ray_overhead_ratio", ""),
     ("Ray local runtime start, s", "ray_start_s", ""),
+    ("tune candidate runs/s, local processes (2)", "tune_candidates_per_s_local", ""),
+    ("tune candidate runs/s, Ray local runtime (2)", "tune_candidates_per_s_ray", ""),
+    ("Ray / local tune wall time", "tune_ray_overhead_ratio", ""),
 ]
 MAIN_ROWS = [
     ("bare mj_step (full model), joint-s per wall-s", "bare_mj_step_joint_s_per_wall_s", ""),
