@@ -2,20 +2,21 @@
 
 gymnasium 1.x loads no plugin entry points (only an id of the form ``"module:id"`` imports
 anything), so ``gymnasium.make("smajoint/Joint-v0")`` would fail unless something of ours ran
-first. The install (``pip install -e .`` or a wheel: ``build_backend/smajoint_build.py``) puts
-``smajoint_gym_hook.pth`` into site-packages; its one line executes THIS file's source at
-interpreter startup, in a namespace of its own, and calls :func:`install`. That adds a finder at
-the front of ``sys.meta_path`` which does nothing until ``gymnasium`` itself is imported; then it
-lets the normal finders find gymnasium, and right after gymnasium's ``__init__`` has run it
-registers the id with string entry points (nothing of smajoint, numpy or mujoco is imported
-before ``make()`` is called), and removes itself.
+first. The install (``pip install -e .`` or a wheel: ``build_backend/smajoint_build.py``) puts a
+copy of THIS file into site-packages as the top-level module ``smajoint_gym_hook``, and
+``smajoint_gym_hook.pth`` whose line imports it and calls :func:`install` at interpreter startup.
+That adds a finder at the front of ``sys.meta_path`` which does nothing until ``gymnasium`` itself
+is imported; then it lets the normal finders find gymnasium, and right after gymnasium's
+``__init__`` has run it registers the id with string entry points (nothing of smajoint, numpy or
+mujoco is imported before ``make()`` is called), and removes itself.
 
 Harmless by construction: every exception inside the hook is swallowed (the import of gymnasium
 then goes on as if the hook were absent), and ``SMAJOINT_NO_GYM_HOOK=1`` in the environment turns
-it off. This file imports only ``os`` and ``sys`` (both loaded at startup anyway): it must stay
-self-contained, since the .pth runs it without importing the package (importing ``smajoint_mj``
-at every interpreter start would also pin which checkout ``smajoint_mj`` comes from before
-``sys.path`` is final).
+it off. This file imports only ``os`` and ``sys`` (both loaded at startup anyway) and nothing of
+the package: importing ``smajoint_mj`` at every interpreter start would pin which checkout
+``smajoint_mj`` comes from before ``sys.path`` is final. A copy, rather than the .pth running
+this source, because a module is byte-compiled once at install (measured at startup: ~0.2 ms,
+against ~2 ms to compile the source every time).
 """
 import os
 import sys
@@ -88,11 +89,3 @@ def install() -> None:
     except Exception:
         pass
 
-
-def pth_line(source: str) -> str:
-    """The .pth file's one line: ``source`` (this file) and a call of install(), in a fresh namespace.
-
-    site.py executes a .pth line that starts with ``import``; everything else on it is plain code.
-    """
-    code = source + "\ninstall()\n"
-    return f"import sys; exec(compile({code!r}, 'smajoint_gym_hook', 'exec'), {{'__name__': 'smajoint_gym_hook'}})\n"

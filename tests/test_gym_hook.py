@@ -48,15 +48,17 @@ def test_the_installed_hook_makes_the_env_with_nothing_imported():
 
 
 def _pth_dir(tmp_path: Path) -> Path:
+    """A directory with the files the backend puts at the root of the wheel."""
     site_dir = tmp_path / "site"
     site_dir.mkdir()
-    (site_dir / smajoint_build.PTH_NAME).write_text(smajoint_build.pth_text())
+    for name, data in smajoint_build.hook_files().items():
+        (site_dir / name).write_bytes(data)
     return site_dir
 
 
 def test_the_hook_the_backend_builds_registers_once_gymnasium_is_imported(tmp_path):
-    # The .pth exactly as the wheel gets it, from this tree's source (no reinstall needed): read by
-    # site.addsitedir as site.py reads site-packages at startup.
+    # The .pth and the module exactly as the wheel gets them, from this tree's source (no reinstall
+    # needed): read by site.addsitedir as site.py reads site-packages at startup.
     site_dir = _pth_dir(tmp_path)
     load = f"import site; site.addsitedir({str(site_dir)!r}); "
     out = python(load + MAKE)
@@ -85,25 +87,37 @@ def test_an_error_inside_the_hook_never_breaks_the_import(tmp_path):
     assert out.stdout.split() == ["42", "SourceFileLoader", "False"]
 
 
-def test_the_backend_adds_the_pth_and_its_record_line(tmp_path):
+def test_the_backend_adds_the_files_and_their_record_lines(tmp_path):
     wheel = tmp_path / "demo-1.0-py3-none-any.whl"
     record = "demo/__init__.py,sha256=x,0\ndemo-1.0.dist-info/RECORD,,\n"
     with zipfile.ZipFile(wheel, "w") as z:
         z.writestr("demo/__init__.py", "")
         z.writestr("demo-1.0.dist-info/RECORD", record)
-    smajoint_build.add_pth(wheel)
+    smajoint_build.add_files(wheel)
+    pth, module = smajoint_build.PTH_NAME, "smajoint_gym_hook.py"
     with zipfile.ZipFile(wheel) as z:
-        data = z.read(smajoint_build.PTH_NAME)
+        data = {name: z.read(name) for name in (pth, module)}
         lines = z.read("demo-1.0.dist-info/RECORD").decode().splitlines()
-        assert sorted(z.namelist()) == sorted(["demo/__init__.py", "demo-1.0.dist-info/RECORD", smajoint_build.PTH_NAME])
-    assert data.startswith(b"import sys; exec(") and data.count(b"\n") == 1  # site.py runs one "import" line
+        assert sorted(z.namelist()) == sorted(["demo/__init__.py", "demo-1.0.dist-info/RECORD", pth, module])
+    assert data[pth].startswith(b"import ") and data[pth].count(b"\n") == 1  # site.py runs one "import" line
+    assert data[module].endswith((ROOT / "smajoint_mj" / "gym_hook.py").read_bytes())
     # the wheel spec's hash: urlsafe base64 of the sha256, no padding; RECORD's own line stays last
-    digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
-    assert lines == ["demo/__init__.py,sha256=x,0", f"{smajoint_build.PTH_NAME},sha256={digest},{len(data)}",
-                     "demo-1.0.dist-info/RECORD,,"]
-    smajoint_build.add_pth(wheel)  # idempotent: still one line for the file
+    digest = {n: base64.urlsafe_b64encode(hashlib.sha256(d).digest()).rstrip(b"=").decode() for n, d in data.items()}
+    assert lines == ["demo/__init__.py,sha256=x,0", f"{pth},sha256={digest[pth]},{len(data[pth])}",
+                     f"{module},sha256={digest[module]},{len(data[module])}", "demo-1.0.dist-info/RECORD,,"]
+    smajoint_build.add_files(wheel)  # idempotent: still one line per file
     with zipfile.ZipFile(wheel) as z:
-        assert z.read("demo-1.0.dist-info/RECORD").decode().count(smajoint_build.PTH_NAME) == 1
+        again = z.read("demo-1.0.dist-info/RECORD").decode().splitlines()
+        assert again == lines and len(z.namelist()) == 4
+
+
+def test_a_missing_hook_module_is_silent(tmp_path):
+    # the .pth without its module (a half-removed install): no "Error processing line" at startup
+    site_dir = tmp_path / "site"
+    site_dir.mkdir()
+    (site_dir / smajoint_build.PTH_NAME).write_text(smajoint_build.PTH_LINE)
+    out = python(f"import site; site.addsitedir({str(site_dir)!r}); print('ok')")
+    assert out.returncode == 0 and out.stdout.split() == ["ok"] and out.stderr == "", out.stderr
 
 
 @pytest.mark.parametrize("value, off", [("1", True), ("yes", True), ("0", False), ("", False)])
