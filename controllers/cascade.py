@@ -251,11 +251,19 @@ class SafeBiasPI(ThermalCascade):
     PI asks for is not capped on the observer's temperature: such a cap stops a plant that cools
     faster than the model short (18 deg RMSE on h0 x2 for BiasedPI) and does not protect one that
     cools slower; with one signed integrator the peak temperature is bounded by the loop itself.
+
+    ``preheat_deg`` > 0 gives the wire the reference is heading for the full (unsafe) bias while the
+    reference is within that many degrees of 0, so it meets the crossing at the edge of its window
+    instead of ~30 K below it. Off by default: on the nominal twin it halves the 0.1 Hz peak error
+    after 2 s (2.40 -> 1.16 deg at 18 deg), but on the worst plant the safe bias already *is* the
+    full one, so the pre-heat lands in the window and the wires ratchet (231 C at 35 C ambient,
+    134 C on h0 x0.5). It is for a design model whose convection and ambient were identified
+    (``smajoint identify``, ``--design-params``), together with a ``conv_margin`` near 1.
     """
 
     def __init__(self, params: JointParams | None = None, kp: float = 0.9, ki: float = 0.6, kc: float = np.nan,
                  kff: float = 0.0, margin_k: float = 2.0, conv_margin: float = 0.5,
-                 t_max_c: float = 115.0) -> None:
+                 t_max_c: float = 115.0, preheat_deg: float = 0.0) -> None:
         super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c)
         from .pi import DifferentialPI
 
@@ -265,11 +273,14 @@ class SafeBiasPI(ThermalCascade):
             kp_a, ki_a, kc_a, kff_a = float(kp_a), float(ki_a), float(kc_a), float(kff_a)
         self.pi = DifferentialPI(kp_a, ki_a, kc_a, kff_a)
         self.conv_margin = np.asarray(conv_margin, float)
+        self.preheat = np.asarray(preheat_deg, float)
+        self.prev_ref_pre = None
 
     def reset(self) -> None:
         super().reset()
         if hasattr(self, "pi"):
             self.pi.reset()
+        self.prev_ref_pre = None
 
     def safe_bias(self, t_bias_k):
         """The bias temperature (K) the worst plant (``conv_margin`` x the convection) still holds below
@@ -283,7 +294,15 @@ class SafeBiasPI(ThermalCascade):
 
     def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
         pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
-        target = self.safe_bias(np.minimum(bias, _col(self.t_max)))
+        full = np.minimum(bias, _col(self.t_max))
+        target = self.safe_bias(full)
+        rate = 0.0 if self.prev_ref_pre is None else theta_ref_deg - self.prev_ref_pre
+        self.prev_ref_pre = theta_ref_deg
+        if np.any(self.preheat):
+            # the wire the reference is heading for, within preheat_deg of the crossing: the full bias
+            pre = np.stack([(rate > 0) & (theta_ref_deg > -self.preheat), (rate < 0) & (theta_ref_deg < self.preheat)],
+                           axis=-1)
+            target = np.where(np.broadcast_to(pre, target.shape), full, target)
         hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
         hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
         self._terms = {**{k: v for k, v in self.pi.terms().items()},

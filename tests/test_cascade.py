@@ -209,3 +209,20 @@ def test_safe_bias_pi_with_array_gains_runs_each_candidate_as_its_scalar_control
         left, right = batched.update(ref, theta, DT)
         for i, c in enumerate(scalars):
             assert (left[i], right[i]) == pytest.approx(c.update(ref, float(theta[i]), DT), abs=1e-12)
+
+
+def test_preheat_gives_the_wire_the_reference_heads_for_the_full_bias_near_the_crossing():
+    from controllers.cascade import SafeBiasPI
+
+    c = SafeBiasPI(P, preheat_deg=10.0)
+    safe = SafeBiasPI(P)
+    refs = [15.0, 12.0, 9.0, 6.0]  # falling towards the right wire's side: inside 10 deg from 9 deg on
+    for ref in refs:
+        c.update(ref, ref, DT)
+        safe.update(ref, ref, DT)
+        full_right = c.terms()["t_bias_right_c"]
+        if ref < 10.0:
+            assert c.terms()["t_safe_right_c"] == pytest.approx(full_right)  # the full bias
+            assert c.terms()["t_safe_left_c"] == pytest.approx(safe.terms()["t_safe_left_c"])  # left: safe
+        else:
+            assert c.terms()["t_safe_right_c"] < full_right - 20.0
