@@ -114,7 +114,7 @@ def bare_batch_steps_per_s(n_joints: int, n_steps: int) -> float:
 
 def startup(duration: float = 0.5, repeat: int = 3) -> dict:
     """``smajoint step --duration 0.5`` as a whole process, and its import and compile shares."""
-    cmd = [sys.executable, "-m", "smajoint_mj.cli", "step", "--duration", f"{duration:g}"]
+    cmd = [sys.executable, "-m", "smajoint_mj", "step", "--duration", f"{duration:g}"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
     def once(*extra):
@@ -174,7 +174,7 @@ def identify_bench(quick: bool, log) -> dict:
         paths = []
         for seed in range(3):
             out = Path(tmp) / f"log{seed}"
-            subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "excite", "--params", str(Path(tmp) / "truth.toml"),
+            subprocess.run([sys.executable, "-m", "smajoint_mj", "excite", "--params", str(Path(tmp) / "truth.toml"),
                             "--seed", str(seed), "--duration", str(duration), "--out", str(out), "--no-figure"],
                            check=True, capture_output=True, cwd=ROOT)
             paths.append(out / "excite.csv")
@@ -330,7 +330,7 @@ def main() -> int:
     def paper(*extra):
         def once():
             with tempfile.TemporaryDirectory() as tmp:
-                subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "paper", "--out", tmp, *extra],
+                subprocess.run([sys.executable, "-m", "smajoint_mj", "paper", "--out", tmp, *extra],
                                check=True, capture_output=True, cwd=ROOT)
         return timed(once, 2)[1]
 

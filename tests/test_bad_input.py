@@ -206,7 +206,7 @@ def run_case(argv: list[str], d: Path, timeout: float = TIMEOUT_S):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
     # its own process group: a hung command's worker processes and emulator go with it
-    proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj.cli", *args], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=d, env=env, stdin=subprocess.DEVNULL,
                             start_new_session=True)
     try:

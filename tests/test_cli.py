@@ -81,7 +81,7 @@ def test_bad_input_gives_one_line_and_exit_2(argv, needle, capsys):
 def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[wire]\nlength_mm = 'x'\n")
-    r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "step", "--params", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "smajoint_mj", "step", "--params", str(bad)],
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr and "wire.length_mm" in r.stderr
@@ -90,14 +90,14 @@ def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):
 def test_unwritable_output_folder(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "open-loop", "--duration", "0.1",
+    r = subprocess.run([sys.executable, "-m", "smajoint_mj", "open-loop", "--duration", "0.1",
                         "--out", str(blocker / "sub")], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and str(blocker) in r.stderr
 
 
 @pytest.mark.slow
 def test_paper_prints_the_comparison_table(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "paper", "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "smajoint_mj", "paper", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     for key in ("open-loop", "step", "sine-0.05", "sine-0.1", "design-sweep", "rmse_deg", "peak_angle_deg"):

@@ -68,7 +68,7 @@ def test_onboard_pi_agrees_with_simulation():
 def test_step_staircase_with_emulate_via_cli(tmp_path):
     """`smajoint hil --emulate step`: the whole Fig. 9 staircase, output folder, table."""
     out = tmp_path / "hil-step"
-    proc = subprocess.run([sys.executable, "-m", "smajoint_mj.cli", "hil", "--emulate", "step", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "smajoint_mj", "hil", "--emulate", "step", "--out", str(out),
                            "--no-figure"], capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 and "No module named smajoint_mj.cli.__main__" in proc.stderr:
         pytest.skip("smajoint_mj.cli is not runnable with -m")

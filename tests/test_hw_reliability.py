@@ -80,7 +80,7 @@ class StderrLines:
 
 def _start_hil(out: Path, duration: float = 30.0) -> tuple[subprocess.Popen, int, StderrLines]:
     """`smajoint hil --emulate step` in its own session, once it has run 1.5 s of emulated time."""
-    proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj.cli", "hil", "--emulate", "step", "--duration",
+    proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj", "hil", "--emulate", "step", "--duration",
                              f"{duration:g}", "--out", str(out), "--no-figure"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     err = StderrLines(proc.stderr)

@@ -40,7 +40,7 @@ class Run:
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 200, 0, 0))
         env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
         self.stdout = open(cwd / "stdout.txt", "w")  # noqa: SIM115 - closed in finish()
-        self.proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj.cli", *argv], cwd=cwd, env=env,
+        self.proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj", *argv], cwd=cwd, env=env,
                                      stdin=subprocess.DEVNULL, stdout=self.stdout, stderr=slave)
         os.close(slave)
         self.master, self.text = master, ""
@@ -143,6 +143,18 @@ def test_step_keeps_whole_files_on_every_signal(tmp_path, sig, moment, ticks):
 
 
 @pytest.mark.parametrize("sig", SIGNALS)
+def test_a_signal_while_the_modules_load_ends_quietly(tmp_path, sig):
+    """0.4 s in, numba and MuJoCo are still being imported: exit 130, no traceback, no folder."""
+    folder = tmp_path / "out"
+    run = Run(["step", "--duration", "20", "--out", str(folder)], tmp_path)
+    time.sleep(0.4)
+    run.proc.send_signal(getattr(signal, sig))
+    code = run.finish()
+    assert code == 130 and "Traceback" not in run.text and "KeyboardInterrupt" not in run.text, run.text[-500:]
+    assert not folder.exists()
+
+
+@pytest.mark.parametrize("sig", SIGNALS)
 def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig):
     """While the model is built (no tick yet): exit 130 and either no folder or a whole one."""
     folder = tmp_path / "out"
@@ -150,9 +162,8 @@ def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig):
     time.sleep(1.5)
     run.proc.send_signal(getattr(signal, sig))
     code = run.finish()
-    # the policy is installed once the CLI module is imported (~0.7 s); before that the signal's
-    # default action ends the process, and nothing can have been written
-    assert code in (130, -getattr(signal, sig)) and "Traceback" not in run.text, run.text[-500:]
+    # before run_main installs the policy, the entry point's own handler ends the process with 130
+    assert code == 130 and "Traceback" not in run.text, run.text[-500:]
     if (folder / "summary.json").exists():
         check_folder(folder, "step", sig)
     else:
