@@ -6,7 +6,9 @@ imported first (gymnasium 1.x loads no plugin entry points; see that module). se
 nothing at the root of site-packages from a package, so :func:`build_wheel` and
 :func:`build_editable` (``pip install .`` and ``pip install -e .``) add both files to the wheel
 that setuptools built, with their lines in the wheel's RECORD (so ``pip uninstall`` removes them).
-Everything else is :mod:`setuptools.build_meta` unchanged. pyproject.toml names this module
+:func:`build_wheel` also copies the MJCF model (the top-level ``models/``) into the wheel as
+``smajoint_mj/models/`` (an editable install reads the checkout's). Everything else is
+:mod:`setuptools.build_meta` unchanged. pyproject.toml names this module
 (``[build-system] backend-path = ["build_backend"]``).
 """
 from __future__ import annotations
@@ -62,9 +64,16 @@ def add_files(wheel: Path, files: dict[str, bytes] | None = None) -> None:
     os.replace(tmp, wheel)
 
 
+def model_files() -> dict[str, bytes]:
+    """The MJCF model (``models/``, a top-level folder, not a package) as ``smajoint_mj/models/``
+    in a wheel: an installed package finds it there (``smajoint_mj.model.models_dir``)."""
+    return {f"smajoint_mj/models/{f.name}": f.read_bytes() for f in sorted((ROOT / "models").iterdir())
+            if f.is_file() and f.suffix in (".xml", ".md")}
+
+
 def build_wheel(wheel_directory, config_settings=None, metadata_directory=None):
     name = _setuptools.build_wheel(wheel_directory, config_settings, metadata_directory)
-    add_files(Path(wheel_directory) / name)
+    add_files(Path(wheel_directory) / name, {**hook_files(), **model_files()})
     return name
 
 

@@ -17,7 +17,15 @@ import numpy as np
 
 from .params import JointParams
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+def models_dir(package_dir: Path = Path(__file__).resolve().parent) -> Path:
+    """The MJCF folder: ``models/`` beside the package in a checkout (and an editable install),
+    else the copy a wheel carries as ``smajoint_mj/models/`` (build_backend/smajoint_build.py)."""
+    checkout = package_dir.parent / "models"
+    return checkout if (checkout / "smajoint.xml").is_file() else package_dir / "models"
+
+
+MODELS_DIR = models_dir()
 SCENE_XML = MODELS_DIR / "scene.xml"
 JOINT_XML = MODELS_DIR / "smajoint.xml"
 

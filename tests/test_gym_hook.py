@@ -126,3 +126,38 @@ def test_the_switch(value, off, monkeypatch):
 
     monkeypatch.setenv(DISABLE_VAR, value)
     assert gym_hook.disabled() is off
+
+
+def test_models_dir_prefers_the_checkout_and_falls_back_to_the_wheels_copy(tmp_path):
+    from smajoint_mj.model import models_dir
+
+    pkg = tmp_path / "site" / "smajoint_mj"
+    (pkg / "models").mkdir(parents=True)
+    assert models_dir(pkg) == pkg / "models"  # an installed wheel: no models/ beside the package
+    (tmp_path / "site" / "models").mkdir()
+    (tmp_path / "site" / "models" / "smajoint.xml").write_text("<mujoco/>")
+    assert models_dir(pkg) == tmp_path / "site" / "models"  # a checkout
+
+
+@pytest.mark.slow
+def test_a_wheel_install_loads_the_model_without_the_checkout(tmp_path):
+    """The wheel carries models/ as smajoint_mj/models/: a package unpacked away from the repo loads it."""
+    import zipfile
+
+    out = tmp_path / "dist"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
+                        "-w", str(out), str(ROOT)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    wheel = next(out.glob("smajoint-*.whl"))
+    site_dir = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as z:
+        assert {"smajoint_mj/models/smajoint.xml", "smajoint_mj/models/scene.xml"} <= set(z.namelist())
+        z.extractall(site_dir)
+    code = ("import smajoint_mj, smajoint_mj.model as m; "
+            f"assert smajoint_mj.__file__.startswith({str(site_dir)!r}), smajoint_mj.__file__; "
+            "print(m.MODELS_DIR, m.load_model().njnt)")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                       env={**env, "PYTHONPATH": str(site_dir)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert str(site_dir / "smajoint_mj" / "models") in r.stdout
