@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from .cascade import BiasedPI, ThermalCascade
+from .cascade import BiasedPI, SafeBiasPI, ThermalCascade
 from .excitation import ExcitationProgram
 from .open_loop import OpenLoopPulse
-from .pi import AntagonisticPI
+from .pi import AntagonisticPI, DifferentialPI
 
 
 class ControllerParamError(ValueError):
@@ -70,12 +70,25 @@ def _make_pi(params=None, kp: float = 0.3, ki: float = 0.1, kc: float = math.nan
     return AntagonisticPI(kp, ki, None if math.isnan(kc) else kc)
 
 
+def _make_differential_pi(params=None, kp: float = 0.8, ki: float = 0.5, kc: float = math.nan,
+                          kff: float = 0.0) -> DifferentialPI:
+    if np.ndim(kp) or np.ndim(ki) or np.ndim(kc) or np.ndim(kff):  # one gain per batched variant
+        kp, ki, kc, kff = np.broadcast_arrays(*(np.asarray(g, float) for g in (kp, ki, kc, kff)))
+        kc = np.where(np.isnan(kc), np.where(kp > 0, ki / np.where(kp > 0, kp, 1.0), 0.0), kc)
+        return DifferentialPI(kp, ki, kc, kff)
+    return DifferentialPI(kp, ki, None if math.isnan(kc) else kc, kff)
+
+
 def _make_cascade(params=None, **gains) -> ThermalCascade:
     return ThermalCascade(params, **gains)
 
 
 def _make_biased_pi(params=None, **gains) -> BiasedPI:
     return BiasedPI(params, **gains)
+
+
+def _make_safe_bias_pi(params=None, **gains) -> SafeBiasPI:
+    return SafeBiasPI(params, **gains)
 
 
 def _make_pulse(params=None, on_time_s: float = 2.0, duty: float = 1.0, side: float = 0.0) -> OpenLoopPulse:
@@ -97,6 +110,13 @@ register(ControllerSpec(
     {"kp": Gain(0.3, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
      "ki": Gain(0.1, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
      "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)")}))
+register(ControllerSpec(
+    "signed-pi", "one PI whose signed output heats one wire at a time: no co-contraction from two "
+                 "integrators (controllers/pi.py: DifferentialPI)", _make_differential_pi,
+    {"kp": Gain(0.8, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
+     "ki": Gain(0.5, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
+     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1))}))
 register(ControllerSpec(
     "cascade", "model-based: angle loop in kelvin over wires biased below A_s, heat-law inverse, wire-model "
                "observer on the sent duties and the measured angle (controllers/cascade.py)", _make_cascade,
@@ -123,6 +143,19 @@ register(ControllerSpec(
      "adapt_rate": Gain(0.0, 0.0, 20.0, "1/s", "rate of the observer's convection correction from the angle "
                         "(0: off; experimental, see controllers/cascade.py)"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is pushed above this")}))
+register(ControllerSpec(
+    "safe-bias-pi", "model-based: the signed PI on wires biased below A_s at a level that stays below A_s even "
+                    "with conv_margin x the design's convection (controllers/cascade.py)", _make_safe_bias_pi,
+    {"kp": Gain(0.9, 0.0, 100.0, "1/deg", "proportional gain", search=(0.1, 5.0)),
+     "ki": Gain(0.6, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.01, 5.0)),
+     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1)),
+     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s (before the safety rule)",
+                      search=(0.0, 8.0)),
+     "conv_margin": Gain(0.5, 0.05, 1.0, "", "the lowest convection, as a share of the design's, on which the "
+                         "bias must stay below A_s (1: trust the design model)"),
+     "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no bias above this"),
+     "preheat_deg": Gain(0.0, 0.0, 90.0, "deg", "the wire the reference heads for gets the full bias within this of 0")}))
 register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),
