@@ -186,10 +186,12 @@ def test_energy_of_one_or_two_samples():
     assert two == pytest.approx(2 * per_side * 0.01, rel=1e-9)  # each sample held one period
 
 
-def _record(t, err, temp_left, temp_right):
+def _record(t, err, temp_left, temp_right, stress_left=None, stress_right=None):
     ref = np.where(t < 2.0, 10.0, 20.0)
     return {"time_s": t, "theta_ref_deg": ref, "theta_deg": ref - err, "temp_left_c": temp_left,
-            "temp_right_c": temp_right, "duty_left": np.full_like(t, 0.5), "duty_right": np.zeros_like(t)}
+            "temp_right_c": temp_right, "duty_left": np.full_like(t, 0.5), "duty_right": np.zeros_like(t),
+            "stress_left_mpa": np.full_like(t, 100.0) if stress_left is None else stress_left,
+            "stress_right_mpa": np.full_like(t, 90.0) if stress_right is None else stress_right}
 
 
 def test_control_metrics_of_a_built_run():
@@ -205,6 +207,9 @@ def test_control_metrics_of_a_built_run():
     assert m["peak_abs_error_after_start_deg"] == 1.5
     assert m["peak_temp_c"] == 130.0
     assert control_metrics(_record(t, err, np.full_like(t, 60.0), hot_left + 5), p)["peak_temp_c"] == 135.0
+    assert m["peak_stress_mpa"] == 100.0  # the left bundle's, the higher
+    peak_right = np.where(t == 3.0, 320.0, 50.0)
+    assert control_metrics(_record(t, err, hot_left, hot_left, stress_right=peak_right), p)["peak_stress_mpa"] == 320.0
     # series, 2.25 V per wire at duty 0.5 on the left only, 401 samples of 10 ms
     assert m["energy_j"] == pytest.approx(2 * (0.5 * 2.25) ** 2 / 0.976 * 4.01, rel=1e-9)
     assert "overshoot_max_deg" not in m
