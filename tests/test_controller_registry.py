@@ -138,6 +138,9 @@ def test_the_model_based_controllers_get_the_design_model_and_their_gains():
     b = R.make_controller("bias-pi", {"kp": 0.6, "ki": 0.2}, params=design)
     assert b.si.length == pytest.approx(0.1) and (b.pi.left.kp, b.pi.left.ki) == (0.6, 0.2)
     assert R.make_controller("bias-pi").si.length == pytest.approx(JointParams().si().length)
+    sb = R.make_controller("safe-bias-pi", {"kp": 1.5, "ki": 0.3, "conv_margin": 0.7}, params=design)
+    assert sb.si.length == pytest.approx(0.1) and (sb.pi.kp, sb.pi.ki) == (1.5, 0.3)
+    assert float(sb.conv_margin) == 0.7
 
 
 def test_a_nan_gain_means_not_set_and_the_later_gains_still_count():
