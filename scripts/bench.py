@@ -6,6 +6,7 @@
     python scripts/bench.py --quick    # shorter runs, for a smoke test
     python scripts/bench.py --only learning   # only the gymnasium env and Ray sweep figures
     python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
+    python scripts/bench.py --only control    # only the controllers' update time against the 10 ms period
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
@@ -191,13 +192,54 @@ def identify_bench(quick: bool, log) -> dict:
             "identify_converged": res.converged, "identify_log_s": duration}
 
 
+def control_bench(log) -> dict:
+    """10. Every registered closed-loop controller's update time against the control period.
+
+    Each runs its own 0.1 Hz sine on the nominal twin (registry default gains), then a fresh copy
+    replays that run's reference and measured angle tick by tick
+    (:func:`smajoint_mj.control_metrics.update_time_us`, the one ``compare-controllers`` reports)."""
+    from controllers.registry import CONTROLLERS, make_controller
+    from smajoint_mj.control_metrics import update_time_us
+
+    p = JointParams()
+    period = p.control.period_s
+    r = {"control_period_s": period}
+    for name, spec in CONTROLLERS.items():
+        if not spec.closed_loop:
+            continue
+        run = run_experiment("sine", SimPlant(p), p, freq=0.1, controller=make_controller(name, params=p))
+        rec = run.recording
+        t = update_time_us(lambda name=name: make_controller(name, params=p), rec["theta_ref_deg"], rec["theta_deg"],
+                           period)
+        key = name.replace("-", "_")
+        r[f"update_{key}_median_us"], r[f"update_{key}_max_us"] = t["median_us"], t["max_us"]
+        r[f"update_{key}_max_pct_of_period"] = 100 * t["max_us"] * 1e-6 / period
+        log(f"{name}: update {t['median_us']:.1f} us median, {t['max_us']:.1f} us worst over {len(rec)} ticks of the "
+            f"0.1 Hz sine = {r[f'update_{key}_max_pct_of_period']:.3f} % of the {period * 1e3:g} ms period")
+    return r
+
+
+def control_rows() -> list:
+    from controllers.registry import CONTROLLERS
+
+    rows = []
+    for name, spec in CONTROLLERS.items():
+        if spec.closed_loop:
+            key = name.replace("-", "_")
+            rows += [(f"{name}: update time, median us", f"update_{key}_median_us", ""),
+                     (f"{name}: update time, worst us", f"update_{key}_max_us", ""),
+                     (f"{name}: worst update, % of the control period", f"update_{key}_max_pct_of_period", "<< 100")]
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
-    ap.add_argument("--only", choices=("all", "learning", "identify"), default="all",
+    ap.add_argument("--only", choices=("all", "learning", "identify", "control"), default="all",
                     help="'learning': only the environment and Ray figures (section 8); "
-                         "'identify': only the identification (section 9)")
+                         "'identify': only the identification (section 9); "
+                         "'control': only the controllers' update time (section 10)")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
@@ -212,6 +254,9 @@ def main() -> int:
     if args.only == "identify":
         r.update(identify_bench(quick, log))
         return report(r, args, rows=IDENTIFY_ROWS)
+    if args.only == "control":
+        r.update(control_bench(log))
+        return report(r, args, rows=control_rows())
 
     # 1. the limit of the literal full model: bare mj_step
     n_bare = 20_000 if quick else 200_000
@@ -350,7 +395,8 @@ def main() -> int:
 
     r.update(learning_and_cluster(quick, log))
     r.update(identify_bench(quick, log))  # 9. fitting the twin to logs
-    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS + IDENTIFY_ROWS)
+    r.update(control_bench(log))  # 10. the controllers' update time
+    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS + IDENTIFY_ROWS + control_rows())
 
 
 def report(r: dict, args, rows) -> int:

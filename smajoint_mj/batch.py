@@ -23,7 +23,7 @@ from .joint import SmaTendons, check_timestep
 from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
 from .params import ZERO_C_K, JointParams, ParamError
-from .plant import quantize_duty
+from .plant import delay_steps, quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
 from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI, WireConstants, WireState
@@ -67,8 +67,9 @@ class BatchJoint:
             raise ParamError("a batch needs at least one variant")
         sim, period = variants[0].sim, variants[0].control.period_s
         for p in variants[1:]:
-            if p.sim != sim or p.control.period_s != period:
-                raise ParamError("all variants of a batch must share [sim] and control.period_s")
+            if p.sim != sim or p.control.period_s != period or \
+                    p.control.actuation_delay_s != variants[0].control.actuation_delay_s:
+                raise ParamError("all variants of a batch must share [sim] and [control]")
         for p in variants:
             check_timestep(p)
         self.variants = variants
@@ -171,6 +172,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         def measure(theta):
             return np.array([enc.measure(float(x)) for enc, x in zip(encoders, theta)])
     levels = variants[0].drive.pwm_levels
+    delay = delay_steps(variants[0].control.actuation_delay_s, joint.dt)  # as SimPlant.write
     controller = controller if controller is not None else default_controller(name, opts)
     reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
@@ -192,6 +194,8 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         left = quantize_duty(_per_variant(left, n), levels)
         right = quantize_duty(_per_variant(right, n), levels)
         fan = fan_command(controller, exp.fan)
+        if delay:
+            joint.run(delay)
         joint.set_drive(left, right, fan)
         fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref

@@ -9,13 +9,11 @@ through :func:`smajoint_mj.tuning.parallel_map`.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .control_metrics import ONE_COUNT_DEG, control_metrics
+from .control_metrics import update_time_us as replay_update_time_us
 from .params import JointParams
 
 TUNED_DIR = Path(__file__).resolve().parent.parent / "controllers" / "tuned"
@@ -128,18 +126,8 @@ def _task(task) -> dict:
 
 def update_time_us(entry: Entry, experiment: str, freq, design: JointParams, ref, theta, repeat: int = 3) -> dict:
     """Per-update wall time of a fresh scalar controller replaying a recorded run (median, worst)."""
-    best = None
-    for _ in range(repeat):
-        c = make(entry, experiment, freq, design)
-        dt = design.control.period_s
-        times = np.empty(len(ref))
-        for k, (r, th) in enumerate(zip(ref, theta)):
-            t0 = time.perf_counter()
-            c.update(float(r), float(th), dt)
-            c.terms()
-            times[k] = time.perf_counter() - t0
-        best = times if best is None else np.minimum(best, times)
-    return {"median_us": float(np.median(best) * 1e6), "max_us": float(np.max(best) * 1e6)}
+    return replay_update_time_us(lambda: make(entry, experiment, freq, design), ref, theta,
+                                 design.control.period_s, repeat)
 
 
 def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=RUNS, which=None,

@@ -9,11 +9,15 @@ Beside the paper's RMSE and response time (``metrics.py``) a controller comparis
 * **hold ripple**: the peak-to-peak measured angle over the last ``HOLD_WINDOW_S`` of each hold;
   a ripple above ``LIMIT_CYCLE_COUNTS`` ADC counts is called a limit cycle;
 * **peak wire temperature** and the **electrical energy** the drive delivered (the duties the
-  board applied, through the plant's own heat law: n wires per side, Eq. 9 and 19).
+  board applied, through the plant's own heat law: n wires per side, Eq. 9 and 19);
+* the **update time** of a controller: wall time per ``update`` replaying a recorded run
+  (``compare-controllers`` and ``scripts/bench.py --only control`` both use :func:`update_time_us`).
 """
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -87,3 +91,21 @@ def control_metrics(rec, params: JointParams, step_period_s: float | None = None
     if step_period_s is not None:
         out.update(step_response(t, theta, ref, step_period_s))
     return out
+
+
+def update_time_us(make: Callable[[], object], ref_deg, theta_deg, period_s: float, repeat: int = 3) -> dict:
+    """Wall time of one ``update`` (and its ``terms``) of a fresh scalar controller from ``make()``,
+    replaying a recorded run's reference and measured angle tick by tick: the median and the worst
+    tick, us. Each tick's time is the least over ``repeat`` replays (a preempted tick is the
+    machine's, not the controller's; what stays is the controller's own worst case)."""
+    best = None
+    for _ in range(repeat):
+        c = make()
+        times = np.empty(len(ref_deg))
+        for k, (r, th) in enumerate(zip(ref_deg, theta_deg)):
+            t0 = time.perf_counter()
+            c.update(float(r), float(th), period_s)
+            c.terms()
+            times[k] = time.perf_counter() - t0
+        best = times if best is None else np.minimum(best, times)
+    return {"median_us": float(np.median(best) * 1e6), "max_us": float(np.max(best) * 1e6)}

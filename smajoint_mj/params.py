@@ -152,6 +152,15 @@ class ControlParams:
     """The discrete control loop."""
 
     period_s: float = _p(0.01, "assumption: the paper does not give its loop rate; 100 Hz", ">0", bounds=(1e-4, 1.0))
+    actuation_delay_s: float = _p(
+        0.006,
+        "measured on the emulated UNO (scripts/hil_agreement.py, the firmware's pin events in simavr): a new "
+        "duty reaches the PWM pin 6 ms after the ADC sample it was computed from, on every change (the "
+        "21-byte SAMPLE frame 1.8 ms on the wire at 115200 baud, the host's 2 ms read margin, the 11-byte "
+        "SET frame ~1 ms, the firmware's frame handling). The simulated loop holds the previous duty that "
+        "long after each sample (rounded to whole physics steps); 0 = the duty acts at the sample. A real "
+        "UNO adds its USB bridge's latency and up to one 490 Hz PWM period (the OCR1x double buffer)",
+        ">=0", bounds=(0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -331,6 +340,10 @@ def _check_relations(p: JointParams) -> None:
         raise ParamError(
             f"'sim.timestep_s' = {p.sim.timestep_s} must not exceed 'control.period_s' = {p.control.period_s}"
         )
+    if p.control.actuation_delay_s >= p.control.period_s:
+        raise ParamError(
+            f"'control.actuation_delay_s' = {p.control.actuation_delay_s:g} must be below "
+            f"'control.period_s' = {p.control.period_s:g} (a duty acts before the next sample)")
     if p.control.period_s / p.sim.timestep_s > MAX_STEPS_PER_TICK * (1 + 1e-9):
         raise ParamError(
             f"'sim.timestep_s' = {p.sim.timestep_s:g} gives {p.control.period_s / p.sim.timestep_s:.3g} physics "

@@ -32,6 +32,11 @@ def quantize_duty(duty, levels: int = 255):
     return duty_level(duty, levels) / levels
 
 
+def delay_steps(actuation_delay_s: float, timestep_s: float) -> int:
+    """Whole physics steps between a sample and the instant its duty acts (``control.actuation_delay_s``)."""
+    return round(actuation_delay_s / timestep_s)
+
+
 @dataclass(frozen=True, slots=True)
 class Sample:
     """One sensor reading: the plant's clock and the measured joint angle."""

@@ -2,7 +2,9 @@
 
 The controller reads the angle through the encoder and ADC model
 (:class:`~smajoint_mj.sensor.Encoder`) and writes duties that are quantised like
-the UNO's 8-bit ``analogWrite``. Time only moves when the loop calls ``wait_until``.
+the UNO's 8-bit ``analogWrite``. Time only moves when the loop calls ``wait_until`` and, on a
+``write``, by ``control.actuation_delay_s``: the previous duty holds that long after the sample,
+as on the board, where the new duty reaches the pin 6 ms after the ADC read it came from.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import mujoco
 from .joint import SimJoint
 from .loop import NonFiniteState
 from .params import JointParams
-from .plant import Sample, quantize_duty
+from .plant import Sample, delay_steps, quantize_duty
 from .sensor import Encoder
 
 # MuJoCo's own alarms: a NaN, infinite or huge (> 1e10) position, velocity, acceleration or control.
@@ -46,17 +48,22 @@ def check_slaved(joint) -> None:
 
 
 class SimPlant:
-    def __init__(self, params: JointParams | None = None, joint: SimJoint | None = None) -> None:
+    def __init__(self, params: JointParams | None = None, joint: SimJoint | None = None,
+                 actuation_delay_s: float | None = None) -> None:
         self.params = params or JointParams()
         self.joint = joint or SimJoint(self.params)
         self.encoder = Encoder(self.params.sensor)
         self.levels = self.params.drive.pwm_levels
         self.fan = True
+        delay = self.params.control.actuation_delay_s if actuation_delay_s is None else actuation_delay_s
+        self.delay_steps = delay_steps(delay, self.joint.dt)
 
     def read(self) -> Sample:
         return Sample(self.joint.time_s, self.encoder.measure(self.joint.theta_rad))
 
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
+        if self.delay_steps:  # the previous drive holds while the command is on its way to the pin
+            self.joint.run(self.delay_steps)
         self.fan = bool(fan)
         self.joint.set_drive(quantize_duty(duty_left, self.levels), quantize_duty(duty_right, self.levels), self.fan)
 

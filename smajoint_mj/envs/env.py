@@ -81,7 +81,9 @@ class JointEnv(gym.Env):
         if key not in self._models:  # a new geometry: compile it once (~5 ms), reuse it after
             self._models = {key: load_model(params)}
         self.params = params
-        self.plant = SimPlant(params, SimJoint(params, model=self._models[key]))
+        # The env steps the joint itself (one period per action, as the vector env): an action acts
+        # at once, without the board's control.actuation_delay_s that SimPlant.write would add.
+        self.plant = SimPlant(params, SimJoint(params, model=self._models[key]), actuation_delay_s=0.0)
         self.plant.encoder._rng = np.random.default_rng(noise_seed)  # noise from the episode's seed
         self._substeps = self.cfg.substeps(params)
         self._theta_deg = math.degrees(self.plant.read().theta_rad)

@@ -92,9 +92,9 @@ def read_log(path: str | Path) -> Log:
     left, right, fan = c["duty_left"], c["duty_right"], c.get("fan", np.ones(n))
     applied = [c.get("duty_left_applied"), c.get("duty_right_applied")]
     if all(a is not None for a in applied) and np.isfinite(applied[0][1:]).all() and np.isfinite(applied[1][1:]).all():
-        # The firmware applies a command as soon as it arrives (~1 ms after the host sent it at row
-        # k) and reports, with each 10 ms sample, the duties on its pins. So the drive of row k (held
-        # until row k+1) is what row k+1 reports, after the board's limits. The fan likewise: the
+        # The firmware applies a command as soon as it arrives (control.actuation_delay_s after row
+        # k's sample; the replay applies it then) and reports, with each 10 ms sample, the duties on
+        # its pins. So the drive of row k is what row k+1 reports, after the board's limits. The fan likewise: the
         # flags of row k+1's sample say whether its pin was on.
         left = np.append(applied[0][1:], applied[0][-1])
         right = np.append(applied[1][1:], applied[1][-1])

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..batch import BatchJoint
 from ..params import JointParams
-from ..plant import quantize_duty
+from ..plant import delay_steps, quantize_duty
 from .logs import Log
 
 
@@ -32,12 +32,15 @@ def replay_chunk(variants: list[JointParams], log: Log) -> np.ndarray:
         left, right = quantize_duty(left, levels), quantize_duty(right, levels)
     out = np.empty((joint.n, len(log)))
     dt = joint.dt
+    delay = delay_steps(variants[0].control.actuation_delay_s, dt)  # row k's drive acts this long after its sample
     steps_done = 0
     for k in range(len(log)):
         target = round(log.time_s[k] / dt)  # whole physics steps, whatever the time step is
         joint.run(target - steps_done)
-        steps_done = target
+        steps_done = max(target, steps_done)
         out[:, k] = joint.theta_rad
+        joint.run(delay)
+        steps_done += delay
         joint.set_drive(left[k], right[k], log.fan[k])
     return np.degrees(out)
 
