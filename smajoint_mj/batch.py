@@ -184,8 +184,12 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     s = joint.wires.state
     # per-side views of the wire state (updated in place by every step), made once
     temp, xi, stress, eps = (s.array[row].reshape(n, 2) for row in (S_TEMP, S_XI, S_STRESS, S_STRAIN))
+    pending = None  # the drive on its way to the pins (as SimPlant: it acts `delay` steps after its sample)
     for k in range(n_ticks):
         t = k * period
+        if pending is not None:
+            joint.run(min(delay, round(t / joint.dt) - round(joint.time_s / joint.dt)))
+            joint.set_drive(*pending)
         joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
         theta_true = joint.theta_rad
         theta_deg = np.degrees(measure(theta_true))
@@ -195,8 +199,9 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         right = quantize_duty(_per_variant(right, n), levels)
         fan = fan_command(controller, exp.fan)
         if delay:
-            joint.run(delay)
-        joint.set_drive(left, right, fan)
+            pending = (left, right, fan)
+        else:
+            joint.set_drive(left, right, fan)
         fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)

@@ -2,9 +2,10 @@
 
 The controller reads the angle through the encoder and ADC model
 (:class:`~smajoint_mj.sensor.Encoder`) and writes duties that are quantised like
-the UNO's 8-bit ``analogWrite``. Time only moves when the loop calls ``wait_until`` and, on a
-``write``, by ``control.actuation_delay_s``: the previous duty holds that long after the sample,
-as on the board, where the new duty reaches the pin 6 ms after the ADC read it came from.
+the UNO's 8-bit ``analogWrite``. Time only moves when the loop calls ``wait_until``. A written
+drive acts ``control.actuation_delay_s`` after the sample (into the next ``wait_until``): the
+previous duty holds that long, as on the board, where the new duty reaches the pins 6 ms after
+the ADC read it was computed from.
 """
 from __future__ import annotations
 
@@ -57,17 +58,27 @@ class SimPlant:
         self.fan = True
         delay = self.params.control.actuation_delay_s if actuation_delay_s is None else actuation_delay_s
         self.delay_steps = delay_steps(delay, self.joint.dt)
+        self._pending: tuple[float, float, bool] | None = None  # a drive on its way to the pins
 
     def read(self) -> Sample:
         return Sample(self.joint.time_s, self.encoder.measure(self.joint.theta_rad))
 
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
-        if self.delay_steps:  # the previous drive holds while the command is on its way to the pin
-            self.joint.run(self.delay_steps)
-        self.fan = bool(fan)
-        self.joint.set_drive(quantize_duty(duty_left, self.levels), quantize_duty(duty_right, self.levels), self.fan)
+        drive = (quantize_duty(duty_left, self.levels), quantize_duty(duty_right, self.levels), bool(fan))
+        if self.delay_steps:  # acts delay_steps into the next wait_until; the telemetry stays the sample's
+            self._pending = drive
+        else:
+            self._apply(drive)
+
+    def _apply(self, drive: tuple[float, float, bool]) -> None:
+        self.fan = drive[2]
+        self.joint.set_drive(*drive)
 
     def wait_until(self, t: float) -> None:
+        if self._pending is not None:  # the previous drive holds while the command travels to the pins
+            self.joint.run(min(self.delay_steps, round((t - self.joint.time_s) / self.joint.dt)))
+            self._apply(self._pending)
+            self._pending = None
         self.joint.advance_to(t)
         if self.joint.scheme == "slaved":
             check_slaved(self.joint)
@@ -81,4 +92,5 @@ class SimPlant:
         return out
 
     def close(self) -> None:
+        self._pending = None
         self.joint.set_drive(0.0, 0.0, self.fan)
