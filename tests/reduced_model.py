@@ -147,16 +147,23 @@ class ReducedPlant:
         self.joint = ReducedJoint(p, dt, transmission_m_per_rad)
         self.encoder = Encoder(p.sensor)
         self.levels = p.drive.pwm_levels
+        # the board's sample-to-pin latency, as the MuJoCo plant models it (control.actuation_delay_s)
+        self.delay_steps = round(p.control.actuation_delay_s / self.joint.dt)
+        self.pending = None
 
     def read(self) -> Sample:
         return Sample(self.joint.time, self.encoder.measure(self.joint.theta))
 
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
         q = self.levels
-        self.joint.duty = (round(min(max(duty_left, 0), 1) * q) / q, round(min(max(duty_right, 0), 1) * q) / q)
-        self.joint.fan = fan
+        self.pending = ((round(min(max(duty_left, 0), 1) * q) / q, round(min(max(duty_right, 0), 1) * q) / q), fan)
 
     def wait_until(self, t: float) -> None:
+        if self.pending is not None:  # the previous drive holds for the latency, then the new one acts
+            for _ in range(min(self.delay_steps, max(0, round((t - self.joint.time) / self.joint.dt)))):
+                self.joint.step()
+            self.joint.duty, self.joint.fan = self.pending
+            self.pending = None
         n = round((t - self.joint.time) / self.joint.dt)
         for _ in range(max(0, n)):
             self.joint.step()

@@ -35,7 +35,10 @@ def _tuned(label, run):
 @pytest.mark.slow
 def test_model_based_controllers_track_the_fast_sine_better_than_the_pis():
     # measured, 8 s of the 0.1 Hz sine: rmse / peak |error| after 2 s: paper PI 1.91 / 5.78, tuned PI
-    # 1.42 / 0.80, bias-pi 1.19 / 0.63, cascade 1.22 / 0.95 deg
+    # 1.42 / 0.80, bias-pi 1.19 / 0.63, cascade 1.22 / 0.95 deg with the duty acting at the sample;
+    # with the board's 6 ms sample-to-pin latency (control.actuation_delay_s, the default since issue 10):
+    # paper PI 1.82 / 2.72, tuned PI 1.41 / 1.00, bias-pi 1.19 / 2.31, cascade 1.24 / 2.24 deg (gains
+    # tuned without it); so the peak bound is 0.9x the paper PI's, not 0.5x
     runs = {label: _run("sine", _tuned(label, "sine-0.1") if label != "pi-paper" else make_controller("sine"),
                         8.0, 0.1)[1]
             for label in ("pi-paper", "pi-tuned", "bias-pi", "cascade")}
@@ -46,7 +49,7 @@ def test_model_based_controllers_track_the_fast_sine_better_than_the_pis():
     for label in ("bias-pi", "cascade"):
         m = runs[label]
         assert m["rmse_deg"] < 0.7 * pi["rmse_deg"], label
-        assert m["peak_abs_error_after_start_deg"] < 0.5 * pi["peak_abs_error_after_start_deg"], label
+        assert m["peak_abs_error_after_start_deg"] < 0.9 * pi["peak_abs_error_after_start_deg"], label
         assert m["rmse_deg"] < tuned["rmse_deg"], label  # the cold start: both wires heat from the first tick
         assert m["peak_temp_c"] < 120.0, label
 

@@ -175,8 +175,9 @@ def test_safety_violation_terminates_and_length_truncates():
 
 
 def test_env_is_the_experiments_plant():
-    """The paper's PI through the env moves the joint exactly as `smajoint step` does (10 s)."""
-    p = JointParams()
+    """The paper's PI through the env moves the joint exactly as `smajoint step` does (10 s), without
+    the board's sample-to-pin latency (an env action acts at once)."""
+    p = JointParams().with_overrides({"control": {"actuation_delay_s": 0.0}})
     rec = run_experiment("step", SimPlant(p), p, duration=10.0).recording
     env = JointEnv(reference="staircase", episode_s=10.0)
     obs, _ = env.reset(seed=0)

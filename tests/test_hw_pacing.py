@@ -131,6 +131,7 @@ def test_the_simulated_plant_applies_the_same_rule():
 
     plant = SimPlant(JointParams())
     plant.write(math.nan, 0.3, False)
+    plant.wait_until(0.01)  # the drive acts control.actuation_delay_s after the sample
     assert list(plant.joint.wires.duty[:2]) == [0.0, 76 / 255]
 
 
