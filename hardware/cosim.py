@@ -9,13 +9,14 @@ reproducible byte for byte.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from smajoint_mj.joint import SimJoint
 from smajoint_mj.params import JointParams
 from smajoint_mj.sensor import Encoder
 
 from .clocks import Link
-from .emulator import Emulator
+from .emulator import Emulator, StepResult
 
 STEP_MS = 1
 ADC_CHANNEL = 0  # A0
@@ -46,6 +47,9 @@ class CoSimClock:
         self.pwm = (0, 0)
         self.fan = False
         self.steps = 0
+        # called after every emulated millisecond with (its start, ms; the harness's reply): a probe
+        # of the board's timing (hardware/latency.py), None in a normal run
+        self.on_step: Callable[[int, StepResult], None] | None = None
 
     def now(self) -> float:
         return self.t_ms * 1e-3
@@ -54,6 +58,8 @@ class CoSimClock:
         counts = self.encoder.counts(self.encoder.volts(self.joint.theta_rad))
         self.emu.set_adc_mv(ADC_CHANNEL, adc_mv_for_counts(counts))
         r = self.emu.step(STEP_MS, host_tx_total=link.tx_bytes)
+        if self.on_step is not None:
+            self.on_step(self.t_ms, r)
         o = r.outputs
         self.pwm, self.fan = (o.pwm_left, o.pwm_right), o.fan
         self.joint.advance(STEP_MS * 1e-3, o.pwm_left / 255.0, o.pwm_right / 255.0, o.fan)

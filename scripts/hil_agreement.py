@@ -9,6 +9,10 @@ firmware's ADC sample to the instant the new duty is on the PWM pin (``control.a
 
     python scripts/hil_agreement.py                      # every row, sine 0.1 Hz and the staircase
     python scripts/hil_agreement.py --rows bias-pi --runs sine-0.1 --duration 6 --json
+    python scripts/hil_agreement.py --delay-ms 0   # the simulation without the board's latency
+
+The last pin change of a run is the BYE's zero duty, which comes at no fixed time after a sample
+(0 ms in the reports: ``min``).
 """
 from __future__ import annotations
 
@@ -27,62 +31,29 @@ from smajoint_mj.params import JointParams  # noqa: E402
 RUNS = {"sine-0.1": ("sine", 0.1), "sine-0.05": ("sine", 0.05), "step": ("step", None)}
 
 
-def actuation_delays_ms(steps: list[tuple[int, bool, list[int]]]) -> np.ndarray:
-    """Ms from the firmware's ADC sample to the new duty on the pin, one per duty change.
-
-    ``steps``: per emulated millisecond, (its start in emulator ms, whether the firmware started
-    sending after a quiet spell: the sample tick, whose ADC read the angle at that millisecond's
-    start; the emulator ms at which the left duty was seen changed). The co-simulation drives the
-    joint through a whole millisecond with the duty on the pin at its end, so a change seen at
-    the boundary ``e`` acts from ``e - 1``."""
-    out, tick = [], None
-    for start_ms, is_tick, changes in steps:
-        if is_tick:
-            tick = start_ms
-        for e in changes:
-            if tick is not None:
-                out.append(e - 1 - tick)
-    return np.array(out, dtype=float)
-
-
 def run_pair(entry, experiment: str, freq, duration, params: JointParams) -> dict:
     from hardware.hil import open_serial_plant, run_hil
+    from hardware.latency import SampleToPin
     from smajoint_mj.experiments import run_experiment
     from smajoint_mj.sim_plant import SimPlant
 
     sim = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
                          controller=make(entry, experiment, freq, params))
-    steps: list[tuple[int, bool, list[int]]] = []
+    probe = SampleToPin()
     with open_serial_plant(emulate=True, params=params) as plant:
-        clock = plant.clock
-        step = clock.step
-        quiet = [0, 0, None]  # quiet ms so far, last tx total, last left duty
-
-        def logged_step(link):  # the firmware's sends and pin changes of every emulated millisecond
-            start_ms = clock.t_ms
-            step(link)
-            r = clock.emu.last
-            sent = r.tx_total != quiet[1]
-            is_tick = sent and quiet[0] >= 3
-            quiet[0], quiet[1] = (0 if sent else quiet[0] + 1), r.tx_total
-            changes = []
-            for ev in r.events:
-                if quiet[2] is not None and ev.pwm_left != quiet[2]:
-                    changes.append(ev.t_us // 1000)
-                quiet[2] = ev.pwm_left
-            steps.append((start_ms, is_tick, changes))
-
-        clock.step = logged_step
+        plant.clock.on_step = probe
         hil = run_hil(experiment, plant, params, duration=duration, freq=freq,
                       controller=make(entry, experiment, freq, params))
-    delays = actuation_delays_ms(steps)
+    delays = probe.delays_ms()
     a, b = sim.recording["theta_deg"], hil.recording["theta_deg"]
     n = min(len(a), len(b))
     d = a[:n] - b[:n]
     return {
         "rms_diff_deg": float(np.sqrt(np.mean(d ** 2))), "max_diff_deg": float(np.max(np.abs(d))),
         "rmse_sim_deg": sim.metrics["rmse_deg"], "rmse_hil_deg": hil.metrics["rmse_deg"],
-        "ticks": n, "link": hil.meta["hil"]["link"],
+        "ticks": n, "link": hil.meta["hil"]["link"], "hil_error": hil.recording.error,
+        "peak_after_start_sim_deg": sim.metrics.get("peak_abs_error_after_start_deg"),
+        "peak_after_start_hil_deg": hil.metrics.get("peak_abs_error_after_start_deg"),
         # ms from the ADC sample to the new duty on the pin, as the co-simulation applies it
         # (the joint advances each 1 ms step with the duty on the pin at its end)
         "actuation_delay_ms": {"median": float(np.median(delays)) if len(delays) else None,
@@ -97,9 +68,13 @@ def main(argv=None) -> int:
     ap.add_argument("--rows", default="pi-paper,pi-tuned,bias-pi,cascade")
     ap.add_argument("--runs", default="sine-0.1,step")
     ap.add_argument("--duration", type=float, default=None, help="s (default: each run's own)")
+    ap.add_argument("--delay-ms", type=float, default=None,
+                    help="control.actuation_delay_s of the simulated run, ms (default: the parameter's 6 ms)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     params = JointParams()
+    if args.delay_ms is not None:
+        params = params.with_overrides({"control": {"actuation_delay_s": args.delay_ms * 1e-3}})
     entries = {e.label: e for e in default_entries()}
     out = {}
     for row in args.rows.split(","):
@@ -111,7 +86,8 @@ def main(argv=None) -> int:
                 ad = r["actuation_delay_ms"]
                 print(f"{row:9s} {run:9s} RMS diff {r['rms_diff_deg']:.3f} deg, max {r['max_diff_deg']:.2f}; "
                       f"RMSE sim {r['rmse_sim_deg']:.3f} hil {r['rmse_hil_deg']:.3f}; sample->pin "
-                      f"{ad['median']} ms (min {ad['min']}, max {ad['max']}, n {ad['n']})", flush=True)
+                      f"{ad['median']} ms (min {ad['min']}, max {ad['max']}, n {ad['n']})"
+                      + (f"; HIL STOPPED EARLY: {r['hil_error']}" if r["hil_error"] else ""), flush=True)
     if args.json:
         print(json.dumps(out, indent=1))
     return 0
