@@ -1,13 +1,21 @@
 """Closed loop through the emulated firmware against the pure simulation of the same experiment.
 
-The only differences between the two runs are the ones the hardware brings: the loop reads a
-sample taken ~4 ms earlier (ADC timing + 1.8 ms on the wire) and the duty reaches the pins
-~1-2 ms after the write. The emulated ADC has the chip's transfer function, so the
-quantisation is the same as the simulated sensor's.
+PC-side control: the board samples the angle, the SAMPLE frame crosses the link, the host computes,
+the SET frame crosses back; the new duty reaches the pin 6 ms after the ADC read, on every change
+(measured here from the firmware's pin events, hardware/latency.py). The simulated loop models that
+latency (``control.actuation_delay_s`` = 6 ms) and the emulated ADC has the chip's transfer function,
+so both runs read the same count on every tick. Measured (scripts/hil_agreement.py, the whole runs):
+RMS difference 0.000 deg for the paper's PI, the tuned PI, bias-pi and cascade on the 0.1 Hz sine and
+the staircase (every reading equal); without the latency in the simulation it was 0.94 (paper PI),
+0.36 (tuned PI) and 0.38 deg (bias-pi) on the sine.
 
-Tolerance (stated): RMS difference of the joint angle below 1.5 deg, tracking RMSE within
-0.5 deg of the simulation's. Measured: ~0.7 deg RMS over the first three steps (PC control),
-~0.25 deg with the PI on the board.
+With the PI on the board the duty is written in the sample's own tick (0 ms), and the set-point the
+host sends reaches the board's PI one sample later: against a simulation with no latency and the
+reference one period late, the measured difference is 2e-15 deg RMS over 15 s (float32 on the
+board, float64 in Python never chose a different duty level).
+
+Tolerance (stated): RMS difference of the joint angle below 0.05 deg (one ADC count is 0.35 deg),
+tracking RMSE within 0.05 deg of the simulation's.
 """
 import json
 import subprocess
@@ -17,25 +25,50 @@ import numpy as np
 import pytest
 
 from hardware.hil import open_serial_plant, pi_gains, run_hil
-from smajoint_mj.experiments import run_experiment
+from hardware.latency import SampleToPin
+from smajoint_mj.experiments import make_controller, run_experiment
 from smajoint_mj.params import JointParams
 from smajoint_mj.sim_plant import SimPlant
 
 pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
-RMS_TOL_DEG = 1.5
-RMSE_TOL_DEG = 0.5
+RMS_TOL_DEG = 0.05
+RMSE_TOL_DEG = 0.05
 
 
-def _compare(duration, onboard=False):
+class _OnePeriodLate:
+    """The experiment's controller fed the previous tick's reference: how the on-board PI sees it."""
+
+    def __init__(self, controller) -> None:
+        self.c, self.previous = controller, 0.0
+
+    def update(self, theta_ref_deg, theta_deg, dt):
+        ref, self.previous = self.previous, theta_ref_deg
+        return self.c.update(ref, theta_deg, dt)
+
+    def terms(self):
+        return self.c.terms()
+
+
+def _compare(duration, onboard=False, experiment="step", freq=None, controller=None):
+    """(sim, hil, RMS of the angle difference, the board's sample-to-pin delays in ms)."""
     params = JointParams()
-    sim = run_experiment("step", SimPlant(params), params, duration=duration)
-    with open_serial_plant(emulate=True, params=params, onboard_pi=pi_gains("step") if onboard else None) as plant:
-        hil = run_hil("step", plant, params, duration=duration, onboard=onboard)
+    if onboard:  # the firmware writes the duty in the sample's tick; the set-point arrives a sample late
+        sim_params = params.with_overrides({"control": {"actuation_delay_s": 0.0}})
+        sim_controller = _OnePeriodLate(make_controller(experiment, params=sim_params))
+    else:
+        sim_params, sim_controller = params, controller() if controller else None
+    sim = run_experiment(experiment, SimPlant(sim_params), sim_params, duration=duration, freq=freq,
+                         controller=sim_controller)
+    probe = SampleToPin()
+    with open_serial_plant(emulate=True, params=params, onboard_pi=pi_gains(experiment) if onboard else None) as plant:
+        plant.clock.on_step = probe
+        hil = run_hil(experiment, plant, params, duration=duration, freq=freq, onboard=onboard,
+                      controller=controller() if controller and not onboard else None)
     a, b = sim.recording, hil.recording
     assert len(a) == len(b) and not b.interrupted, b.error
     rms = float(np.sqrt(np.mean((a["theta_deg"] - b["theta_deg"]) ** 2)))
-    return sim, hil, rms
+    return sim, hil, rms, probe.delays_ms()
 
 
 def _tracks(run, levels_deg):
@@ -46,7 +79,7 @@ def _tracks(run, levels_deg):
 
 
 def test_first_steps_pc_control_agree_with_simulation():
-    sim, hil, rms = _compare(10.0)
+    sim, hil, rms, _ = _compare(10.0)
     print(f"HIL (PC control) vs simulation, 10 s: RMS {rms:.2f} deg")
     assert rms < RMS_TOL_DEG
     assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < RMSE_TOL_DEG
@@ -57,11 +90,30 @@ def test_first_steps_pc_control_agree_with_simulation():
 
 @pytest.mark.slow
 def test_onboard_pi_agrees_with_simulation():
-    sim, hil, rms = _compare(15.0, onboard=True)
+    sim, hil, rms, delays = _compare(15.0, onboard=True)
     print(f"HIL (on-board PI) vs simulation, 15 s: RMS {rms:.2f} deg")
     assert rms < RMS_TOL_DEG
     assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < RMSE_TOL_DEG
     _tracks(hil, (10, 20, 30))
+    assert np.median(delays) == 0  # measured: all 224 duty changes in the sample's own millisecond
+
+
+def test_bias_pi_through_the_emulated_board_follows_its_simulation():
+    """Issue 10's target: the same controller through `hil --emulate` within 0.2 deg RMS of its
+    simulated run. Measured over the whole 20 s 0.1 Hz sine (tuned gains, controllers/tuned/bias-pi.toml):
+    0.000 deg, every one of 2001 readings equal; 8 s here. The sample-to-pin latency the simulation
+    assumes is the one the board shows: 6 ms on every duty change (1826 of 1827 over 20 s; the other
+    is the BYE at the end)."""
+    from smajoint_mj.compare import default_entries, make
+
+    entry = next(e for e in default_entries() if e.label == "bias-pi")
+    sim, hil, rms, delays = _compare(8.0, experiment="sine", freq=0.1,
+                                     controller=lambda: make(entry, "sine", 0.1, JointParams()))
+    print(f"bias-pi, 0.1 Hz sine, 8 s: HIL vs simulation RMS {rms:.4f} deg; sample->pin {np.median(delays)} ms")
+    assert rms < RMS_TOL_DEG < 0.2
+    assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < RMSE_TOL_DEG
+    assert np.median(delays) == JointParams().control.actuation_delay_s * 1000
+    assert np.mean(delays == np.median(delays)) > 0.99, np.unique(delays, return_counts=True)
 
 
 @pytest.mark.slow
