@@ -265,19 +265,26 @@ def test_the_emulated_boards_excite_log_identifies_as_well_as_the_sims(tmp_path)
     reports = {}
     for name, log in (("board", hil / "excite.csv"), ("sim", sim)):
         out = tmp_path / f"fit-{name}"
-        proc = smajoint("identify", str(log), "--out", str(out), "--fit", ",".join(TRUTH), "--no-figure")
+        # 100 Jacobians: with the board's 6 ms sample-to-pin latency replayed (control.actuation_delay_s)
+        # the fit keeps moving towards the truth past the default 25 (measured: converged after 64 on the
+        # board's log, 26 on the sim's)
+        proc = smajoint("identify", str(log), "--out", str(out), "--fit", ",".join(TRUTH), "--no-figure",
+                        "--max-evals", "100")
         assert proc.returncode == 0, proc.stdout + proc.stderr
         reports[name] = json.loads((out / "identify.json").read_text())
     board, simr = reports["board"], reports["sim"]
     assert board["logs"][0]["duties"] == "applied" and simr["logs"][0]["duties"] == "commanded"
     assert {p["key"] for p in board["parameters"] if p["determined"]} == \
         {p["key"] for p in simr["parameters"] if p["determined"]}
-    # as well as the sim's log: the same values to 5 % (measured: 0.2-1 %; both logs are 20 s, short
-    # enough that both stop short of the truth in the same place, see the README), and the fitted
-    # residual within 0.1 deg of the sim log's (measured: 0.217 against 0.188 deg)
+    # as well as the sim's log: the same values to 5 % (measured, board / sim: eps_L 0.01489 / 0.01489,
+    # h0 127.8 / 128.0, shift 6.23 / 6.07 C, efficiency 0.8024 / 0.8011; truth 0.015, 128, 6, 0.8), each
+    # within 10 % of the truth (measured: at most 3.9 %, the shift), and the fitted residual within 0.1
+    # deg of the sim log's (measured: 0.169 deg both, the 2 mV noise; before the latency was replayed:
+    # 0.217 against 0.188 deg, eps_L 0.0136 and shift 8.3 C on both)
     sim_values = {p["key"]: p["fitted"] for p in simr["parameters"]}
     for p in board["parameters"]:
         if p["determined"]:
             assert abs(p["fitted"] - sim_values[p["key"]]) <= 0.05 * abs(sim_values[p["key"]]), p
+            assert abs(p["fitted"] - TRUTH[p["key"]]) <= 0.10 * abs(TRUTH[p["key"]]), p
     assert board["logs"][0]["rms_after_deg"] <= simr["logs"][0]["rms_after_deg"] + 0.1
     assert board["logs"][0]["rms_after_deg"] < 0.1 * board["logs"][0]["rms_before_deg"]
