@@ -82,12 +82,15 @@ def test_no_thermal_runaway_where_the_per_side_pi_runs_away():
     gains = {"kp": 0.817, "ki": 0.4993}  # the tuned PI's 0.1 Hz gains (controllers/tuned/pi-sine-0.1.toml)
     peak = {}
     for name in ("pi", "signed-pi"):
-        run = run_batch("sine", [hot], duration=14.0, freq=0.1, controller=make_controller(name, gains))[0]
+        run = run_batch("sine", [hot], duration=20.0, freq=0.1, controller=make_controller(name, gains))[0]
         rec = run.recording
         peak[name] = (max(rec["temp_left_c"].max(), rec["temp_right_c"].max()),
                       max(rec["stress_left_mpa"].max(), rec["stress_right_mpa"].max()), run.metrics["rmse_deg"])
         print(f"{name}: T_peak {peak[name][0]:.1f} C, stress {peak[name][1]:.0f} MPa, rmse {peak[name][2]:.2f} deg")
-    # measured (14 s): pi 371.8 C, 1029 MPa, rmse 7.76 deg; signed-pi 100.6 C, 285 MPa, rmse 1.15 deg
+    # measured (14 s, the duty acting at the sample): pi 371.8 C, 1029 MPa, rmse 7.76 deg; signed-pi 100.6 C,
+    # 285 MPa, rmse 1.15 deg. With the board's 6 ms sample-to-pin latency (control.actuation_delay_s) the
+    # per-side PI runs away later (137 C by 14 s, 351 C at 18.1 s), so the whole 20 s run: pi 350.9 C,
+    # 946 MPa, rmse 2.08 deg; signed-pi 103.9 C, 302 MPa, rmse 1.02 deg
     assert peak["pi"][0] > 200.0 and peak["pi"][1] > 800.0
     assert peak["signed-pi"][0] < 110.0 and peak["signed-pi"][1] < 500.0
     assert peak["signed-pi"][2] < 1.5
