@@ -1,7 +1,7 @@
 """How closely `smajoint hil --emulate` follows the simulation of the same closed loop.
 
 For each controller row of `smajoint compare-controllers` (the paper's PI, the tuned PI, bias-pi,
-cascade) and each run, the same experiment runs twice: on the simulated plant (``SimPlant``) and
+cascade, ...) and each run, the same experiment runs twice: on the simulated plant (``SimPlant``) and
 through the real compiled firmware in simavr (``hil --emulate``, PC-side control). Reported: the RMS
 and the largest difference of the measured angle between the two runs, tick by tick, and each run's
 tracking RMSE; plus the board's timing, measured from the emulator's pin events: the time from the
@@ -65,7 +65,7 @@ def run_pair(entry, experiment: str, freq, duration, params: JointParams) -> dic
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rows", default="pi-paper,pi-tuned,bias-pi,cascade")
+    ap.add_argument("--rows", default=None, help="compare-controllers rows, comma-separated (default: all)")
     ap.add_argument("--runs", default="sine-0.1,step")
     ap.add_argument("--duration", type=float, default=None, help="s (default: each run's own)")
     ap.add_argument("--delay-ms", type=float, default=None,
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
         params = params.with_overrides({"control": {"actuation_delay_s": args.delay_ms * 1e-3}})
     entries = {e.label: e for e in default_entries()}
     out = {}
-    for row in args.rows.split(","):
+    for row in args.rows.split(",") if args.rows else list(entries):
         for run in args.runs.split(","):
             exp, freq = RUNS[run]
             r = run_pair(entries[row], exp, freq, args.duration, params)
