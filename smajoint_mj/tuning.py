@@ -3,6 +3,7 @@
 Objective (lower is better), from one run of the experiment on the design parameters::
 
     J = RMSE + peak error + TEMP_WEIGHT * max(0, peak wire temperature - limit)
+          + STRESS_WEIGHT * max(0, peak wire stress - STRESS_LIMIT_MPA)
 
 with the peak error taken after the cold start (the first 2 s) on the sines, and as the
 largest overshoot on the staircase (its error right at a step is the step itself, whatever
@@ -32,26 +33,36 @@ from .params import JointParams
 
 TEMP_WEIGHT = 1.0  # deg of objective per kelvin above the limit
 TEMP_LIMIT_C = 110.0  # default: 10 K below the 120 C the wires must never reach
+# Co-contraction shows as stress before it shows as heat: both wires pulling raise the stress, which
+# raises the transformation temperatures (Eq. 5-8), which asks for more heat. Holding 30 deg needs
+# ~200 MPa by the geometry alone (the antagonist stretched elastically, E_M a); gains that go well
+# past it on the nominal twin are the ones that ratchet to 350-380 C on a plant that keeps more heat
+# or under one count of ADC noise (README: the controller comparison). NiTi actuator wire is
+# usually rated for ~170 MPa for long cycle life, so 300 MPa is a loose ceiling, not a design point.
+STRESS_LIMIT_MPA = 300.0
+STRESS_WEIGHT = 0.01  # deg of objective per MPa above the limit (100 MPa over costs 1 deg)
 MAX_BATCH = 32  # candidates per MuJoCo model
 
 
-def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None) -> list:
+def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None,
+                 ray: str | None = None) -> list:
     """``[fn(t) for t in tasks]`` over ``jobs`` worker processes (1: in this process), in order.
 
     The one place `tune` and `compare-controllers` spread work: the shared executor
-    (:func:`smajoint_mj.parallel.map_chunks`, local processes or Ray). ``progress(task)`` is
-    called as each task finishes.
+    (:func:`smajoint_mj.parallel.map_chunks`, local processes, or Ray tasks with ``ray``).
+    ``progress(task)`` is called as each task finishes.
     """
     from .parallel import map_chunks
 
     tasks = list(tasks)
-    return list(map_chunks(fn, tasks, jobs, progress=(lambda i: progress(tasks[i])) if progress else None))
+    return list(map_chunks(fn, tasks, jobs, ray=ray, progress=(lambda i: progress(tasks[i])) if progress else None))
 
 
 def objective(m: dict, experiment: str, temp_limit_c: float = TEMP_LIMIT_C) -> float:
     peak = m.get("overshoot_max_deg") if experiment == "step" else m.get("peak_abs_error_after_start_deg")
     j = m["rmse_deg"] + (peak if peak is not None and math.isfinite(peak) else 0.0)
     j += TEMP_WEIGHT * max(0.0, m["peak_temp_c"] - temp_limit_c)
+    j += STRESS_WEIGHT * max(0.0, m.get("peak_stress_mpa", 0.0) - STRESS_LIMIT_MPA)
     return float(j) if math.isfinite(j) else math.inf
 
 
@@ -79,13 +90,16 @@ def _eval_chunk(task) -> list[dict]:
 
 
 def evaluate(name: str, gain_sets: list[dict], experiment: str, params: JointParams, duration=None, freq=None,
-             jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None) -> list[dict]:
-    """Metrics (with ``objective``) of every gain set, in order, in batches over the worker processes."""
+             jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None,
+             ray: str | None = None) -> list[dict]:
+    """Metrics (with ``objective``) of every gain set, in order, in batches over the worker processes
+    (or Ray tasks, ``ray`` as in :func:`smajoint_mj.parallel.map_chunks`). The batches depend only on
+    ``jobs`` and the gain sets, never on where they run: the same ``jobs`` gives the same numbers."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(gain_sets)))
     size = max(1, min(MAX_BATCH, math.ceil(len(gain_sets) / jobs)))
     tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c)
              for i in range(0, len(gain_sets), size)]
-    done = parallel_map(_eval_chunk, tasks, jobs, (lambda t: progress(len(t[1]))) if progress else None)
+    done = parallel_map(_eval_chunk, tasks, jobs, (lambda t: progress(len(t[1]))) if progress else None, ray)
     return [m for chunk in done for m in chunk]
 
 
@@ -129,8 +143,11 @@ class _Space:
 
 def tune(name: str, experiment: str, params: JointParams, start: dict | None = None, generations: int = 4,
          population: int = 16, seed: int = 0, duration=None, freq=None, jobs: int | None = None,
-         temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None) -> TuneResult:
-    """Cross-entropy search of controller ``name``'s gains; see the module docstring."""
+         temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None,
+         ray: str | None = None) -> TuneResult:
+    """Cross-entropy search of controller ``name``'s gains; see the module docstring. ``ray``: each
+    generation's batches as Ray tasks (wrap the call in :func:`smajoint_mj.parallel.ray_session` to
+    keep one runtime for all generations)."""
     s = controller_spec(name)
     space = _Space(s, only)
     if not space.names:
@@ -146,7 +163,7 @@ def tune(name: str, experiment: str, params: JointParams, start: dict | None = N
         gains = [{**fixed, **space.from_unit(u)} for u in cands_u]
         if gen == 0:
             gains[0] = dict(base)  # the starting point exactly as given
-        metrics = evaluate(name, gains, experiment, params, duration, freq, jobs, temp_limit_c, progress)
+        metrics = evaluate(name, gains, experiment, params, duration, freq, jobs, temp_limit_c, progress, ray)
         if gen == 0:
             start_metrics = metrics[0]
         for g, m in zip(gains, metrics):
