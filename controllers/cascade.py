@@ -252,6 +252,16 @@ class SafeBiasPI(ThermalCascade):
     faster than the model short (18 deg RMSE on h0 x2 for BiasedPI) and does not protect one that
     cools slower; with one signed integrator the peak temperature is bounded by the loop itself.
 
+    ``window_rate_kps`` bounds how fast a wire heats once the observer puts it within 2 K of its
+    stress-shifted A_s (A_s + sigma_est / C_A). Through the dead zone the wire gets full power;
+    inside the window the joint moves ~2 deg per kelvin (the static inverse mid-range, where the
+    antagonist's stretch shifts the window), and at full power (159 K/s) it would move 5 deg
+    between a sample and the duty computed from it (10 ms period + the board's 6 ms,
+    ``control.actuation_delay_s``): the joint snaps past the reference at every crossing (peak
+    error after 2 s at 0.1 Hz: 5.08 deg without the limit). 80 K/s is the best of 20, 40, 60,
+    80, 100 and 150 K/s on the nominal twin's 0.1 Hz objective (RMSE + peak after 2 s: 4.16,
+    3.14, 2.95, 2.87, 3.43 and 6.08 deg; ``smajoint compare-controllers --plants nominal``).
+
     ``preheat_deg`` > 0 gives the wire the reference is heading for the full (unsafe) bias while the
     reference is within that many degrees of 0, so it meets the crossing at the edge of its window
     instead of ~30 K below it. Off by default: on the nominal twin it halves the 0.1 Hz peak error
@@ -263,7 +273,7 @@ class SafeBiasPI(ThermalCascade):
 
     def __init__(self, params: JointParams | None = None, kp: float = 0.9, ki: float = 0.6, kc: float = np.nan,
                  kff: float = 0.0, margin_k: float = 2.0, conv_margin: float = 0.5,
-                 t_max_c: float = 115.0, preheat_deg: float = 0.0) -> None:
+                 t_max_c: float = 115.0, preheat_deg: float = 0.0, window_rate_kps: float = 80.0) -> None:
         super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c)
         from .pi import DifferentialPI
 
@@ -274,6 +284,7 @@ class SafeBiasPI(ThermalCascade):
         self.pi = DifferentialPI(kp_a, ki_a, kc_a, kff_a)
         self.conv_margin = np.asarray(conv_margin, float)
         self.preheat = np.asarray(preheat_deg, float)
+        self.window_rate = np.asarray(window_rate_kps, float)
         self.prev_ref_pre = None
 
     def reset(self) -> None:
@@ -305,6 +316,14 @@ class SafeBiasPI(ThermalCascade):
             target = np.where(np.broadcast_to(pre, target.shape), full, target)
         hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
         hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
+        if np.any(self.window_rate):
+            # within 2 K of its (stress-shifted) A_s a wire heats at most window_rate_kps
+            edge = self.si.As + self.wire.sigma.reshape(temp.shape) / self.si.C_A - 2.0
+            rate = _col(self.window_rate)
+            cap = self.heat.duty_to_reach(temp, np.maximum(temp, edge) + rate * dt, dt)
+            cap = np.where(rate > 0, cap, 1.0)
+            pl = np.minimum(np.broadcast_to(pl, cap[:, 0].shape), cap[:, 0])
+            pr = np.minimum(np.broadcast_to(pr, cap[:, 1].shape), cap[:, 1])
         self._terms = {**{k: v for k, v in self.pi.terms().items()},
                        "t_safe_left_c": target[:, 0] - ZERO_C_K, "t_safe_right_c": target[:, 1] - ZERO_C_K}
         return np.maximum(pl, hold_l), np.maximum(pr, hold_r)

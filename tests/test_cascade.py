@@ -186,7 +186,7 @@ def test_safe_bias_pi_drives_one_wire_above_its_bias():
     """Signed PI: a +5 deg error heats the left wire (flexion) at full duty and the right one only to its bias."""
     from controllers.cascade import SafeBiasPI
 
-    c = SafeBiasPI(P, kp=0.9, ki=0.6)
+    c = SafeBiasPI(P, kp=0.9, ki=0.6, window_rate_kps=0.0)
     for _ in range(100):  # 1 s of a held +5 deg error from the cold start
         left, right = c.update(5.0, 0.0, DT)
     assert left == 1.0
@@ -226,3 +226,23 @@ def test_preheat_gives_the_wire_the_reference_heads_for_the_full_bias_near_the_c
             assert c.terms()["t_safe_left_c"] == pytest.approx(safe.terms()["t_safe_left_c"])  # left: safe
         else:
             assert c.terms()["t_safe_right_c"] < full_right - 20.0
+
+
+def test_near_its_window_a_wire_heats_no_faster_than_the_window_rate():
+    """Full duty through the dead zone, then at most window_rate_kps within 2 K of A_s + sigma / C_A."""
+    from controllers.cascade import SafeBiasPI
+
+    c = SafeBiasPI(P, window_rate_kps=50.0)
+    temps, duties = [], []
+    for _ in range(150):  # a held +10 deg error from the cold start; the angle does not move
+        left, _ = c.update(10.0, 0.0, DT)
+        temps.append(c.terms()["t_est_left_c"])
+        duties.append(left)
+        edge = P.si().As - ZERO_C_K + c.terms()["sigma_est_left_mpa"] * 1e6 / P.si().C_A - 2.0
+    temps = np.array(temps)
+    rise = np.diff(temps) / DT
+    assert duties[0] == 1.0 and rise[:5].min() > 100.0  # the dead zone at full power (159 K/s)
+    near = temps[1:] > edge + 0.5
+    # within 1 %: the duty is rounded to 8 bits (measured: 49.7-50.4 K/s)
+    assert near.any() and rise[near].max() <= 50.5
+    assert c.terms()["t_est_left_c"] > edge + 10.0  # and it keeps heating, at the limited rate
