@@ -70,7 +70,7 @@ def test_bias_pi_steps_fast_without_a_limit_cycle():
 
 @pytest.mark.avr
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bias-pi", "cascade"])
+@pytest.mark.parametrize("name", ["safe-bias-pi", "bias-pi", "cascade"])
 def test_model_based_controller_through_the_emulated_board_matches_its_simulated_run(name):
     """The same controller, unchanged, on the firmware in simavr (PC-side control)."""
     from hardware.hil import open_serial_plant, run_hil
@@ -85,6 +85,8 @@ def test_model_based_controller_through_the_emulated_board_matches_its_simulated
     rms = float(np.sqrt(np.mean((a["theta_deg"] - b["theta_deg"]) ** 2)))
     print(f"{name}, hil --emulate vs simulation, 0.1 Hz for {duration:g} s: RMS {rms:.3f} deg; "
           f"rmse {hil.metrics['rmse_deg']:.3f} vs {sim.metrics['rmse_deg']:.3f}")
-    # measured: RMS 0.45 (bias-pi) and 0.61 deg (cascade); rmse 1.361 vs 1.338, 1.801 vs 1.734 deg
-    assert rms < 1.0
-    assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < 0.3
+    # measured with the board's 6 ms sample-to-pin latency simulated (control.actuation_delay_s):
+    # RMS 0.000 deg for all three, the same ADC count on every tick (0.71 deg for safe-bias-pi, 0.45
+    # for bias-pi, 0.61 for cascade before it was); the issue's target is 0.2 deg
+    assert rms < 0.05
+    assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < 0.05
