@@ -230,6 +230,9 @@ class BiasedPI(ThermalCascade):
         return np.maximum(pl, hold_l), np.maximum(pr, hold_r)
 
 
+WINDOW_FLOOR_KPS = 20.0  # the slowest heating in the window: the 0.1 Hz sine's 19 deg/s needs ~9 K/s
+
+
 class SafeBiasPI(ThermalCascade):
     """The signed PI (:class:`~controllers.pi.DifferentialPI`) on wires biased at a level that is safe
     even if the real joint loses heat more slowly than the design model says.
@@ -252,15 +255,16 @@ class SafeBiasPI(ThermalCascade):
     faster than the model short (18 deg RMSE on h0 x2 for BiasedPI) and does not protect one that
     cools slower; with one signed integrator the peak temperature is bounded by the loop itself.
 
-    ``window_rate_kps`` bounds how fast a wire heats once the observer puts it within 2 K of its
-    stress-shifted A_s (A_s + sigma_est / C_A). Through the dead zone the wire gets full power;
-    inside the window the joint moves ~2 deg per kelvin (the static inverse mid-range, where the
-    antagonist's stretch shifts the window), and at full power (159 K/s) it would move 5 deg
-    between a sample and the duty computed from it (10 ms period + the board's 6 ms,
-    ``control.actuation_delay_s``): the joint snaps past the reference at every crossing (peak
-    error after 2 s at 0.1 Hz: 5.08 deg without the limit). 80 K/s is the best of 20, 40, 60,
-    80, 100 and 150 K/s on the nominal twin's 0.1 Hz objective (RMSE + peak after 2 s: 4.16,
-    3.14, 2.95, 2.87, 3.43 and 6.08 deg; ``smajoint compare-controllers --plants nominal``).
+    Inside the window the heating rate is bounded by the error: at most ``window_gain`` |e| K/s
+    (between 20 and ``window_rate_kps``) once the observer puts a wire within 2 K of its
+    stress-shifted A_s (A_s + sigma_est / C_A). Through the dead zone a wire gets full power
+    (159 K/s); inside the window the joint moves ~2 deg per kelvin (the static inverse mid-range,
+    where the antagonist's stretch shifts the window), so at full power it would move ~5 deg between
+    a sample and the duty computed from it (10 ms period + the board's 6 ms,
+    ``control.actuation_delay_s``) and snap past the reference (0.1 Hz peak error after 2 s
+    5.08 deg, staircase overshoot 7.8 deg, without the bound). With the bound proportional to the
+    error the joint approaches a level with a time constant of ~1 / (window_gain x 2 deg/K):
+    23 ms at 20 K/(s deg). README ("Entering the window") gives the settings tried and why these.
 
     ``preheat_deg`` > 0 gives the wire the reference is heading for the full (unsafe) bias while the
     reference is within that many degrees of 0, so it meets the crossing at the edge of its window
@@ -273,7 +277,8 @@ class SafeBiasPI(ThermalCascade):
 
     def __init__(self, params: JointParams | None = None, kp: float = 0.9, ki: float = 0.6, kc: float = np.nan,
                  kff: float = 0.0, margin_k: float = 2.0, conv_margin: float = 0.5,
-                 t_max_c: float = 115.0, preheat_deg: float = 0.0, window_rate_kps: float = 80.0) -> None:
+                 t_max_c: float = 115.0, preheat_deg: float = 0.0, window_rate_kps: float = 200.0,
+                 window_gain: float = 20.0) -> None:
         super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c)
         from .pi import DifferentialPI
 
@@ -285,6 +290,7 @@ class SafeBiasPI(ThermalCascade):
         self.conv_margin = np.asarray(conv_margin, float)
         self.preheat = np.asarray(preheat_deg, float)
         self.window_rate = np.asarray(window_rate_kps, float)
+        self.window_gain = np.asarray(window_gain, float)
         self.prev_ref_pre = None
 
     def reset(self) -> None:
@@ -317,9 +323,12 @@ class SafeBiasPI(ThermalCascade):
         hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
         hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
         if np.any(self.window_rate):
-            # within 2 K of its (stress-shifted) A_s a wire heats at most window_rate_kps
+            # within 2 K of its (stress-shifted) A_s a wire heats at most window_gain |e|, between
+            # WINDOW_FLOOR_KPS and window_rate_kps
             edge = self.si.As + self.wire.sigma.reshape(temp.shape) / self.si.C_A - 2.0
-            rate = _col(self.window_rate)
+            err = np.abs(np.reshape(e, (-1, 1)) if np.ndim(e) else np.full((temp.shape[0], 1), abs(e)))
+            rate = np.minimum(_col(self.window_rate), np.maximum(WINDOW_FLOOR_KPS, _col(self.window_gain) * err))
+            rate = rate * np.ones_like(temp)
             cap = self.heat.duty_to_reach(temp, np.maximum(temp, edge) + rate * dt, dt)
             cap = np.where(rate > 0, cap, 1.0)
             pl = np.minimum(np.broadcast_to(pl, cap[:, 0].shape), cap[:, 0])

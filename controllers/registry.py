@@ -156,7 +156,10 @@ register(ControllerSpec(
                          "bias must stay below A_s (1: trust the design model)"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no bias above this"),
      "preheat_deg": Gain(0.0, 0.0, 90.0, "deg", "the wire the reference heads for gets the full bias within this of 0"),
-     "window_rate_kps": Gain(80.0, 0.0, 1000.0, "K/s", "fastest heating within 2 K of the stress-shifted A_s (0: off)")}))
+     "window_rate_kps": Gain(200.0, 0.0, 1000.0, "K/s", "fastest heating within 2 K of the stress-shifted A_s "
+                             "(0: no bound)"),
+     "window_gain": Gain(20.0, 0.0, 1000.0, "K/(s deg)", "in the window, heating at most this times |error| "
+                         "(at least 20 K/s)")}))
 register(ControllerSpec(
     "pulse", "open loop: one side at a fixed duty for a while, then off (Section 4.2)", _make_pulse,
     {"on_time_s": Gain(2.0, 0.0, 60.0, "s"), "duty": Gain(1.0, 0.0, 1.0),

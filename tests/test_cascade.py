@@ -246,3 +246,22 @@ def test_near_its_window_a_wire_heats_no_faster_than_the_window_rate():
     # within 1 %: the duty is rounded to 8 bits (measured: 49.7-50.4 K/s)
     assert near.any() and rise[near].max() <= 50.5
     assert c.terms()["t_est_left_c"] > edge + 10.0  # and it keeps heating, at the limited rate
+
+
+@pytest.mark.parametrize("error_deg, rate_kps", [(1.5, 30.0), (0.5, 20.0)])
+def test_in_the_window_the_heating_rate_follows_the_error(error_deg, rate_kps):
+    """window_gain |e| K/s (20 K/(s deg) by default), never below 20 K/s."""
+    from controllers.cascade import SafeBiasPI
+
+    c = SafeBiasPI(P, kp=5.0, ki=0.0)  # kP e >= 1 at these errors: the PI asks for full duty all along
+    temps = []
+    for _ in range(150):
+        c.update(error_deg, 0.0, DT)
+        temps.append(c.terms()["t_est_left_c"])
+        edge = P.si().As - ZERO_C_K + c.terms()["sigma_est_left_mpa"] * 1e6 / P.si().C_A - 2.0
+    temps = np.array(temps)
+    rise = np.diff(temps) / DT
+    near = temps[1:] > edge + 0.5
+    assert near.sum() > 20
+    # +-0.6 K/s: one 8-bit duty step (measured 19.70-20.26 K/s at 20, 29.66-30.34 at 30)
+    assert rise[near].max() <= rate_kps + 0.6 and rise[near][-10:].min() >= rate_kps - 0.6
