@@ -441,7 +441,7 @@ def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
                     rows = temporal(read_rrd(saved)["plots/angle/theta"], "Scalars:scalars")[1]
                     if len(rows) == 101:
                         break
-                except (KeyError, OSError, ValueError):
+                except (KeyError, OSError, ValueError, RuntimeError):  # a frame the server is still writing
                     pass
             time.sleep(0.5)
     finally:
