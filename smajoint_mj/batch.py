@@ -23,7 +23,7 @@ from .joint import SmaTendons, check_timestep
 from .loop import Recording, fan_command, tick_count
 from .model import SIDES, load_spec
 from .params import ZERO_C_K, JointParams, ParamError
-from .plant import quantize_duty
+from .plant import delay_steps, quantize_duty
 from .registry import RunOptions
 from .sensor import Encoder
 from .sma import S_STRAIN, S_STRESS, S_TEMP, S_XI, WireConstants, WireState
@@ -67,8 +67,9 @@ class BatchJoint:
             raise ParamError("a batch needs at least one variant")
         sim, period = variants[0].sim, variants[0].control.period_s
         for p in variants[1:]:
-            if p.sim != sim or p.control.period_s != period:
-                raise ParamError("all variants of a batch must share [sim] and control.period_s")
+            if p.sim != sim or p.control.period_s != period or \
+                    p.control.actuation_delay_s != variants[0].control.actuation_delay_s:
+                raise ParamError("all variants of a batch must share [sim] and [control]")
         for p in variants:
             check_timestep(p)
         self.variants = variants
@@ -171,6 +172,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         def measure(theta):
             return np.array([enc.measure(float(x)) for enc, x in zip(encoders, theta)])
     levels = variants[0].drive.pwm_levels
+    delay = delay_steps(variants[0].control.actuation_delay_s, joint.dt)  # as SimPlant.write
     controller = controller if controller is not None else default_controller(name, opts)
     reference = exp.reference(opts)
     n_ticks = tick_count(duration, period)
@@ -182,8 +184,12 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     s = joint.wires.state
     # per-side views of the wire state (updated in place by every step), made once
     temp, xi, stress, eps = (s.array[row].reshape(n, 2) for row in (S_TEMP, S_XI, S_STRESS, S_STRAIN))
+    pending = None  # the drive on its way to the pins (as SimPlant: it acts `delay` steps after its sample)
     for k in range(n_ticks):
         t = k * period
+        if pending is not None:
+            joint.run(min(delay, round(t / joint.dt) - round(joint.time_s / joint.dt)))
+            joint.set_drive(*pending)
         joint.run(round(t / joint.dt) - round(joint.time_s / joint.dt))
         theta_true = joint.theta_rad
         theta_deg = np.degrees(measure(theta_true))
@@ -192,7 +198,10 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
         left = quantize_duty(_per_variant(left, n), levels)
         right = quantize_duty(_per_variant(right, n), levels)
         fan = fan_command(controller, exp.fan)
-        joint.set_drive(left, right, fan)
+        if delay:
+            pending = (left, right, fan)
+        else:
+            joint.set_drive(left, right, fan)
         fan_col[k] = fan
         time_col[k], ref_col[k] = t, ref
         cols["theta_deg"][k], cols["theta_true_deg"][k] = theta_deg, np.degrees(theta_true)
