@@ -72,9 +72,20 @@ def test_steps_per_tick_limit_is_inclusive_and_named_in_one_line():
 
 def test_time_step_above_the_control_period_is_refused_with_both_values():
     with pytest.raises(ParamError) as err:
-        JointParams().with_overrides({"sim.timestep_s": 0.005, "control.period_s": 0.004}, origin="f.toml")
+        JointParams().with_overrides({"sim.timestep_s": 0.005, "control.period_s": 0.004,
+                                      "control.actuation_delay_s": 0.0}, origin="f.toml")
     assert str(err.value) == "f.toml: 'sim.timestep_s' = 0.005 must not exceed 'control.period_s' = 0.004"
-    JointParams().with_overrides({"sim.timestep_s": 0.004, "control.period_s": 0.004})  # equal: allowed
+    JointParams().with_overrides({"sim.timestep_s": 0.004, "control.period_s": 0.004,
+                                  "control.actuation_delay_s": 0.0})  # equal: allowed
+
+
+def test_the_actuation_delay_must_end_before_the_next_sample():
+    ok = JointParams().with_overrides({"control.period_s": 0.01, "control.actuation_delay_s": 0.0099})
+    assert ok.control.actuation_delay_s == 0.0099
+    with pytest.raises(ParamError) as err:  # equal to the period: the duty would act at the next sample
+        JointParams().with_overrides({"control.period_s": 0.006})  # the default delay is 6 ms
+    assert str(err.value) == ("override: 'control.actuation_delay_s' = 0.006 must be below 'control.period_s' = "
+                              "0.006 (a duty acts before the next sample)")
 
 
 def test_encoder_zero_may_reach_but_not_pass_the_adc_reference():
