@@ -7,7 +7,13 @@ import warnings
 import numpy as np
 import pytest
 
-from smajoint_mj.control_metrics import ONE_COUNT_DEG, control_metrics, electrical_energy_j, step_response
+from smajoint_mj.control_metrics import (
+    ONE_COUNT_DEG,
+    control_metrics,
+    electrical_energy_j,
+    step_response,
+    update_time_us,
+)
 from smajoint_mj.params import JointParams
 
 T = np.round(np.arange(0, 10.0 + 1e-9, 0.01), 10)
@@ -226,3 +232,26 @@ def test_control_metrics_of_a_run_inside_the_cold_start():
         m = control_metrics(_record(t, np.ones_like(t), np.zeros_like(t), np.zeros_like(t)), JointParams())
     assert m["rmse_deg"] == pytest.approx(1.0)
     assert math.isnan(m["rmse_after_start_deg"]) and math.isnan(m["peak_abs_error_after_start_deg"])
+
+
+def test_update_time_replays_the_run_through_fresh_controllers():
+    from controllers.pi import DifferentialPI
+
+    made = []
+
+    def make():
+        made.append(DifferentialPI(0.5, 0.2))
+        return made[-1]
+
+    ref = np.array([0.0, 2.0, 2.0, 5.0, 5.0, -1.0])
+    theta = np.array([0.0, 0.1, 0.5, 1.0, 3.0, 2.0])
+    out = update_time_us(make, ref, theta, 0.01, repeat=4)
+    assert len(made) == 4  # a fresh controller per replay
+    replay = DifferentialPI(0.5, 0.2)
+    for r, th in zip(ref, theta):
+        replay.update(float(r), float(th), 0.01)
+    for c in made:  # each one saw every tick, in order, at the run's period
+        assert c.integral == pytest.approx(replay.integral, rel=1e-12) and c.output == replay.output
+    assert set(out) == {"median_us", "max_us"}
+    # a PI update takes microseconds: in us, not s or ns (measured ~2-20 us on this loaded machine)
+    assert 0.05 < out["median_us"] <= out["max_us"] < 1e5

@@ -31,3 +31,11 @@ def test_nan_duty_heats_nothing_scalar_or_array():
     assert duty_level(float("nan")) == 0 and quantize_duty(float("nan")) == 0.0
     np.testing.assert_array_equal(duty_level(np.array([np.nan, 0.5, np.inf, -np.inf])), [0, 128, 255, 0])
     assert duty_level(1.0) == 255 and duty_level(np.array([1.0]))[0] == 255  # 8 bits by default
+
+
+def test_the_actuation_delay_in_whole_physics_steps():
+    from smajoint_mj.plant import delay_steps
+
+    assert delay_steps(0.006, 5e-4) == 12  # the measured 6 ms at the default 0.5 ms step
+    assert delay_steps(0.0062, 5e-4) == 12 and delay_steps(0.0063, 5e-4) == 13  # rounded to the nearest
+    assert delay_steps(0.0, 5e-4) == 0
