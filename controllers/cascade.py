@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 
 from smajoint_mj.params import ZERO_C_K, JointParams
-from smajoint_mj.sma import C_H0_FORCED, C_H2_FORCED, WireConstants, WireState, wire_step
+from smajoint_mj.sma import WireConstants, WireState, wire_step
 
 from .thermal import HeatLaw
 
@@ -54,7 +54,7 @@ class ThermalCascade:
 
     def __init__(self, params: JointParams | None = None, kp: float = 2.0, ki: float = 5.0, kff: float = 0.0,
                  margin_k: float = 2.0, t_max_c: float = 115.0, w_max_k: float = 30.0,
-                 stress_comp: float = 0.0, ff_gain: float = 1.0, adapt_rate: float = 0.0) -> None:
+                 stress_comp: float = 0.0, ff_gain: float = 1.0) -> None:
         params = params or JointParams()
         self.heat = HeatLaw.from_params(params)
         self.si = si = params.si()
@@ -64,7 +64,6 @@ class ThermalCascade:
         self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
         self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
         self.ff_gain = np.asarray(ff_gain, float)
-        self.adapt_rate = np.asarray(adapt_rate, float)
         self.kc = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1.0), 0.0)
         self.t_max = np.asarray(t_max_c, float) + ZERO_C_K
         self.w_max = np.asarray(w_max_k, float)
@@ -74,8 +73,6 @@ class ThermalCascade:
     def _observer(self, n: int) -> None:
         self._n = n
         self.wire_c = WireConstants.from_si([self.si] * (2 * n))
-        self.h_design = self.wire_c.array[[C_H0_FORCED, C_H2_FORCED]].copy()
-        self.h_scale = np.ones(n)
         self.wire = WireState.initial(self.wire_c, self.si.prestress, self.si.initial_strain)
         self.fan_on = np.ones(2 * n)
 
@@ -99,7 +96,6 @@ class ThermalCascade:
         sigma_ff, rise = self.static_model(theta_ref_deg)
         sigma_bias = sigma_ff + _col(self.stress_comp) * (sigma - sigma_ff)
         bias = self.si.As + sigma_bias / self.si.C_A - _col(self.margin)
-        self._hs = self.h_scale  # the convection correction the heat-law inverse uses this tick
         d_left, d_right = self._duties(e, theta_ref_deg, dt, temp, bias, rise)
         d_left, d_right = self.heat.quantize(d_left), self.heat.quantize(d_right)
         self._terms.update({"t_est_left_c": temp[:, 0] - ZERO_C_K, "t_est_right_c": temp[:, 1] - ZERO_C_K,
@@ -114,44 +110,10 @@ class ThermalCascade:
         duty = np.empty(2 * n)
         duty[0::2], duty[1::2] = d_left, d_right
         wire_step(st, self.wire_c, dt, strain, duty, self.fan_on)
-        self._adapt(theta_deg, n, dt)
         if n == 1 and np.ndim(e) == 0:
             self._terms = {k: v[0] if np.ndim(v) else v for k, v in self._terms.items()}
             return float(d_left[0]), float(d_right[0])
         return d_left, d_right
-
-    def _adapt(self, theta_deg, n: int, dt: float) -> None:
-        """Correct the observer's convection from the measured angle (``adapt_rate`` > 0).
-
-        The working wire (the one the joint leans towards) must be about as hot as the static
-        inverse says the measured angle needs; if the observer thinks it is hotter, the real wire
-        loses more heat than the model (h larger), and the correction grows, and vice versa.
-        Only away from the middle (|theta| > 3 deg), where the working wire is in its window, and
-        only upwards (1 to 3 times the design's h): where the real wire keeps *more* heat than the
-        model, the joint lags as both wires co-contract, the angle reads as a cold working wire and
-        a downward correction ran away (measured: 261 C on the h0 x 0.5 plant).
-
-        Off by default: at 0.5 /s it cured the h0 x 2 plant (bias-pi on the 0.1 Hz sine: RMSE
-        17.9 -> 0.81 deg) but, across the whole comparison matrix, the upward correction also
-        ran away (an estimate colder than the wire, more power, co-contraction, a lagging angle
-        read as a hot working wire): cascade 18 deg RMSE on the nominal plant, bias-pi up to
-        262 C on four perturbed plants. A correction needs a signal co-contraction cannot fake.
-        """
-        if not np.any(self.adapt_rate):
-            return
-        theta = np.broadcast_to(np.asarray(theta_deg, float), (n,))
-        temp = self.wire.temp.reshape(n, 2)
-        for i in range(n):
-            if abs(theta[i]) < 3.0:
-                continue
-            sigma, rise = self.static_model(float(theta[i]))
-            t_static = self.si.As + rise + sigma / self.si.C_A
-            working = temp[i, 0] if theta[i] > 0 else temp[i, 1]
-            rate = self.adapt_rate[i] if self.adapt_rate.ndim else self.adapt_rate
-            self.h_scale[i] = float(np.clip(self.h_scale[i] * np.exp(rate * dt * (working - t_static) / 10.0),
-                                            1.0, 3.0))
-        self.wire_c.array[[C_H0_FORCED, C_H2_FORCED]] = self.h_design * np.repeat(self.h_scale, 2)
-        self._terms["h_scale"] = self.h_scale.copy() if n > 1 else self.h_scale[0]
 
     def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
         """The outer law in kelvin and the heat-law inverse (see the module docstring)."""
@@ -167,8 +129,8 @@ class ThermalCascade:
         t_right = np.minimum(bias[:, 1] + np.maximum(ff_right - w_col, 0.0), self.t_max)
         self._terms = {"w_k": w_s, "i_k": self.integral, "t_set_left_c": t_left - ZERO_C_K,
                        "t_set_right_c": t_right - ZERO_C_K}
-        return (self.heat.duty_to_reach(temp[:, 0], t_left, dt, self._hs),
-                self.heat.duty_to_reach(temp[:, 1], t_right, dt, self._hs))
+        return (self.heat.duty_to_reach(temp[:, 0], t_left, dt),
+                self.heat.duty_to_reach(temp[:, 1], t_right, dt))
 
     def static_model(self, theta_deg: float) -> tuple[float, float]:
         """The quasi-static inverse of the nominal model at ``theta_deg``: (stress, K above A_s).
@@ -203,10 +165,8 @@ class BiasedPI(ThermalCascade):
     """
 
     def __init__(self, params: JointParams | None = None, kp: float = 0.8, ki: float = 0.5, kc: float = np.nan,
-                 margin_k: float = 2.0, stress_comp: float = 0.0, t_max_c: float = 115.0,
-                 adapt_rate: float = 0.0) -> None:
-        super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c, stress_comp=stress_comp,
-                         adapt_rate=adapt_rate)
+                 margin_k: float = 2.0, stress_comp: float = 0.0, t_max_c: float = 115.0) -> None:
+        super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c, stress_comp=stress_comp)
         from .pi import AntagonisticPI
 
         kp_a, ki_a, kc_a = (np.asarray(g, float) for g in (kp, ki, kc))
@@ -221,11 +181,11 @@ class BiasedPI(ThermalCascade):
 
     def _duties(self, e, theta_ref_deg, dt, temp, bias, rise):
         pl, pr = self.pi.update(theta_ref_deg, theta_ref_deg - e, dt)
-        hold_l = self.heat.duty_to_reach(temp[:, 0], np.minimum(bias[:, 0], self.t_max), dt, self._hs)
-        hold_r = self.heat.duty_to_reach(temp[:, 1], np.minimum(bias[:, 1], self.t_max), dt, self._hs)
+        hold_l = self.heat.duty_to_reach(temp[:, 0], np.minimum(bias[:, 0], self.t_max), dt)
+        hold_r = self.heat.duty_to_reach(temp[:, 1], np.minimum(bias[:, 1], self.t_max), dt)
         # never more than the duty that takes the (estimated) wire to the temperature cap
-        pl = np.minimum(pl, self.heat.duty_to_reach(temp[:, 0], self.t_max, dt, self._hs))
-        pr = np.minimum(pr, self.heat.duty_to_reach(temp[:, 1], self.t_max, dt, self._hs))
+        pl = np.minimum(pl, self.heat.duty_to_reach(temp[:, 0], self.t_max, dt))
+        pr = np.minimum(pr, self.heat.duty_to_reach(temp[:, 1], self.t_max, dt))
         self._terms = {k: v for k, v in self.pi.terms().items()}
         return np.maximum(pl, hold_l), np.maximum(pr, hold_r)
 

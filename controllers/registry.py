@@ -128,8 +128,6 @@ register(ControllerSpec(
                          "static model's stress at the reference)", search=(0.0, 0.6)),
      "ff_gain": Gain(1.0, 0.0, 3.0, "", "scale of the static-inverse feed-forward", search=(0.0, 1.5)),
      "w_max_k": Gain(30.0, 1.0, 80.0, "K", "largest temperature command above the bias"),
-     "adapt_rate": Gain(0.0, 0.0, 20.0, "1/s", "rate of the observer's convection correction from the angle "
-                        "(0: off; experimental, see controllers/cascade.py)"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is commanded above this")}))
 register(ControllerSpec(
     "bias-pi", "model-based: the paper's PI on wires held just below their stress-shifted A_s by the heat-law "
@@ -140,8 +138,6 @@ register(ControllerSpec(
      "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
      "stress_comp": Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the "
                          "static model's stress at the reference)", search=(0.0, 0.6)),
-     "adapt_rate": Gain(0.0, 0.0, 20.0, "1/s", "rate of the observer's convection correction from the angle "
-                        "(0: off; experimental, see controllers/cascade.py)"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is pushed above this")}))
 register(ControllerSpec(
     "safe-bias-pi", "model-based: the signed PI on wires biased below A_s at a level that stays below A_s even "

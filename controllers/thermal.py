@@ -34,9 +34,9 @@ class HeatLaw:
         return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, v * v / s.resistance,
                    s.pwm_power, params.drive.pwm_levels)
 
-    def conductance(self, temp_k, scale=1.0):
+    def conductance(self, temp_k):
         t_c = temp_k - ZERO_C_K
-        return scale * (self.h0 + self.h2 * t_c * t_c) * self.surface  # W/K
+        return (self.h0 + self.h2 * t_c * t_c) * self.surface  # W/K
 
     def power(self, duty):
         d = np.clip(duty, 0.0, 1.0)
@@ -56,10 +56,10 @@ class HeatLaw:
         t_inf = self.t_ambient + self.power(duty) / hs
         return t_inf + (temp_k - t_inf) * decay
 
-    def duty_to_reach(self, temp_k, target_k, dt: float, scale=1.0):
+    def duty_to_reach(self, temp_k, target_k, dt: float):
         """The duty (clipped to [0, 1]) that takes a wire from ``temp_k`` to ``target_k`` in ``dt``
-        (``scale``: a correction of the convection coefficient, 1 = the design model's)."""
-        hs = self.conductance(temp_k, scale)
+        on the design model's heat law."""
+        hs = self.conductance(temp_k)
         decay = np.exp(-dt * hs / self.heat_capacity)
         t_inf = (target_k - temp_k * decay) / (1.0 - decay)
         return self.duty_for_power(hs * (t_inf - self.t_ambient))

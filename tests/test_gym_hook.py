@@ -142,11 +142,20 @@ def test_models_dir_prefers_the_checkout_and_falls_back_to_the_wheels_copy(tmp_p
 @pytest.mark.slow
 def test_a_wheel_install_loads_the_model_without_the_checkout(tmp_path):
     """The wheel carries models/ as smajoint_mj/models/: a package unpacked away from the repo loads it."""
+    import shutil
     import zipfile
 
+    # from a copy of the sources: setuptools writes build/ and *.egg-info/ into the tree it builds
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "MANIFEST.in", "README.md", "LICENSE"):
+        if (ROOT / name).exists():
+            shutil.copy2(ROOT / name, src / name)
+    for name in ("build_backend", "smajoint_mj", "controllers", "hardware", "models"):
+        shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.o", "*.elf", "*.hex"))
     out = tmp_path / "dist"
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
-                        "-w", str(out), str(ROOT)], capture_output=True, text=True, timeout=300)
+                        "-w", str(out), str(src)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     wheel = next(out.glob("smajoint-*.whl"))
     site_dir = tmp_path / "site"
