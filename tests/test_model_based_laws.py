@@ -111,3 +111,280 @@ def test_duty_to_reach_holds_and_inverts_the_step():
     # batched: arrays of temperatures and targets, element by element
     batch = law.duty_to_reach(np.array([t90, t90 - 20.0]), np.array([t90 + 1.0, t90 - 20.0]), DT)
     assert batch == pytest.approx([duties[0], law.duty_to_reach(t90 - 20.0, t90 - 20.0, DT)], rel=1e-12)
+
+
+# --- the model-based controllers (controllers/cascade.py) ------------------------------------------
+
+STRAIN_PER_RAD = 0.5 * (13.2e-3 - 11.2e-3) / 0.08  # Eq. 10-12: (r1 - r2)/2 / l (Table 1-2)
+A_S, C_A = 80.0, 15e6  # Table 2: A_s (deg C), C_A (Pa/K)
+
+
+def _cascade(**gains):
+    from controllers.cascade import ThermalCascade
+
+    return ThermalCascade(P, **gains)
+
+
+def _biased(**gains):
+    from controllers.cascade import BiasedPI
+
+    return BiasedPI(P, **gains)
+
+
+def _safe(**gains):
+    from controllers.cascade import SafeBiasPI
+
+    return SafeBiasPI(P, **gains)
+
+
+def test_the_constructors_defaults_are_the_registrys():
+    """A controller made directly (scripts, tests) is the one `--controller NAME` makes without gains."""
+    from controllers.cascade import BiasedPI, SafeBiasPI, ThermalCascade
+    from controllers.registry import spec
+
+    def default(name, gain):
+        return spec(name).gains[gain].default
+
+    c = ThermalCascade()  # no params: the nominal design model
+    assert c.heat == HeatLaw.from_params(P) and c.si == P.si()
+    for gain in ("kp", "ki", "kff", "ff_gain", "stress_comp"):
+        assert float(getattr(c, gain)) == default("cascade", gain), gain
+    assert float(c.margin) == default("cascade", "margin_k") and float(c.w_max) == default("cascade", "w_max_k")
+    assert float(c.t_max) == pytest.approx(default("cascade", "t_max_c") + ZERO_C_K)
+    assert float(c.kc) == pytest.approx(5.0 / 2.0)  # back-calculation kI / kP
+    assert c.fan is None  # the experiment's fan
+
+    b = BiasedPI()
+    assert b.heat == HeatLaw.from_params(P)
+    for side in (b.pi.left, b.pi.right):
+        assert (side.kp, side.ki) == (default("bias-pi", "kp"), default("bias-pi", "ki"))
+        assert side.kc == pytest.approx(side.ki / side.kp)  # kc nan: kI / kP
+    assert float(b.margin) == default("bias-pi", "margin_k")
+    assert float(b.stress_comp) == default("bias-pi", "stress_comp")
+    assert float(b.t_max) == pytest.approx(default("bias-pi", "t_max_c") + ZERO_C_K)
+    assert (float(b.kp), float(b.ki), float(b.kff)) == (0.0, 0.0, 0.0)  # the kelvin loop is unused
+
+    s = SafeBiasPI()
+    assert s.heat == HeatLaw.from_params(P)
+    assert (s.pi.kp, s.pi.ki, s.pi.kff) == (default("safe-bias-pi", "kp"), default("safe-bias-pi", "ki"),
+                                            default("safe-bias-pi", "kff"))
+    assert s.pi.kc == pytest.approx(s.pi.ki / s.pi.kp)
+    for attr, gain in (("margin", "margin_k"), ("conv_margin", "conv_margin"), ("preheat", "preheat_deg"),
+                       ("window_rate", "window_rate_kps"), ("window_gain", "window_gain")):
+        assert float(getattr(s, attr)) == default("safe-bias-pi", gain), gain
+    assert float(s.t_max) == pytest.approx(default("safe-bias-pi", "t_max_c") + ZERO_C_K)
+    assert float(s.stress_comp) == 0.0 and (float(s.kp), float(s.ki)) == (0.0, 0.0)
+
+
+def test_a_zero_proportional_gain_gives_no_back_calculation():
+    """kc = kI / kP, and 0 (not kI / 1) when kP = 0: a pure integrator is not pulled back."""
+    c = _cascade(kp=0.0, ki=3.0)
+    assert float(c.kc) == 0.0
+    b = _biased(kp=0.0, ki=0.5)
+    assert b.pi.left.kc == 0.0 and b.pi.right.kc == 0.0
+    assert _biased(kp=0.4, ki=0.5, kc=7.0).pi.left.kc == 7.0  # given: taken as is
+    s = _safe(kp=0.0, ki=0.5)
+    assert s.pi.kc == 0.0 and _safe(kp=0.3, ki=0.6, kc=2.5).pi.kc == 2.5
+    assert _safe(kp=0.3, ki=0.6).pi.kc == pytest.approx(2.0)
+    bb = _biased(kp=np.array([0.0, 0.4]), ki=np.array([0.5, 0.2]))
+    assert bb.pi.left.kc == pytest.approx([0.0, 0.5])
+    sb = _safe(kp=np.array([0.0, 0.4]), ki=np.array([0.5, 0.2]), kc=np.array([np.nan, 3.0]))
+    assert sb.pi.kc == pytest.approx([0.0, 3.0])
+
+
+def test_static_inverse_saturates_at_a_f_where_the_wire_would_be_all_austenite():
+    """90 deg: the strain change 0.0196 is more than eps_L can give: xi clips at 0, T = A_f (Eq. 8)."""
+    c = _cascade()
+    a = STRAIN_PER_RAD * math.radians(90.0)
+    sigma, rise = c.static_model(90.0)
+    assert sigma == pytest.approx(50e6 + 23e9 * a, rel=1e-12)
+    assert rise == pytest.approx(98.0 - 80.0, abs=1e-12)
+    assert isinstance(sigma, float) and isinstance(rise, float)
+
+
+def test_observer_is_the_wire_model_on_the_duties_sent_and_the_strains_the_angle_implies():
+    """An independent copy of the wire model (smajoint_mj.sma), fed the 8-bit duties the controller
+    returned and the strains eps_0 -/+ (r1 - r2)/2 theta / l (Eq. 10-12), fan on, ends where the
+    observer's estimate (t_est, sigma_est) says."""
+    from smajoint_mj.sma import WireConstants, WireState, wire_step
+
+    si = P.si()
+    wc = WireConstants.from_si([si, si])
+    ref_state = WireState.initial(wc, si.prestress, si.initial_strain)
+    for c in (_cascade(kp=3.0, ki=1.0), _biased(), _safe()):
+        state = WireState.initial(wc, si.prestress, si.initial_strain)
+        for k in range(60):
+            theta = 8.0 * math.sin(k / 9.0)
+            ref = theta + 2.0 * math.cos(k / 5.0)
+            left, right = c.update(ref, theta, DT)
+            terms = c.terms()
+            assert terms["t_est_left_c"] == pytest.approx(float(state.temp[0]) - ZERO_C_K, abs=1e-9)
+            assert terms["t_est_right_c"] == pytest.approx(float(state.temp[1]) - ZERO_C_K, abs=1e-9)
+            assert terms["sigma_est_left_mpa"] == pytest.approx(float(state.sigma[0]) * 1e-6, abs=1e-9)
+            assert terms["sigma_est_right_mpa"] == pytest.approx(float(state.sigma[1]) * 1e-6, abs=1e-9)
+            d = STRAIN_PER_RAD * math.radians(theta)
+            strain = np.array([si.initial_strain - d, si.initial_strain + d])
+            wire_step(state, wc, DT, strain, np.array([left, right]), np.ones(2))
+        assert float(state.temp.max()) - ZERO_C_K > 60.0  # the wires were heated: not a trivial comparison
+        assert abs(float(state.stress[0] - state.stress[1])) > 1e6  # and the angle strained them apart
+    assert float(ref_state.temp[0]) == pytest.approx(si.T_ambient)
+
+
+def test_cascade_terms_and_the_duty_are_the_law_by_hand():
+    """One tick from the cold start and the next: w, I, the set temperatures, the bias, the estimates."""
+    c = _cascade(kp=2.0, ki=5.0, margin_k=3.0, ff_gain=0.5, stress_comp=0.5)
+    assert c.terms() == {"w_k": 0.0, "i_k": 0.0, "t_est_left_c": 0.0, "t_est_right_c": 0.0,
+                         "t_set_left_c": 0.0, "t_set_right_c": 0.0}  # before the first tick
+    law = HeatLaw.from_params(P)
+    t0 = c.update(10.0, 9.0, DT)  # e = 1 deg
+    sigma_ff, rise = c.static_model(10.0)
+    # the observer still at the cold start: 20 C, the pre-stress 50 MPa; the bias follows half the departure
+    sigma_bias = sigma_ff + 0.5 * (50e6 - sigma_ff)
+    bias_c = A_S + sigma_bias / C_A - 3.0
+    t = c.terms()
+    assert set(t) == {"w_k", "i_k", "t_est_left_c", "t_est_right_c", "t_set_left_c", "t_set_right_c",
+                      "t_bias_left_c", "t_bias_right_c", "sigma_est_left_mpa", "sigma_est_right_mpa"}
+    assert all(isinstance(v, float) for v in t.values())
+    assert t["w_k"] == pytest.approx(2.0) and t["i_k"] == pytest.approx(DT * 5.0 * 1.0)
+    assert t["t_bias_left_c"] == pytest.approx(bias_c, abs=1e-9) and t["t_bias_right_c"] == pytest.approx(bias_c)
+    assert t["t_set_left_c"] == pytest.approx(bias_c + 0.5 * rise + 2.0, abs=1e-9)  # ff on the flexing side
+    assert t["t_set_right_c"] == pytest.approx(bias_c, abs=1e-9)  # max(-w, 0) = 0
+    assert (t["t_est_left_c"], t["sigma_est_left_mpa"]) == (pytest.approx(20.0), pytest.approx(50.0))
+    assert t0 == (1.0, 1.0)  # ~60 K below the set point: full duty on both
+    # the second tick: the duty is the quantised heat-law inverse from the estimate to the set point
+    temp_l, temp_r = (float(x) for x in c.wire.temp)
+    sigma_l, sigma_r = (float(x) for x in c.wire.sigma)
+    left, right = c.update(-10.0, -10.5, DT)  # e = 0.5, towards extension: the ff moves to the right wire
+    w = 2.0 * 0.5 + DT * 5.0
+    t = c.terms()
+    assert t["w_k"] == pytest.approx(w) and t["i_k"] == pytest.approx(DT * 5.0 * 1.5)
+    bias_l = A_S + (sigma_ff + 0.5 * (sigma_l - sigma_ff)) / C_A - 3.0
+    bias_r = A_S + (sigma_ff + 0.5 * (sigma_r - sigma_ff)) / C_A - 3.0
+    assert t["t_set_left_c"] == pytest.approx(bias_l + w, abs=1e-9)
+    assert t["t_set_right_c"] == pytest.approx(bias_r + max(0.5 * rise - w, 0.0), abs=1e-9)
+    assert left == law.quantize(law.duty_to_reach(temp_l, t["t_set_left_c"] + ZERO_C_K, DT))
+    assert right == law.quantize(law.duty_to_reach(temp_r, t["t_set_right_c"] + ZERO_C_K, DT))
+    assert isinstance(left, float) and isinstance(right, float)
+
+
+def test_cascade_feed_forward_of_the_references_rate_starts_at_the_second_tick():
+    c = _cascade(kp=0.0, ki=0.0, kff=2.0, ff_gain=0.0)
+    c.update(1.0, 1.0, DT)
+    assert c.terms()["w_k"] == 0.0  # no rate on the first tick
+    c.update(1.05, 1.05, DT)  # 5 deg/s: 10 K
+    assert c.terms()["w_k"] == pytest.approx(10.0)
+    c.update(1.05, 1.05, DT)
+    assert c.terms()["w_k"] == pytest.approx(0.0, abs=1e-9)
+    c.update(0.9, 0.9, DT)  # -15 deg/s: -30 K, at the clip
+    assert c.terms()["w_k"] == pytest.approx(-30.0)
+    c.update(0.5, 0.5, DT)  # -40 deg/s: clipped at w_max 30 K
+    assert c.terms()["w_k"] == pytest.approx(-30.0)
+
+
+def test_the_temperature_cap_applies_to_the_bias_as_well():
+    """t_max below the bias: both set points at t_max (cascade), both holds aim at t_max (bias-pi)."""
+    c = _cascade(kp=0.0, ki=0.0, t_max_c=60.0)
+    c.update(0.0, 0.0, DT)
+    assert c.terms()["t_set_left_c"] == pytest.approx(60.0) and c.terms()["t_set_right_c"] == pytest.approx(60.0)
+    law = HeatLaw.from_params(P)
+    t_max = 60.0 + ZERO_C_K
+    b = _biased(kp=0.8, ki=0.0, t_max_c=60.0)
+    for _ in range(300):  # 3 s: the wires reach the cap from the cold start and are held there
+        b.update(0.0, 0.0, DT)
+    temp_l, temp_r = (float(x) for x in b.wire.temp)
+    assert temp_l - ZERO_C_K == pytest.approx(60.0, abs=0.2)
+    left, right = b.update(-3.0, 0.0, DT)  # PI: right 2.4 -> 1, left 0; both only as far as the cap
+    assert left == law.quantize(law.duty_to_reach(temp_l, t_max, DT))
+    assert right == law.quantize(law.duty_to_reach(temp_r, t_max, DT)) and right < 0.5
+    assert b.terms()["p_right"] == pytest.approx(2.4) and b.terms()["p_left"] == pytest.approx(-2.4)
+
+
+def test_biased_pi_terms_are_the_pis_and_the_observers():
+    b = _biased(kp=0.8, ki=0.5)
+    b.update(2.0, 1.0, DT)
+    t = b.terms()
+    assert set(t) == {"p_left", "i_left", "p_right", "i_right", "t_est_left_c", "t_est_right_c",
+                      "t_bias_left_c", "t_bias_right_c", "sigma_est_left_mpa", "sigma_est_right_mpa"}
+    assert (t["p_left"], t["p_right"]) == (pytest.approx(0.8), pytest.approx(-0.8))
+    bias_c = A_S + b.static_model(2.0)[0] / C_A - 2.0
+    assert t["t_bias_left_c"] == pytest.approx(bias_c, abs=1e-9) and t["t_est_right_c"] == pytest.approx(20.0)
+
+
+def _run(c, refs, thetas):
+    out = []
+    for ref, theta in zip(refs, thetas):
+        duties = c.update(ref, theta, DT)
+        out.append((np.asarray(duties, float).copy(), {k: np.copy(v) for k, v in c.terms().items()}))
+    return out
+
+
+@pytest.mark.parametrize("make", [
+    lambda: _cascade(kp=3.0, ki=4.0, kff=0.5, stress_comp=0.3),
+    lambda: _biased(kp=0.8, ki=0.5, stress_comp=0.3),
+    lambda: _safe(kp=0.9, ki=0.6, kff=0.02, preheat_deg=10.0),
+], ids=["cascade", "bias-pi", "safe-bias-pi"])
+def test_reset_returns_to_the_cold_start(make):
+    """After reset() the controller answers a sequence exactly as a fresh one: integrators, the
+    reference's last value (rate, pre-heat), the observer's wires at ambient, the logged terms."""
+    rng = np.random.default_rng(4)
+    refs = 12.0 * np.sin(np.arange(80) / 7.0)
+    thetas = refs + rng.normal(0.0, 1.5, refs.size)
+    c = make()
+    first = _run(c, refs, thetas)
+    assert float(c.wire.temp.max()) - ZERO_C_K > 50.0  # the run left hot wires and a non-zero state
+    c.reset()
+    assert c.prev_ref is None and c.integral == 0.0
+    assert c.terms()["t_est_left_c"] == 0.0 and c.terms()["t_set_right_c"] == 0.0
+    again = _run(c, refs, thetas)
+    fresh = _run(make(), refs, thetas)
+    for (d1, t1), (d2, t2), (d3, t3) in zip(first, again, fresh):
+        assert np.array_equal(d1, d2) and np.array_equal(d1, d3)
+        assert t1.keys() == t2.keys() == t3.keys()
+        for k in t1:
+            assert np.array_equal(t1[k], t2[k]), k
+
+
+def test_a_batch_of_one_returns_arrays_and_a_scalar_call_floats():
+    for c in (_cascade(), _biased(), _safe()):
+        left, right = c.update(5.0, np.array([0.0]), DT)  # the reference is one for the batch
+        assert np.shape(left) == (1,) and np.shape(right) == (1,)
+        c.reset()
+        left, right = c.update(5.0, 0.0, DT)
+        assert type(left) is float and type(right) is float
+        two = c.update(5.0, np.array([0.0, 1.0]), DT)  # a scalar reference over two angles: a batch of two
+        assert np.shape(two[0]) == (2,)
+
+
+@pytest.mark.parametrize("make, gains", [
+    (_cascade, {"kp": [0.5, 3.0], "ki": [2.0, 0.0], "kff": [0.0, 0.4], "margin_k": [2.0, 5.0],
+                "t_max_c": [115.0, 90.0], "w_max_k": [30.0, 4.0], "stress_comp": [0.0, 0.5], "ff_gain": [1.0, 0.3]}),
+    (_biased, {"kp": [0.8, 0.3], "ki": [0.5, 0.0], "kc": [np.nan, 4.0], "margin_k": [2.0, 5.0],
+               "stress_comp": [0.0, 0.5], "t_max_c": [115.0, 90.0]}),
+    (_safe, {"kp": [0.9, 0.4], "ki": [0.6, 0.2], "kc": [np.nan, 2.0], "kff": [0.0, 0.02], "margin_k": [2.0, 5.0],
+             "conv_margin": [0.5, 0.8], "t_max_c": [115.0, 90.0], "preheat_deg": [4.0, 8.0],
+             "window_rate_kps": [0.0, 150.0], "window_gain": [20.0, 5.0]}),
+], ids=["cascade", "bias-pi", "safe-bias-pi"])
+def test_a_batch_of_gain_sets_is_each_set_run_alone(make, gains):
+    """Every gain an array (smajoint tune): the same duties and terms as one scalar controller per set.
+
+    Not compared: bias-pi's logged i_left / i_right. PIController's ``integral += ...`` updates a
+    batch's integral array in place, and i_term is that same array, so a batch logs the integral
+    after the tick, a scalar run the one before (a logging bug of controllers/pi.py, reported).
+    Not batched: a pre-heat of 0 next to one > 0 (0 is "off" only when every variant has 0; in a
+    mixed batch ``theta_ref > -0`` gives the 0 variant the pre-heat on the positive side: reported)."""
+    batch = make(**{k: np.array(v) for k, v in gains.items()})
+    singles = [make(**{k: v[i] for k, v in gains.items()}) for i in range(2)]
+    rng = np.random.default_rng(7)
+    for k in range(150):
+        ref = 15.0 * math.sin(k / 12.0)
+        theta = ref + rng.normal(0.0, 3.0, 2)
+        bl, br = batch.update(ref, theta, DT)
+        bt = batch.terms()
+        for i, s in enumerate(singles):
+            assert (bl[i], br[i]) == pytest.approx(s.update(ref, float(theta[i]), DT), abs=1e-12), k
+            st = s.terms()
+            assert bt.keys() == st.keys()
+            for key, v in st.items():
+                if key in ("i_left", "i_right"):
+                    continue
+                assert np.broadcast_to(bt[key], (2,))[i] == pytest.approx(v, abs=1e-9), (k, key)
