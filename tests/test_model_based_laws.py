@@ -388,3 +388,120 @@ def test_a_batch_of_gain_sets_is_each_set_run_alone(make, gains):
                 if key in ("i_left", "i_right"):
                     continue
                 assert np.broadcast_to(bt[key], (2,))[i] == pytest.approx(v, abs=1e-9), (k, key)
+
+
+def _worst(law: HeatLaw, conv_margin: float) -> HeatLaw:
+    return HeatLaw(law.heat_capacity, law.surface, conv_margin * law.h0, conv_margin * law.h2, law.t_ambient,
+                   law.full_power, law.pwm_power, law.levels)
+
+
+@pytest.mark.parametrize("conv_margin", [0.5, 0.2, 1.0])
+def test_safe_bias_is_where_the_worst_plant_holds_the_design_bias_power(conv_margin):
+    """T_bias solves h(T) S (T - T0) = conv_margin h(T_b) S (T_b - T0): the design's hold power at
+    T_bias is what a plant of conv_margin x the convection needs to sit at T_b (Eq. 9 both sides)."""
+    c = _safe(conv_margin=conv_margin)
+    law, amb = c.heat, c.heat.t_ambient
+    for t_b_c in (81.33, 95.0, 60.0):
+        t_b = t_b_c + ZERO_C_K
+        t_safe = float(c.safe_bias(t_b))
+        worst_power = _worst(law, conv_margin).conductance(t_b) * (t_b - amb)
+        # measured: within 4e-8 after the 6 iterations (95 C, conv_margin 0.5), 7e-7 after 5 (~1e-6 K)
+        assert law.conductance(t_safe) * (t_safe - amb) == pytest.approx(worst_power, rel=1e-7)
+        assert t_safe <= t_b
+    # batched: a column of margins against (variants, 2 wires) temperatures
+    cb = _safe(conv_margin=np.array([0.5, 1.0]))
+    t_b = np.array([[81.0, 70.0], [81.0, 70.0]]) + ZERO_C_K
+    out = cb.safe_bias(t_b)
+    assert out.shape == (2, 2)
+    assert out[0] == pytest.approx([float(_safe(conv_margin=0.5).safe_bias(t)) for t in t_b[0]], abs=1e-12)
+    assert out[1] == pytest.approx(t_b[1], abs=1e-9)
+
+
+def test_safe_bias_pi_terms_and_the_bias_capped_at_t_max_before_the_safety_rule():
+    s = _safe(t_max_c=60.0, conv_margin=0.5)
+    s.update(3.0, 1.0, DT)
+    t = s.terms()
+    assert set(t) == {"p", "i", "ff", "u", "t_safe_left_c", "t_safe_right_c", "t_est_left_c", "t_est_right_c",
+                      "t_bias_left_c", "t_bias_right_c", "sigma_est_left_mpa", "sigma_est_right_mpa"}
+    assert t["p"] == pytest.approx(0.9 * 2.0) and t["u"] == pytest.approx(1.0)
+    bias_c = A_S + s.static_model(3.0)[0] / C_A - 2.0
+    assert t["t_bias_left_c"] == pytest.approx(bias_c, abs=1e-9)  # the unsafe bias, logged as it is
+    # the safety rule applied to min(bias, t_max) = 60 C, not to the bias
+    expected = float(s.safe_bias(60.0 + ZERO_C_K)) - ZERO_C_K
+    assert t["t_safe_left_c"] == pytest.approx(expected, abs=1e-9) and t["t_safe_right_c"] == pytest.approx(expected)
+    assert expected < 45.0  # well below what the 81 C bias gives (52 C): the cap did act
+
+
+def _at(c, temps_c, ref, theta):
+    """Put the observer's wires at ``temps_c`` (after one cold-start tick) and return the next duties."""
+    c.update(ref, theta, DT)
+    c.wire.temp[:] = np.asarray(temps_c, float) + ZERO_C_K
+    c.sigma_read = c.wire.sigma.copy()  # the stress estimate the next tick reads
+    return c.update(ref, theta, DT)
+
+
+@pytest.mark.parametrize("error_deg, gain, max_rate, rate", [
+    (1.5, 20.0, 200.0, 30.0),  # window_gain |e|
+    (0.5, 20.0, 200.0, 20.0),  # never below 20 K/s
+    (-20.0, 20.0, 120.0, 120.0),  # never above window_rate_kps (|e|: either sign)
+    (3.0, 10.0, 25.0, 25.0),
+])
+def test_the_window_bound_heats_at_the_rate_from_the_edge_or_from_the_wire(error_deg, gain, max_rate, rate):
+    """The PI's duty capped at the heat-law inverse to max(T, edge) + rate dt, edge = A_s + sigma_est / C_A - 2 K:
+    a wire 0.1 K below the edge may reach edge + rate dt, one 1 K above it T + rate dt."""
+    law = HeatLaw.from_params(P)
+    edge_c = A_S + 50e6 / C_A - 2.0  # the observer at the pre-stress (theta = 0 throughout)
+    hot = 0 if error_deg > 0 else 1  # the wire the PI heats at full duty (kP |e| >= 1)
+    for offset in (-0.1, 1.0):
+        c = _safe(kp=5.0, ki=0.0, window_gain=gain, window_rate_kps=max_rate)
+        temps = [30.0, 30.0]
+        temps[hot] = edge_c + offset
+        duties = _at(c, temps, error_deg, 0.0)
+        t_k = temps[hot] + ZERO_C_K
+        sigma = float(c.sigma_read[hot])  # the estimate the bound read (the first tick moved it a little)
+        assert sigma == pytest.approx(50e6, rel=1e-3)
+        target = max(t_k, A_S + ZERO_C_K + sigma / C_A - 2.0) + rate * DT
+        assert duties[hot] == law.quantize(law.duty_to_reach(t_k, target, DT)), offset
+        assert 0.0 < duties[hot] < 1.0
+
+
+def test_without_the_window_bound_the_pi_gets_full_duty_in_the_window():
+    edge_c = A_S + 50e6 / C_A - 2.0
+    c = _safe(kp=5.0, ki=0.0, window_rate_kps=0.0)
+    assert _at(c, [edge_c + 1.0, 30.0], 1.5, 0.0)[0] == 1.0
+    # in a batch, a variant with no bound next to one with a bound: the first one full, like its scalar
+    b = _safe(kp=5.0, ki=0.0, window_rate_kps=np.array([0.0, 200.0]))
+    b.update(1.5, np.zeros(2), DT)
+    b.wire.temp[:] = np.array([edge_c + 1.0, 30.0, edge_c + 1.0, 30.0]) + ZERO_C_K
+    left, _ = b.update(1.5, np.zeros(2), DT)
+    assert left[0] == 1.0
+    assert left[1] == _at(_safe(kp=5.0, ki=0.0, window_rate_kps=200.0), [edge_c + 1.0, 30.0], 1.5, 0.0)[0] < 0.6
+
+
+def test_below_the_window_the_wire_heats_at_full_duty_to_the_edge():
+    """5 K below the edge: the bound's target (edge + rate dt) is out of reach in 10 ms: full duty."""
+    edge_c = A_S + 50e6 / C_A - 2.0
+    assert _at(_safe(kp=5.0, ki=0.0), [edge_c - 5.0, 30.0], 1.5, 0.0)[0] == 1.0
+
+
+def test_preheat_starts_inside_the_band_and_only_while_the_reference_moves_that_way():
+    """preheat_deg 10: the wire the reference heads for (left when rising, right when falling) gets
+    the full bias once the reference is beyond -10 / below +10 deg (strictly); not while it is held
+    still, not on the first tick (no rate yet); the other wire keeps the safe bias."""
+    c = _safe(preheat_deg=10.0)
+    safe = _safe()
+    seen = {"left": [], "right": []}
+    for ref in (-9.0, -15.0, -12.0, -10.0, -8.0, -6.0, -6.0, -6.0, -3.0, 12.0, 10.0, 9.0):
+        c.update(ref, ref, DT)
+        safe.update(ref, ref, DT)
+        t, ts = c.terms(), safe.terms()
+        for side in seen:
+            full = t[f"t_safe_{side}_c"] == pytest.approx(t[f"t_bias_{side}_c"], abs=1e-9)
+            if not full:
+                assert t[f"t_safe_{side}_c"] == pytest.approx(ts[f"t_safe_{side}_c"], abs=1e-9)
+                assert t[f"t_safe_{side}_c"] < t[f"t_bias_{side}_c"] - 20.0
+            seen[side].append(full)
+    # -9 (first tick), -15 (falling: right), -12, -10 (the boundary), -8, -6 rising; -6 held twice;
+    # -3, 12 rising; 10 falling on the boundary; 9 falling inside
+    assert seen["left"] == [False, False, False, False, True, True, False, False, True, True, False, False]
+    assert seen["right"] == [False, True, False, False, False, False, False, False, False, False, False, True]
