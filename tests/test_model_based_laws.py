@@ -162,7 +162,6 @@ def test_the_constructors_defaults_are_the_registrys():
     assert float(b.margin) == default("bias-pi", "margin_k")
     assert float(b.stress_comp) == default("bias-pi", "stress_comp")
     assert float(b.t_max) == pytest.approx(default("bias-pi", "t_max_c") + ZERO_C_K)
-    assert (float(b.kp), float(b.ki), float(b.kff)) == (0.0, 0.0, 0.0)  # the kelvin loop is unused
 
     s = SafeBiasPI()
     assert s.heat == HeatLaw.from_params(P)
@@ -173,7 +172,7 @@ def test_the_constructors_defaults_are_the_registrys():
                        ("window_rate", "window_rate_kps"), ("window_gain", "window_gain")):
         assert float(getattr(s, attr)) == default("safe-bias-pi", gain), gain
     assert float(s.t_max) == pytest.approx(default("safe-bias-pi", "t_max_c") + ZERO_C_K)
-    assert float(s.stress_comp) == 0.0 and (float(s.kp), float(s.ki)) == (0.0, 0.0)
+    assert float(s.stress_comp) == 0.0
 
 
 def test_a_zero_proportional_gain_gives_no_back_calculation():
@@ -300,14 +299,46 @@ def test_the_temperature_cap_applies_to_the_bias_as_well():
 
 
 def test_biased_pi_terms_are_the_pis_and_the_observers():
-    b = _biased(kp=0.8, ki=0.5)
+    b = _biased(kp=0.8, ki=0.5, margin_k=4.0, stress_comp=0.5)
     b.update(2.0, 1.0, DT)
     t = b.terms()
     assert set(t) == {"p_left", "i_left", "p_right", "i_right", "t_est_left_c", "t_est_right_c",
                       "t_bias_left_c", "t_bias_right_c", "sigma_est_left_mpa", "sigma_est_right_mpa"}
     assert (t["p_left"], t["p_right"]) == (pytest.approx(0.8), pytest.approx(-0.8))
-    bias_c = A_S + b.static_model(2.0)[0] / C_A - 2.0
+    # the bias follows half the observer's departure (cold start: 50 MPa) from the static stress, 4 K below
+    sigma_ff = b.static_model(2.0)[0]
+    bias_c = A_S + (sigma_ff + 0.5 * (50e6 - sigma_ff)) / C_A - 4.0
     assert t["t_bias_left_c"] == pytest.approx(bias_c, abs=1e-9) and t["t_est_right_c"] == pytest.approx(20.0)
+
+
+def test_safe_bias_pi_margin_and_rate_feed_forward_reach_the_law():
+    s = _safe(kp=0.0, ki=0.0, kff=0.02, margin_k=5.0, window_rate_kps=0.0)
+    s.update(0.0, 0.0, DT)
+    assert s.terms()["ff"] == 0.0  # no rate on the first tick
+    left, right = s.update(0.1, 0.1, DT)  # 10 deg/s: ff = 0.2 duty to the left (flexion) wire
+    t = s.terms()
+    assert t["ff"] == pytest.approx(0.2) and t["u"] == pytest.approx(0.2)
+    assert left == right == 1.0  # both wires far below their safe bias: the holds heat at full duty
+    bias_c = A_S + s.static_model(0.1)[0] / C_A - 5.0
+    assert t["t_bias_left_c"] == pytest.approx(bias_c, abs=1e-9)
+    assert t["t_safe_left_c"] == pytest.approx(float(s.safe_bias(bias_c + ZERO_C_K)) - ZERO_C_K, abs=1e-9)
+
+
+@pytest.mark.parametrize("make, gains", [
+    (_biased, {"kp": [0.8, 0.3], "ki": [0.5, 0.1], "kc": [np.nan, 4.0]}),
+    (_safe, {"kp": [0.9, 0.4], "ki": [0.6, 0.2], "kc": [np.nan, 2.0], "kff": [0.0, 0.02]}),
+], ids=["bias-pi", "safe-bias-pi"])
+def test_a_batch_over_one_gain_alone_is_each_value_run_alone(make, gains):
+    """One gain an array, the others scalars: the PI is built batched all the same."""
+    for name, values in gains.items():
+        batch = make(**{name: np.array(values)})
+        singles = [make(**{name: v}) for v in values]
+        for k in range(30):
+            ref = 10.0 * math.sin(k / 6.0)
+            theta = np.array([ref - 2.0, ref + 1.5])
+            bl, br = batch.update(ref, theta, DT)
+            for i, c in enumerate(singles):
+                assert (bl[i], br[i]) == pytest.approx(c.update(ref, float(theta[i]), DT), abs=1e-12), (name, k)
 
 
 def _run(c, refs, thetas):
