@@ -179,6 +179,7 @@ def test_a_zero_proportional_gain_gives_no_back_calculation():
     """kc = kI / kP, and 0 (not kI / 1) when kP = 0: a pure integrator is not pulled back."""
     c = _cascade(kp=0.0, ki=3.0)
     assert float(c.kc) == 0.0
+    assert float(_cascade(kp=0.5, ki=2.0).kc) == pytest.approx(4.0)  # kP below 1: still kI / kP
     b = _biased(kp=0.0, ki=0.5)
     assert b.pi.left.kc == 0.0 and b.pi.right.kc == 0.0
     assert _biased(kp=0.4, ki=0.5, kc=7.0).pi.left.kc == 7.0  # given: taken as is
@@ -250,7 +251,10 @@ def test_cascade_terms_and_the_duty_are_the_law_by_hand():
     assert t["t_set_right_c"] == pytest.approx(bias_c, abs=1e-9)  # max(-w, 0) = 0
     assert (t["t_est_left_c"], t["sigma_est_left_mpa"]) == (pytest.approx(20.0), pytest.approx(50.0))
     assert t0 == (1.0, 1.0)  # ~60 K below the set point: full duty on both
-    # the second tick: the duty is the quantised heat-law inverse from the estimate to the set point
+    # the second tick: the duty is the quantised heat-law inverse from the estimate to the set point;
+    # the wires put at different temperatures (81 and 84 C, each within 1 K of its set point:
+    # 81.6 and 84.7 C) so that each duty must come from its own
+    c.wire.temp[:] = np.array([81.0, 84.0]) + ZERO_C_K
     temp_l, temp_r = (float(x) for x in c.wire.temp)
     sigma_l, sigma_r = (float(x) for x in c.wire.sigma)
     left, right = c.update(-10.0, -10.5, DT)  # e = 0.5, towards extension: the ff moves to the right wire
@@ -259,11 +263,25 @@ def test_cascade_terms_and_the_duty_are_the_law_by_hand():
     assert t["w_k"] == pytest.approx(w) and t["i_k"] == pytest.approx(DT * 5.0 * 1.5)
     bias_l = A_S + (sigma_ff + 0.5 * (sigma_l - sigma_ff)) / C_A - 3.0
     bias_r = A_S + (sigma_ff + 0.5 * (sigma_r - sigma_ff)) / C_A - 3.0
+    assert abs(bias_l - bias_r) > 1.0  # 9 deg strained the wires apart: their biases differ
+    assert t["t_bias_left_c"] == pytest.approx(bias_l, abs=1e-9) and t["t_bias_right_c"] == pytest.approx(bias_r)
     assert t["t_set_left_c"] == pytest.approx(bias_l + w, abs=1e-9)
     assert t["t_set_right_c"] == pytest.approx(bias_r + max(0.5 * rise - w, 0.0), abs=1e-9)
     assert left == law.quantize(law.duty_to_reach(temp_l, t["t_set_left_c"] + ZERO_C_K, DT))
     assert right == law.quantize(law.duty_to_reach(temp_r, t["t_set_right_c"] + ZERO_C_K, DT))
-    assert isinstance(left, float) and isinstance(right, float)
+    assert isinstance(left, float) and isinstance(right, float) and 0.0 < left < 1.0 and 0.0 < right < 1.0
+
+
+def test_cascade_feed_forward_goes_to_the_wire_of_the_references_side_even_near_zero():
+    """0.5 deg: the static rise (0.7 K) on the left wire's set point; -0.5 deg: on the right's."""
+    for ref, side, other in ((0.5, "left", "right"), (-0.5, "right", "left")):
+        c = _cascade(kp=0.0, ki=0.0, ff_gain=1.0)
+        c.update(ref, ref, DT)
+        t = c.terms()
+        rise = c.static_model(ref)[1]
+        assert rise > 0.3
+        assert t[f"t_set_{side}_c"] == pytest.approx(t[f"t_bias_{side}_c"] + rise, abs=1e-9)
+        assert t[f"t_set_{other}_c"] == pytest.approx(t[f"t_bias_{other}_c"], abs=1e-9)
 
 
 def test_cascade_feed_forward_of_the_references_rate_starts_at_the_second_tick():
@@ -296,6 +314,28 @@ def test_the_temperature_cap_applies_to_the_bias_as_well():
     assert left == law.quantize(law.duty_to_reach(temp_l, t_max, DT))
     assert right == law.quantize(law.duty_to_reach(temp_r, t_max, DT)) and right < 0.5
     assert b.terms()["p_right"] == pytest.approx(2.4) and b.terms()["p_left"] == pytest.approx(-2.4)
+
+
+def test_biased_pi_holds_each_wire_at_its_own_bias_and_caps_each_at_t_max():
+    law = HeatLaw.from_params(P)
+    # zero error (PI 0 on both): each duty holds its own wire at its own stress-shifted bias
+    b = _biased(kp=0.8, ki=0.0, stress_comp=0.5)
+    b.update(8.0, 8.0, DT)  # 8 deg strains the wires apart
+    b.wire.temp[:] = np.array([78.0, 80.0]) + ZERO_C_K
+    sigma = b.wire.sigma.copy()
+    left, right = b.update(8.0, 8.0, DT)
+    sigma_ff = b.static_model(8.0)[0]
+    biases = [A_S + ZERO_C_K + (sigma_ff + 0.5 * (sg - sigma_ff)) / C_A - 2.0 for sg in sigma]
+    assert abs(biases[0] - biases[1]) > 1.0
+    assert left == law.quantize(law.duty_to_reach(78.0 + ZERO_C_K, biases[0], DT)) > 0.0
+    assert right == law.quantize(law.duty_to_reach(80.0 + ZERO_C_K, biases[1], DT)) > 0.0
+    # a +3 deg error (PI left 1) with the left wire 0.5 K under t_max = 90 C: only as far as t_max
+    c = _biased(kp=0.8, ki=0.0, t_max_c=90.0)
+    c.update(3.0, 0.0, DT)
+    c.wire.temp[:] = np.array([89.5, 85.0]) + ZERO_C_K
+    left, right = c.update(3.0, 0.0, DT)
+    assert left == law.quantize(law.duty_to_reach(89.5 + ZERO_C_K, 90.0 + ZERO_C_K, DT)) < 0.9
+    assert right == 0.0  # above its bias (81.7 C), PI 0: off
 
 
 def test_biased_pi_terms_are_the_pis_and_the_observers():
@@ -476,6 +516,7 @@ def _at(c, temps_c, ref, theta):
     (0.5, 20.0, 200.0, 20.0),  # never below 20 K/s
     (-20.0, 20.0, 120.0, 120.0),  # never above window_rate_kps (|e|: either sign)
     (3.0, 10.0, 25.0, 25.0),
+    (3.0, 10.0, 0.5, 0.5),  # a bound below 1 K/s still bounds
 ])
 def test_the_window_bound_heats_at_the_rate_from_the_edge_or_from_the_wire(error_deg, gain, max_rate, rate):
     """The PI's duty capped at the heat-law inverse to max(T, edge) + rate dt, edge = A_s + sigma_est / C_A - 2 K:
@@ -522,7 +563,7 @@ def test_preheat_starts_inside_the_band_and_only_while_the_reference_moves_that_
     c = _safe(preheat_deg=10.0)
     safe = _safe()
     seen = {"left": [], "right": []}
-    for ref in (-9.0, -15.0, -12.0, -10.0, -8.0, -6.0, -6.0, -6.0, -3.0, 12.0, 10.0, 9.0):
+    for ref in (-9.0, -15.0, -12.0, -10.0, -8.0, -7.5, -6.0, -6.0, -6.0, -3.0, 12.0, 10.0, 9.0, 8.5):
         c.update(ref, ref, DT)
         safe.update(ref, ref, DT)
         t, ts = c.terms(), safe.terms()
@@ -532,7 +573,19 @@ def test_preheat_starts_inside_the_band_and_only_while_the_reference_moves_that_
                 assert t[f"t_safe_{side}_c"] == pytest.approx(ts[f"t_safe_{side}_c"], abs=1e-9)
                 assert t[f"t_safe_{side}_c"] < t[f"t_bias_{side}_c"] - 20.0
             seen[side].append(full)
-    # -9 (first tick), -15 (falling: right), -12, -10 (the boundary), -8, -6 rising; -6 held twice;
-    # -3, 12 rising; 10 falling on the boundary; 9 falling inside
-    assert seen["left"] == [False, False, False, False, True, True, False, False, True, True, False, False]
-    assert seen["right"] == [False, True, False, False, False, False, False, False, False, False, False, True]
+    # -9 (first tick), -15 (falling: right), -12, -10 (the boundary), -8, -7.5 (0.5 deg a tick), -6
+    # rising; -6 held twice; -3, 12 rising; 10 falling on the boundary; 9, 8.5 falling inside
+    assert seen["left"] == [False, False, False, False, True, True, True, False, False, True, True, False, False, False]
+    assert seen["right"] == [False, True] + [False] * 10 + [True, True]
+
+
+def test_with_preheat_each_wire_is_held_at_its_own_target():
+    """No PI (kP = kI = 0): the duties are the holds, the left wire to the full bias, the right to the safe one."""
+    c = _safe(kp=0.0, ki=0.0, preheat_deg=10.0)
+    c.update(-6.0, -6.0, DT)
+    c.wire.temp[:] = np.array([81.0, 52.0]) + ZERO_C_K
+    left, right = c.update(-5.5, -5.5, DT)  # rising inside the band: the left wire pre-heated
+    t = c.terms()
+    assert t["t_safe_left_c"] > t["t_safe_right_c"] + 20.0
+    assert left == c.heat.quantize(c.heat.duty_to_reach(81.0 + ZERO_C_K, t["t_safe_left_c"] + ZERO_C_K, DT)) > 0.0
+    assert right == c.heat.quantize(c.heat.duty_to_reach(52.0 + ZERO_C_K, t["t_safe_right_c"] + ZERO_C_K, DT)) > 0.0
