@@ -321,14 +321,15 @@ def test_biased_pi_holds_each_wire_at_its_own_bias_and_caps_each_at_t_max():
     # zero error (PI 0 on both): each duty holds its own wire at its own stress-shifted bias
     b = _biased(kp=0.8, ki=0.0, stress_comp=0.5)
     b.update(8.0, 8.0, DT)  # 8 deg strains the wires apart
-    b.wire.temp[:] = np.array([78.0, 80.0]) + ZERO_C_K
+    b.wire.temp[:] = np.array([81.0, 83.5]) + ZERO_C_K  # each a fraction of a kelvin below its bias
     sigma = b.wire.sigma.copy()
     left, right = b.update(8.0, 8.0, DT)
     sigma_ff = b.static_model(8.0)[0]
-    biases = [A_S + ZERO_C_K + (sigma_ff + 0.5 * (sg - sigma_ff)) / C_A - 2.0 for sg in sigma]
+    biases = [A_S + ZERO_C_K + (sg + sigma_ff) / 2 / C_A - 2.0 for sg in sigma]  # measured: 81.3, 84.0 C
     assert abs(biases[0] - biases[1]) > 1.0
-    assert left == law.quantize(law.duty_to_reach(78.0 + ZERO_C_K, biases[0], DT)) > 0.0
-    assert right == law.quantize(law.duty_to_reach(80.0 + ZERO_C_K, biases[1], DT)) > 0.0
+    for duty, temp_c, bias in ((left, 81.0, biases[0]), (right, 83.5, biases[1])):
+        assert duty == law.quantize(law.duty_to_reach(temp_c + ZERO_C_K, bias, DT))
+        assert 0.0 < duty < 1.0  # not saturated: the duty says which bias it aimed at
     # a +3 deg error (PI left 1) with the left wire 0.5 K under t_max = 90 C: only as far as t_max
     c = _biased(kp=0.8, ki=0.0, t_max_c=90.0)
     c.update(3.0, 0.0, DT)
