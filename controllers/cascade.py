@@ -277,9 +277,10 @@ class SafeBiasPI(ThermalCascade):
         self.prev_ref_pre = theta_ref_deg
         if np.any(self.preheat):
             # the wire the reference is heading for, within preheat_deg of the crossing: the full bias
-            pre = np.stack([(rate > 0) & (theta_ref_deg > -self.preheat), (rate < 0) & (theta_ref_deg < self.preheat)],
-                           axis=-1)
-            target = np.where(np.broadcast_to(pre, target.shape), full, target)
+            band = _col(self.preheat)  # per variant; 0 (off) must stay off in a batch with others on
+            pre = np.concatenate([(rate > 0) & (theta_ref_deg > -band), (rate < 0) & (theta_ref_deg < band)], axis=-1) \
+                if np.ndim(band) else np.array([(rate > 0) & (theta_ref_deg > -band), (rate < 0) & (theta_ref_deg < band)])
+            target = np.where(np.broadcast_to(pre & (band > 0), target.shape), full, target)
         hold_l = self.heat.duty_to_reach(temp[:, 0], target[:, 0], dt)
         hold_r = self.heat.duty_to_reach(temp[:, 1], target[:, 1], dt)
         if np.any(self.window_rate):

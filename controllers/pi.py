@@ -58,7 +58,7 @@ class PIController:
         # np.clip so that arrays of errors (many joints at once) work with the same code
         u_s = np.clip(u, self.u_min, self.u_max) if isinstance(u, np.ndarray) else min(max(u, self.u_min), self.u_max)
         # Back-calculation: while saturated, (u_s - u) pulls the integral back.
-        self.integral += dt * (self.ki * error + self.kc * (u_s - u))
+        self.integral = self.integral + dt * (self.ki * error + self.kc * (u_s - u))  # a new array: i_term keeps the old
         self.unsaturated, self.output = u, u_s
         return u_s
 

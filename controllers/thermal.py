@@ -23,7 +23,7 @@ class HeatLaw:
     h0: float  # W/(m^2 K), fan on (Table 2)
     h2: float  # W/(m^2 K^3), T in deg C (Eq. 9)
     t_ambient: float  # K
-    full_power: float  # W in one wire at duty 1
+    full_power: float  # W in one wire at duty 1 (the drive's efficiency included, as in the wire model)
     pwm_power: bool  # P = duty P_full (pwm) or duty^2 P_full (Eq. 19, average voltage)
     levels: int  # PWM levels the board applies (8 bit: 255)
 
@@ -31,7 +31,7 @@ class HeatLaw:
     def from_params(cls, params: JointParams) -> HeatLaw:
         s = params.si()
         v = s.supply_voltage / (s.n_wires if s.series else 1)  # series wires share the supply
-        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, v * v / s.resistance,
+        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, s.drive_efficiency * v * v / s.resistance,
                    s.pwm_power, params.drive.pwm_levels)
 
     def conductance(self, temp_k):

@@ -265,3 +265,38 @@ def test_in_the_window_the_heating_rate_follows_the_error(error_deg, rate_kps):
     assert near.sum() > 20
     # +-0.6 K/s: one 8-bit duty step (measured 19.70-20.26 K/s at 20, 29.66-30.34 at 30)
     assert rise[near].max() <= rate_kps + 0.6 and rise[near][-10:].min() >= rate_kps - 0.6
+
+
+def test_a_variant_without_preheat_stays_off_in_a_batch_with_one_that_has_it():
+    from controllers.cascade import SafeBiasPI
+
+    batch = SafeBiasPI(P, preheat_deg=np.array([0.0, 10.0]))
+    alone = [SafeBiasPI(P, preheat_deg=0.0), SafeBiasPI(P, preheat_deg=10.0)]
+    for ref in (15.0, 12.0, 9.0, 6.0, 3.0):  # falling through the 10 deg band
+        left, right = batch.update(ref, np.array([ref, ref]), DT)
+        for i, c in enumerate(alone):
+            assert (left[i], right[i]) == pytest.approx(c.update(ref, ref, DT), abs=1e-12)
+
+
+def test_the_heat_law_counts_the_drive_efficiency_as_the_wire_model_does():
+    """P = eta V^2 / R (sma.WireConstants: the resistance divided by the efficiency)."""
+    from smajoint_mj.sma import WireConstants
+
+    p = P.with_overrides({"drive.efficiency": 0.8}, origin="test")
+    law = HeatLaw.from_params(p)
+    assert law.full_power == pytest.approx(0.8 * _by_hand_wire()[2], rel=1e-12)
+    assert law.power(1.0) == pytest.approx(float(WireConstants.from_si([p.si()]).wire_power(1.0)[0]), rel=1e-12)
+
+
+def test_batched_pi_logs_the_same_terms_as_scalar_pis():
+    from controllers import AntagonisticPI
+
+    batch = AntagonisticPI(np.array([0.3, 0.6]), np.array([0.1, 0.4]), np.array([1 / 3, 2 / 3]))
+    scalars = [AntagonisticPI(0.3, 0.1), AntagonisticPI(0.6, 0.4)]
+    for k in range(20):
+        ref, theta = 5.0 * math.sin(k / 3), np.array([0.5 * k, -0.2 * k])
+        batch.update(ref, theta, DT)
+        for i, c in enumerate(scalars):
+            c.update(ref, float(theta[i]), DT)
+            for key, v in c.terms().items():
+                assert np.broadcast_to(batch.terms()[key], (2,))[i] == pytest.approx(v, abs=1e-12), (k, key)
