@@ -300,3 +300,29 @@ def test_batched_pi_logs_the_same_terms_as_scalar_pis():
             c.update(ref, float(theta[i]), DT)
             for key, v in c.terms().items():
                 assert np.broadcast_to(batch.terms()[key], (2,))[i] == pytest.approx(v, abs=1e-12), (k, key)
+
+
+@pytest.mark.parametrize("band", [10.0, 0.5])
+def test_preheat_band_edges_and_a_rising_reference(band):
+    """Strictly inside the band only, on the side the reference heads for; off when the band is 0."""
+    from controllers.cascade import SafeBiasPI
+
+    def full(c, side):
+        t = c.terms()
+        return t[f"t_safe_{side}_c"] == pytest.approx(t[f"t_bias_{side}_c"])
+
+    falling, rising = SafeBiasPI(P, preheat_deg=band), SafeBiasPI(P, preheat_deg=band)
+    off = SafeBiasPI(P, preheat_deg=0.0)
+    falling.update(band + 2.0, band + 2.0, DT)
+    falling.update(band, band, DT)  # exactly at the edge: not inside
+    assert not full(falling, "right")
+    falling.update(band * 0.8, band * 0.8, DT)  # inside
+    assert full(falling, "right") and not full(falling, "left")
+    rising.update(-band - 2.0, -band - 2.0, DT)
+    rising.update(-band, -band, DT)
+    assert not full(rising, "left")
+    rising.update(-band * 0.8, -band * 0.8, DT)
+    assert full(rising, "left") and not full(rising, "right")
+    for ref in (1.0, 3.0, 6.0):  # rising through positive angles: band 0 never pre-heats
+        off.update(ref, ref, DT)
+        assert not full(off, "left") and not full(off, "right")
