@@ -304,25 +304,36 @@ def test_batched_pi_logs_the_same_terms_as_scalar_pis():
 
 @pytest.mark.parametrize("band", [10.0, 0.5])
 def test_preheat_band_edges_and_a_rising_reference(band):
-    """Strictly inside the band only, on the side the reference heads for; off when the band is 0."""
+    """Strictly inside the band only, on the side the reference heads for; never with a band of 0,
+    also batched beside a variant that has one (a scalar and a batched path)."""
     from controllers.cascade import SafeBiasPI
 
-    def full(c, side):
+    def full(c, side, i=None):
         t = c.terms()
-        return t[f"t_safe_{side}_c"] == pytest.approx(t[f"t_bias_{side}_c"])
+        got, bias = t[f"t_safe_{side}_c"], t[f"t_bias_{side}_c"]
+        if i is not None:
+            got, bias = got[i], bias[i]
+        return got == pytest.approx(bias)
 
-    falling, rising = SafeBiasPI(P, preheat_deg=band), SafeBiasPI(P, preheat_deg=band)
-    off = SafeBiasPI(P, preheat_deg=0.0)
-    falling.update(band + 2.0, band + 2.0, DT)
-    falling.update(band, band, DT)  # exactly at the edge: not inside
-    assert not full(falling, "right")
-    falling.update(band * 0.8, band * 0.8, DT)  # inside
-    assert full(falling, "right") and not full(falling, "left")
-    rising.update(-band - 2.0, -band - 2.0, DT)
-    rising.update(-band, -band, DT)
-    assert not full(rising, "left")
-    rising.update(-band * 0.8, -band * 0.8, DT)
-    assert full(rising, "left") and not full(rising, "right")
-    for ref in (1.0, 3.0, 6.0):  # rising through positive angles: band 0 never pre-heats
-        off.update(ref, ref, DT)
-        assert not full(off, "left") and not full(off, "right")
+    for batched in (False, True):
+        gains = np.array([band, 0.0]) if batched else band
+        falling, rising = SafeBiasPI(P, preheat_deg=gains), SafeBiasPI(P, preheat_deg=gains)
+
+        def step(c, ref, batched=batched):
+            c.update(ref, np.array([ref, ref]) if batched else ref, DT)
+
+        i = 0 if batched else None
+        step(falling, band + 2.0)
+        step(falling, band)  # exactly at the edge: not inside
+        assert not full(falling, "right", i)
+        step(falling, band * 0.8)  # inside
+        assert full(falling, "right", i) and not full(falling, "left", i)
+        step(rising, -band - 2.0)
+        step(rising, -band)
+        assert not full(rising, "left", i)
+        step(rising, -band * 0.8)
+        assert full(rising, "left", i) and not full(rising, "right", i)
+        for ref in (1.0, 3.0, 6.0):  # rising through positive angles: the band-0 variant never pre-heats
+            step(rising, ref)
+            if batched:
+                assert not full(rising, "left", 1) and not full(rising, "right", 1)
