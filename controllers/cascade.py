@@ -41,6 +41,7 @@ import numpy as np
 from smajoint_mj.params import ZERO_C_K, JointParams
 from smajoint_mj.sma import WireConstants, WireState, wire_step
 
+from .pi import AntagonisticPI, DifferentialPI, back_calculation_gain
 from .thermal import HeatLaw
 
 
@@ -64,7 +65,7 @@ class ThermalCascade:
         self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
         self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
         self.ff_gain = np.asarray(ff_gain, float)
-        self.kc = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1.0), 0.0)
+        self.kc = back_calculation_gain(self.kp, self.ki)
         self.t_max = np.asarray(t_max_c, float) + ZERO_C_K
         self.w_max = np.asarray(w_max_k, float)
         self.fan = None  # the experiment's fan (on)
@@ -167,10 +168,8 @@ class BiasedPI(ThermalCascade):
     def __init__(self, params: JointParams | None = None, kp: float = 0.8, ki: float = 0.5, kc: float = np.nan,
                  margin_k: float = 2.0, stress_comp: float = 0.0, t_max_c: float = 115.0) -> None:
         super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c, stress_comp=stress_comp)
-        from .pi import AntagonisticPI
-
         kp_a, ki_a, kc_a = (np.asarray(g, float) for g in (kp, ki, kc))
-        kc_a = np.where(np.isnan(kc_a), np.where(kp_a > 0, ki_a / np.where(kp_a > 0, kp_a, 1.0), 0.0), kc_a)
+        kc_a = back_calculation_gain(kp_a, ki_a, kc_a)
         scalar = not (np.ndim(kp_a) or np.ndim(ki_a) or np.ndim(kc_a))
         self.pi = AntagonisticPI(float(kp_a), float(ki_a), float(kc_a)) if scalar else AntagonisticPI(kp_a, ki_a, kc_a)
 
@@ -240,10 +239,8 @@ class SafeBiasPI(ThermalCascade):
                  t_max_c: float = 115.0, preheat_deg: float = 0.0, window_rate_kps: float = 200.0,
                  window_gain: float = 20.0) -> None:
         super().__init__(params, kp=0.0, ki=0.0, margin_k=margin_k, t_max_c=t_max_c)
-        from .pi import DifferentialPI
-
         kp_a, ki_a, kc_a, kff_a = (np.asarray(g, float) for g in (kp, ki, kc, kff))
-        kc_a = np.where(np.isnan(kc_a), np.where(kp_a > 0, ki_a / np.where(kp_a > 0, kp_a, 1.0), 0.0), kc_a)
+        kc_a = back_calculation_gain(kp_a, ki_a, kc_a)
         if not (np.ndim(kp_a) or np.ndim(ki_a) or np.ndim(kc_a) or np.ndim(kff_a)):
             kp_a, ki_a, kc_a, kff_a = float(kp_a), float(ki_a), float(kc_a), float(kff_a)
         self.pi = DifferentialPI(kp_a, ki_a, kc_a, kff_a)

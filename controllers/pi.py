@@ -23,9 +23,16 @@ Choices the paper's text leaves open (its minus signs were lost):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def back_calculation_gain(kp, ki, kc=math.nan) -> np.ndarray:
+    """kC where it is given, else kI / kP (Section 3.3), and 0 at kP = 0; numpy over any shape."""
+    kp, ki, kc = (np.asarray(g, float) for g in (kp, ki, kc))
+    return np.where(np.isnan(kc), np.where(kp > 0, ki / np.where(kp > 0, kp, 1.0), 0.0), kc)
 
 
 @dataclass
@@ -136,7 +143,7 @@ class DifferentialPI:
     def __init__(self, kp: float, ki: float, kc: float | None = None, kff: float = 0.0) -> None:
         self.kp, self.ki, self.kff = kp, ki, kff
         if kc is None:
-            kc = np.where(np.asarray(kp) > 0, np.asarray(ki) / np.where(np.asarray(kp) > 0, kp, 1.0), 0.0)
+            kc = back_calculation_gain(kp, ki)
             kc = float(kc) if np.ndim(kc) == 0 else kc
         self.kc = kc
         self.reset()

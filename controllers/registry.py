@@ -18,7 +18,7 @@ import numpy as np
 from .cascade import BiasedPI, SafeBiasPI, ThermalCascade
 from .excitation import ExcitationProgram
 from .open_loop import OpenLoopPulse
-from .pi import AntagonisticPI, DifferentialPI
+from .pi import AntagonisticPI, DifferentialPI, back_calculation_gain
 
 
 class ControllerParamError(ValueError):
@@ -65,8 +65,7 @@ class ControllerSpec:
 def _make_pi(params=None, kp: float = 0.3, ki: float = 0.1, kc: float = math.nan) -> AntagonisticPI:
     if np.ndim(kp) or np.ndim(ki) or np.ndim(kc):  # one gain per batched variant (smajoint tune)
         kp, ki, kc = np.broadcast_arrays(*(np.asarray(g, float) for g in (kp, ki, kc)))
-        safe_kp = np.where(kp > 0, kp, 1.0)
-        return AntagonisticPI(kp, ki, np.where(np.isnan(kc), np.where(kp > 0, ki / safe_kp, 0.0), kc))
+        return AntagonisticPI(kp, ki, back_calculation_gain(kp, ki, kc))
     return AntagonisticPI(kp, ki, None if math.isnan(kc) else kc)
 
 
@@ -74,7 +73,7 @@ def _make_differential_pi(params=None, kp: float = 0.8, ki: float = 0.5, kc: flo
                           kff: float = 0.0) -> DifferentialPI:
     if np.ndim(kp) or np.ndim(ki) or np.ndim(kc) or np.ndim(kff):  # one gain per batched variant
         kp, ki, kc, kff = np.broadcast_arrays(*(np.asarray(g, float) for g in (kp, ki, kc, kff)))
-        kc = np.where(np.isnan(kc), np.where(kp > 0, ki / np.where(kp > 0, kp, 1.0), 0.0), kc)
+        kc = back_calculation_gain(kp, ki, kc)
         return DifferentialPI(kp, ki, kc, kff)
     return DifferentialPI(kp, ki, None if math.isnan(kc) else kc, kff)
 
@@ -97,6 +96,12 @@ def _make_pulse(params=None, on_time_s: float = 2.0, duty: float = 1.0, side: fl
 
 CONTROLLERS: dict[str, ControllerSpec] = {}
 
+# parameters several controllers share, with one meaning and one range
+KC = Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)")
+MARGIN = Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0))
+STRESS_COMP = Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the static model's "
+                   "stress at the reference)", search=(0.0, 0.6))
+
 
 def register(spec: ControllerSpec) -> ControllerSpec:
     if spec.name in CONTROLLERS:
@@ -115,7 +120,7 @@ register(ControllerSpec(
                  "integrators (controllers/pi.py: DifferentialPI)", _make_differential_pi,
     {"kp": Gain(0.8, 0.0, 100.0, "1/deg", "proportional gain", search=(0.05, 5.0)),
      "ki": Gain(0.5, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.001, 5.0)),
-     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kc": KC,
      "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1))}))
 register(ControllerSpec(
     "cascade", "model-based: angle loop in kelvin over wires biased below A_s, heat-law inverse, wire-model "
@@ -123,9 +128,8 @@ register(ControllerSpec(
     {"kp": Gain(2.0, 0.0, 100.0, "K/deg", "temperature command per degree of error", search=(0.3, 20.0)),
      "ki": Gain(5.0, 0.0, 1000.0, "K/(deg s)", "integral gain", search=(0.3, 100.0)),
      "kff": Gain(0.0, 0.0, 10.0, "K s/deg", "feed-forward of the reference's rate", search=(0.0, 1.0)),
-     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
-     "stress_comp": Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the "
-                         "static model's stress at the reference)", search=(0.0, 0.6)),
+     "margin_k": MARGIN,
+     "stress_comp": STRESS_COMP,
      "ff_gain": Gain(1.0, 0.0, 3.0, "", "scale of the static-inverse feed-forward", search=(0.0, 1.5)),
      "w_max_k": Gain(30.0, 1.0, 80.0, "K", "largest temperature command above the bias"),
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is commanded above this")}))
@@ -134,17 +138,16 @@ register(ControllerSpec(
                "inverse and a wire-model observer (controllers/cascade.py)", _make_biased_pi,
     {"kp": Gain(0.8, 0.0, 100.0, "1/deg", "proportional gain", search=(0.1, 5.0)),
      "ki": Gain(0.5, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.01, 5.0)),
-     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
-     "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s", search=(0.0, 8.0)),
-     "stress_comp": Gain(0.0, 0.0, 1.0, "", "share of the observer's stress the bias follows (0: the "
-                         "static model's stress at the reference)", search=(0.0, 0.6)),
+     "kc": KC,
+     "margin_k": MARGIN,
+     "stress_comp": STRESS_COMP,
      "t_max_c": Gain(115.0, 40.0, 150.0, "degC", "no wire is pushed above this")}))
 register(ControllerSpec(
     "safe-bias-pi", "model-based: the signed PI on wires biased below A_s at a level that stays below A_s even "
                     "with conv_margin x the design's convection (controllers/cascade.py)", _make_safe_bias_pi,
     {"kp": Gain(0.9, 0.0, 100.0, "1/deg", "proportional gain", search=(0.1, 5.0)),
      "ki": Gain(0.6, 0.0, 100.0, "1/(deg s)", "integral gain", search=(0.01, 5.0)),
-     "kc": Gain(math.nan, 0.0, 1e4, "1/s", "back-calculation gain (default kI / kP)"),
+     "kc": KC,
      "kff": Gain(0.0, 0.0, 10.0, "s", "feed-forward of the reference's rate, duty per deg/s", search=(0.0, 0.1)),
      "margin_k": Gain(2.0, 0.0, 30.0, "K", "bias below the stress-shifted A_s (before the safety rule)",
                       search=(0.0, 8.0)),
