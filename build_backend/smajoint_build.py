@@ -66,7 +66,7 @@ def add_files(wheel: Path, files: dict[str, bytes] | None = None) -> None:
 
 def model_files() -> dict[str, bytes]:
     """The MJCF model (``models/``, a top-level folder, not a package) as ``smajoint_mj/models/``
-    in a wheel: an installed package finds it there (``smajoint_mj.model.models_dir``)."""
+    in a wheel: an installed package finds it there (``smajoint_mj.sim.model.models_dir``)."""
     return {f"smajoint_mj/models/{f.name}": f.read_bytes() for f in sorted((ROOT / "models").iterdir())
             if f.is_file() and f.suffix in (".xml", ".md")}
 

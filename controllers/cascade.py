@@ -5,7 +5,7 @@ The PI's three limits (Section 3.3 of the paper) and what answers each:
 * **Slow, nonlinear heating** (the duty sets a power, the power a temperature through a
   4.8 s thermal time constant, and the angle follows the temperature only inside the
   transformation window): the controller knows each wire's temperature from an observer,
-  a copy of the wire model (``smajoint_mj.sma``) fed only with what a board has: the 8-bit
+  a copy of the wire model (``smajoint_mj.core.sma``) fed only with what a board has: the 8-bit
   duties it sent and the strains the measured angle implies (Eq. 10-12). The heat law
   (Eq. 9, 19) inverted gives the duty that reaches a wanted temperature by the next tick.
 * **Dead zone below A_s**: each wire is held at a bias just below its stress-shifted A_s,
@@ -38,11 +38,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from smajoint_mj.params import ZERO_C_K, JointParams
-from smajoint_mj.sma import WireConstants, WireState, wire_step
-
-from .pi import AntagonisticPI, DifferentialPI, back_calculation_gain
-from .thermal import HeatLaw
+from controllers.pi import AntagonisticPI, DifferentialPI, back_calculation_gain
+from controllers.thermal import HeatLaw
+from smajoint_mj.core.params import ZERO_C_K, JointParams
+from smajoint_mj.core.sma import WireConstants, WireState, wire_step
 
 
 def _col(gain: np.ndarray) -> np.ndarray:

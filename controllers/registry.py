@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from .cascade import BiasedPI, SafeBiasPI, ThermalCascade
-from .excitation import ExcitationProgram
-from .open_loop import OpenLoopPulse
-from .pi import AntagonisticPI, DifferentialPI, back_calculation_gain
+from controllers.cascade import BiasedPI, SafeBiasPI, ThermalCascade
+from controllers.excitation import ExcitationProgram
+from controllers.open_loop import OpenLoopPulse
+from controllers.pi import AntagonisticPI, DifferentialPI, back_calculation_gain
 
 
 class ControllerParamError(ValueError):
@@ -195,7 +195,7 @@ def load_controller_file(path: Path) -> tuple[str | None, dict[str, float]]:
     table with ``name``; a hand-written file may be a flat table of numbers."""
     import tomllib
 
-    from smajoint_mj.userfile import read_text
+    from smajoint_mj.core.files import read_text
 
     text = read_text(path, "controller parameter file", ControllerParamError)  # one line: FIFO, not UTF-8...
     try:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smajoint_mj.params import ZERO_C_K, JointParams
+from smajoint_mj.core.params import ZERO_C_K, JointParams
 
 
 @dataclass(frozen=True)

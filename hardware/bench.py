@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import protocol as P
-from .emulator import FIRMWARE_DIR, Emulator, Outputs, build_firmware, make
-from .serial_plant import SerialPlant
+from hardware import protocol as P
+from hardware.emulator import FIRMWARE_DIR, Emulator, Outputs, build_firmware, make
+from hardware.serial_plant import SerialPlant
 
 
 class BenchClock:
@@ -107,9 +107,8 @@ def firmware_size() -> dict[str, int]:
 
 def emulation_speed(seconds: float = 5.0) -> dict[str, float]:
     """Emulated seconds per wall second: firmware alone (bench) and the full co-simulation."""
-    from smajoint_mj.params import JointParams
-
-    from .hil import open_serial_plant
+    from hardware.connect import open_serial_plant
+    from smajoint_mj.core.params import JointParams
 
     with bench() as (emu, clock, plant):
         t = time.perf_counter()
@@ -161,7 +160,7 @@ def hil_memory(at_s: tuple[float, ...] = (60.0, 300.0), experiment: str = "step"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         duration = max(at_s) + 2.0
-        cmd = [sys.executable, "-m", "smajoint_mj.cli", "hil", "--emulate", experiment, "--duration",
+        cmd = [sys.executable, "-m", "smajoint_mj.cli.main", "hil", "--emulate", experiment, "--duration",
                f"{duration:g}", "--no-figure", "--out", str(out)]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         rss: dict[float, int] = {}

@@ -4,7 +4,7 @@
 
 ``counts + 0.5`` is the centre of the count's voltage bin, so the default
 calibration (:meth:`Calibration.from_sensor`) is exactly the inverse of
-``smajoint_mj.sensor.Encoder``: offset 512 counts (2.5 V at theta = 0), 1024/360
+``smajoint_mj.core.sensor.Encoder``: offset 512 counts (2.5 V at theta = 0), 1024/360
 counts per degree, direction +1. The firmware's on-board PI uses the same formula.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from smajoint_mj.params import SensorParams
+from smajoint_mj.core.params import SensorParams
 
 
 class CalibrationError(ValueError):
@@ -66,13 +66,13 @@ class Calibration:
 
     # ---- file ----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        from smajoint_mj.output import write_text_atomic
+        from smajoint_mj.core.files import write_text_atomic
 
         write_text_atomic(Path(path), json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        from smajoint_mj.userfile import read_text
+        from smajoint_mj.core.files import read_text
 
         path = Path(path)
         text = read_text(path, "calibration file", CalibrationError)

@@ -11,12 +11,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from smajoint_mj.joint import SimJoint
-from smajoint_mj.params import JointParams
-from smajoint_mj.sensor import Encoder
-
-from .clocks import Link
-from .emulator import Emulator, StepResult
+from hardware.clocks import Link
+from hardware.emulator import Emulator, StepResult
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.core.sensor import Encoder
+from smajoint_mj.sim.joint import SimJoint
 
 STEP_MS = 1
 ADC_CHANNEL = 0  # A0

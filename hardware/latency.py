@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .emulator import StepResult
+from hardware.emulator import StepResult
 
 QUIET_MS = 3  # a SAMPLE frame is 21 bytes, 1.8 ms at 115200 baud: a gap of 3 ms ends it
 

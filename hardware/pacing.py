@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from . import protocol as P
+from hardware import protocol as P
 
 
 @dataclass(frozen=True, slots=True)

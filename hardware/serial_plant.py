@@ -23,14 +23,13 @@ from typing import Self
 
 import serial
 
-from smajoint_mj.plant import Sample, duty_level
-
-from . import protocol as P
-from .board import UNO, Board
-from .calibration import Calibration
-from .clocks import Clock, WallClock
-from .session import KEEP_SAMPLES, LinkStats, ProtocolError, SampleRecord, Session
-from .transport import SerialTransport
+from hardware import protocol as P
+from hardware.board import UNO, Board
+from hardware.calibration import Calibration
+from hardware.clocks import Clock, WallClock
+from hardware.session import KEEP_SAMPLES, LinkStats, ProtocolError, SampleRecord, Session
+from hardware.transport import SerialTransport
+from smajoint_mj.core.plant import Sample, duty_level
 
 __all__ = ["BAUD", "LinkStats", "ProtocolError", "SampleRecord", "SerialPlant"]
 

@@ -20,12 +20,12 @@ from dataclasses import dataclass
 
 import serial
 
-from . import protocol as P
-from .board import Board
-from .calibration import Calibration
-from .clocks import Clock
-from .pacing import Command, CommandPacer
-from .transport import SerialTransport, one_line
+from hardware import protocol as P
+from hardware.board import Board
+from hardware.calibration import Calibration
+from hardware.clocks import Clock
+from hardware.pacing import Command, CommandPacer
+from hardware.transport import SerialTransport, one_line
 
 KEEP_SAMPLES = 6000  # 60 s at 100 Hz: what is kept in memory (every sample goes to the sink)
 

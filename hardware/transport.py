@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import serial
 
-from . import protocol as P
+from hardware import protocol as P
 
 READ_TIMEOUT_S = 0.05
 WRITE_TIMEOUT_S = 1.0

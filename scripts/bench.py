@@ -37,13 +37,13 @@ sys.path.insert(0, str(ROOT / "tests"))  # the reduced-order reference model liv
 
 import mujoco  # noqa: E402
 
-from smajoint_mj.batch import run_batch  # noqa: E402
-from smajoint_mj.experiments import run_experiment  # noqa: E402
-from smajoint_mj.joint import SimJoint  # noqa: E402
-from smajoint_mj.params import JointParams  # noqa: E402
-from smajoint_mj.sim_plant import SimPlant  # noqa: E402
-from smajoint_mj.sweep import run_sweep  # noqa: E402
-from smajoint_mj.tuning import tune  # noqa: E402
+from smajoint_mj.core.params import JointParams  # noqa: E402
+from smajoint_mj.experiments.batch import run_batch  # noqa: E402
+from smajoint_mj.experiments.paper import run_experiment  # noqa: E402
+from smajoint_mj.sim.joint import SimJoint  # noqa: E402
+from smajoint_mj.sim.plant import SimPlant  # noqa: E402
+from smajoint_mj.studies.sweep import run_sweep  # noqa: E402
+from smajoint_mj.studies.tune import tune  # noqa: E402
 
 
 def with_dt(p: JointParams, dt: float) -> JointParams:
@@ -104,7 +104,7 @@ def staircase(p: JointParams, duration: float, make_plant=None, repeat: int = RE
 
 def bare_batch_steps_per_s(n_joints: int, n_steps: int) -> float:
     """mj_step (C loop) on one MuJoCo model holding ``n_joints`` full joints: model steps per second."""
-    from smajoint_mj.batch import build_batch_model
+    from smajoint_mj.sim.batch import build_batch_model
 
     m = build_batch_model([full_model()] * n_joints)
     d = mujoco.MjData(m)
@@ -143,7 +143,7 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
             total += int(parts[1])  # a top-level import (nested ones are indented further)
     out["startup_import_s"] = total * 1e-6
     # compile share: the first stepping call of a fresh process (numba loading its cache) minus a second
-    probe = ("import time; from smajoint_mj.joint import SimJoint; j = SimJoint(); t0 = time.perf_counter(); "
+    probe = ("import time; from smajoint_mj.sim.joint import SimJoint; j = SimJoint(); t0 = time.perf_counter(); "
              "j.advance(0.01, 0, 0); t1 = time.perf_counter(); j.advance(0.01, 0, 0); t2 = time.perf_counter(); "
              "print(t1 - t0 - (t2 - t1))")
     out["startup_compile_s"] = min(float(subprocess.run([sys.executable, "-c", probe], capture_output=True,
@@ -162,10 +162,10 @@ def identify_bench(quick: bool, log) -> dict:
     """Identifying the default 6 parameters from three 60 s excite logs (seeds 0-2) on 2 cores.
 
     The logs come from a joint moved away from Table 2 (eps_L -25 %, h0 x1.6, +6 C, 80 % drive)."""
-    from smajoint_mj.identify import replay as R
-    from smajoint_mj.identify.fit import parse_fit, run_fit
-    from smajoint_mj.identify.logs import read_log
-    from smajoint_mj.identify.problems import log_problem
+    from smajoint_mj.studies.identify import replay as R
+    from smajoint_mj.studies.identify.fit import parse_fit, run_fit
+    from smajoint_mj.studies.identify.logs import read_log
+    from smajoint_mj.studies.identify.problems import log_problem
 
     duration = 20.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -198,9 +198,9 @@ def control_bench(log) -> dict:
 
     Each runs its own 0.1 Hz sine on the nominal twin (registry default gains), then a fresh copy
     replays that run's reference and measured angle tick by tick
-    (:func:`smajoint_mj.control_metrics.update_time_us`, the one ``compare-controllers`` reports)."""
+    (:func:`smajoint_mj.core.control_metrics.update_time_us`, the one ``compare-controllers`` reports)."""
     from controllers.registry import CONTROLLERS, make_controller
-    from smajoint_mj.control_metrics import update_time_us
+    from smajoint_mj.core.control_metrics import update_time_us
 
     p = JointParams()
     period = p.control.period_s
@@ -310,7 +310,7 @@ def main() -> int:
         f"angle {r['staircase_rms_err_deg']:.3f} deg RMS")
 
     # 3b. the `fast` preset (dt = 1 ms)
-    from smajoint_mj.params import PRESETS
+    from smajoint_mj.core.params import PRESETS
 
     fast_p = PRESETS["fast"]
     ol_fast = run_experiment("open-loop", SimPlant(exact_sensor(fast_p)), exact_sensor(fast_p))
@@ -321,7 +321,7 @@ def main() -> int:
         f"{r['fast_staircase_x_realtime']:.0f}x real time")
 
     # 4. the reduced-order ODE (Eq. 15) at the time step that gives our open-loop accuracy
-    from smajoint_mj.model import load_model, transmission_m_per_rad
+    from smajoint_mj.sim.model import load_model, transmission_m_per_rad
 
     k = transmission_m_per_rad(load_model(base))
     target = r["open_loop_rms_err_deg"]

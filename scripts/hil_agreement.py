@@ -25,17 +25,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from smajoint_mj.compare import default_entries, make  # noqa: E402
-from smajoint_mj.params import JointParams  # noqa: E402
+from smajoint_mj.core.params import JointParams  # noqa: E402
+from smajoint_mj.studies.compare import default_entries, make  # noqa: E402
 
 RUNS = {"sine-0.1": ("sine", 0.1), "sine-0.05": ("sine", 0.05), "step": ("step", None)}
 
 
 def run_pair(entry, experiment: str, freq, duration, params: JointParams) -> dict:
-    from hardware.hil import open_serial_plant, run_hil
+    from hardware.connect import open_serial_plant
     from hardware.latency import SampleToPin
-    from smajoint_mj.experiments import run_experiment
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.experiments.board import run_hil
+    from smajoint_mj.experiments.paper import run_experiment
+    from smajoint_mj.sim.plant import SimPlant
 
     sim = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
                          controller=make(entry, experiment, freq, params))

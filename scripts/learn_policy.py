@@ -81,7 +81,7 @@ def paper_gains(reference: str) -> list[float]:
 
 
 def main(argv=None) -> int:
-    from smajoint_mj.cli_common import Parser, UserError
+    from smajoint_mj.cli.common import Parser, UserError
 
     ap = Parser(prog="learn_policy.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--generations", type=int, default=12)

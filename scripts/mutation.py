@@ -26,21 +26,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 # short name -> the module mutmut names its mutants by
 MODULES = {
-    "metrics": "smajoint_mj.metrics",
-    "control_metrics": "smajoint_mj.control_metrics",
-    "experiments": "smajoint_mj.experiments",
-    "registry": "smajoint_mj.registry",
+    "metrics": "smajoint_mj.core.metrics",
+    "control_metrics": "smajoint_mj.core.control_metrics",
+    "experiments": "smajoint_mj.experiments.paper",
+    "registry": "smajoint_mj.experiments.spec",
     "pi": "controllers.pi",
     "cascade": "controllers.cascade",
     "thermal": "controllers.thermal",
     "open_loop": "controllers.open_loop",
     "controller_registry": "controllers.registry",
-    "sensor": "smajoint_mj.sensor",
-    "params": "smajoint_mj.params",
-    "plant": "smajoint_mj.plant",
+    "sensor": "smajoint_mj.core.sensor",
+    "params": "smajoint_mj.core.params",
+    "plant": "smajoint_mj.core.plant",
     "protocol": "hardware.protocol",
-    "sma": "smajoint_mj.sma",
-    "joint": "smajoint_mj.joint",
+    "sma": "smajoint_mj.core.sma",
+    "joint": "smajoint_mj.sim.joint",
 }
 # Modules scored in a project of their own (a directory of links to this tree, with its own
 # [tool.mutmut]). slaved.py compiles its kernel at import, ``_run = njit(_run_py)``, and numba
@@ -63,7 +63,7 @@ SEPARATE = {
         ],
     },
 }
-MODULES["slaved"] = "smajoint_mj.slaved"
+MODULES["slaved"] = "smajoint_mj.sim.slaved"
 # mutmut: a failing test, pytest's internal error, the type checker, and a test process that
 # crashed (-11, SIGSEGV: e.g. mj_name2id given None); a crash fails the suite as surely as a red test
 KILLED = {1, 3, 37, -11}

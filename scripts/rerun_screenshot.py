@@ -58,7 +58,7 @@ def main() -> int:
     ap.add_argument("--display", default=":97")
     args = ap.parse_args()
 
-    from smajoint_mj import cli
+    from smajoint_mj.cli.main import main as cli
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="rerun-shot-"))
     rrd = work / "run.rrd"
@@ -69,7 +69,7 @@ def main() -> int:
 
     import rerun.blueprint as rrb
 
-    from smajoint_mj.rerun_layout import APP_ID, TIMELINE, make_blueprint
+    from smajoint_mj.io.rerun.layout import APP_ID, TIMELINE, make_blueprint
 
     rbl = work / "screenshot.rbl"
     make_blueprint(True, True, time_panel=rrb.TimePanel(timeline=TIMELINE, state="collapsed",

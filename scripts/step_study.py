@@ -18,9 +18,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from smajoint_mj.experiments import run_experiment  # noqa: E402
-from smajoint_mj.params import JointParams  # noqa: E402
-from smajoint_mj.sim_plant import SimPlant  # noqa: E402
+from smajoint_mj.core.params import JointParams  # noqa: E402
+from smajoint_mj.experiments.paper import run_experiment  # noqa: E402
+from smajoint_mj.sim.plant import SimPlant  # noqa: E402
 
 FINE_DT = 1e-5
 SLAVED_DTS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 2.5e-3)

@@ -46,6 +46,6 @@ def pytest_runtest_setup(item):
 
 @pytest.fixture
 def params():
-    from smajoint_mj.params import JointParams
+    from smajoint_mj.core.params import JointParams
 
     return JointParams()

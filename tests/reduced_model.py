@@ -21,9 +21,9 @@ import math
 
 from scipy.optimize import brentq
 
-from smajoint_mj.params import JointParams
-from smajoint_mj.plant import Sample
-from smajoint_mj.sensor import Encoder
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.core.plant import Sample
+from smajoint_mj.core.sensor import Encoder
 
 C_TO_K = 273.15
 

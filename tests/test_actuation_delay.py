@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smajoint_mj.batch import run_batch
-from smajoint_mj.experiments import run_experiment
-from smajoint_mj.params import JointParams, ParamError
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.core.params import JointParams, ParamError
+from smajoint_mj.experiments.batch import run_batch
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim.plant import SimPlant
 
 NO_DELAY = JointParams().with_overrides({"control": {"actuation_delay_s": 0.0}})
 

@@ -6,12 +6,12 @@ import csv
 import numpy as np
 import pytest
 
-from smajoint_mj.batch import run_batch
-from smajoint_mj.cli import main
-from smajoint_mj.experiments import run_experiment
-from smajoint_mj.params import JointParams, ParamError
-from smajoint_mj.sim_plant import SimPlant
-from smajoint_mj.sweep import common_stable_timestep, make_variants, parse_axis
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.params import JointParams, ParamError
+from smajoint_mj.experiments.batch import run_batch
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim.plant import SimPlant
+from smajoint_mj.studies.sweep import common_stable_timestep, make_variants, parse_axis
 
 VARIANTS = [JointParams(), JointParams().with_overrides({"wire": {"length_mm": 100.0}}),
             JointParams().with_overrides({"joint": {"r2_mm": 10.2}, "wire": {"prestress_mpa": 80.0}})]

@@ -9,7 +9,7 @@ import pytest
 from controllers.cascade import ThermalCascade
 from controllers.registry import make_controller
 from controllers.thermal import HeatLaw
-from smajoint_mj.params import ZERO_C_K, JointParams
+from smajoint_mj.core.params import ZERO_C_K, JointParams
 
 P = JointParams()
 DT = 0.01
@@ -280,7 +280,7 @@ def test_a_variant_without_preheat_stays_off_in_a_batch_with_one_that_has_it():
 
 def test_the_heat_law_counts_the_drive_efficiency_as_the_wire_model_does():
     """P = eta V^2 / R (sma.WireConstants: the resistance divided by the efficiency)."""
-    from smajoint_mj.sma import WireConstants
+    from smajoint_mj.core.sma import WireConstants
 
     p = P.with_overrides({"drive.efficiency": 0.8}, origin="test")
     law = HeatLaw.from_params(p)

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from smajoint_mj.cli import main
+from smajoint_mj.cli.main import main
 
 REQUIRED_COLUMNS = ("time_s", "theta_deg", "theta_ref_deg", "duty_left", "duty_right", "temp_left_c",
                     "temp_right_c", "xi_left", "xi_right", "stress_left_mpa", "stress_right_mpa",
@@ -108,7 +108,7 @@ def test_paper_prints_the_comparison_table(tmp_path):
 
 def test_a_crash_mid_run_keeps_the_data(tmp_path, monkeypatch, capsys):
     """An unexpected error in the plant after 0.5 s: the rows so far are written, with the traceback."""
-    from smajoint_mj import sim_plant
+    from smajoint_mj.sim import plant as sim_plant
 
     original = sim_plant.SimPlant.read
 
@@ -128,7 +128,7 @@ def test_a_crash_mid_run_keeps_the_data(tmp_path, monkeypatch, capsys):
 
 
 def test_row_streamer_keeps_rows_on_disk_while_running(tmp_path):
-    from smajoint_mj.output import RowStreamer
+    from smajoint_mj.io.output import RowStreamer
 
     s = RowStreamer(tmp_path / "run.partial.csv", flush_every=10)
     for k in range(25):

@@ -6,12 +6,12 @@ import csv
 
 import pytest
 
-from smajoint_mj.cli import main
-from smajoint_mj.compare import PERTURBATIONS, Entry, perturbed
-from smajoint_mj.control_metrics import control_metrics
-from smajoint_mj.experiments import make_controller, run_experiment
-from smajoint_mj.params import JointParams
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.control_metrics import control_metrics
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.paper import make_controller, run_experiment
+from smajoint_mj.sim.plant import SimPlant
+from smajoint_mj.studies.compare import PERTURBATIONS, Entry, perturbed
 
 
 def test_perturbed_plants():
@@ -40,7 +40,7 @@ def test_compare_command_rows_equal_single_runs(tmp_path, capsys):
     assert (out / "compare.png").stat().st_size > 10_000
     # the cascade row on the h0 x 2 plant, designed on the nominal parameters, run alone
     plant = perturbed(JointParams(), dict(PERTURBATIONS)["h0x2"])
-    from smajoint_mj.compare import default_entries
+    from smajoint_mj.studies.compare import default_entries
 
     entry: Entry = next(e for e in default_entries() if e.label == "cascade")
     controller = make_controller("sine", "cascade", entry.gains_for("sine-0.1"), params=JointParams())

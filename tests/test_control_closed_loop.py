@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smajoint_mj.control_metrics import control_metrics
-from smajoint_mj.experiments import make_controller, run_experiment
-from smajoint_mj.params import JointParams
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.core.control_metrics import control_metrics
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.paper import make_controller, run_experiment
+from smajoint_mj.sim.plant import SimPlant
 
 P = JointParams()
 
@@ -25,7 +25,7 @@ def _run(name, controller, duration, freq=None, params=P):
 
 def _tuned(label, run):
     """The shipped gains (controllers/tuned/, written by `smajoint tune`) of a comparison row."""
-    from smajoint_mj.compare import default_entries
+    from smajoint_mj.studies.compare import default_entries
 
     e = next(e for e in default_entries() if e.label == label)
     experiment = run.split("-")[0]
@@ -73,7 +73,8 @@ def test_bias_pi_steps_fast_without_a_limit_cycle():
 @pytest.mark.parametrize("name", ["safe-bias-pi", "bias-pi", "cascade"])
 def test_model_based_controller_through_the_emulated_board_matches_its_simulated_run(name):
     """The same controller, unchanged, on the firmware in simavr (PC-side control)."""
-    from hardware.hil import open_serial_plant, run_hil
+    from hardware.connect import open_serial_plant
+    from smajoint_mj.experiments.board import run_hil
 
     duration = 6.0
     sim, _ = _run("sine", make_controller("sine", name, params=P), duration, 0.1)

@@ -7,14 +7,14 @@ import warnings
 import numpy as np
 import pytest
 
-from smajoint_mj.control_metrics import (
+from smajoint_mj.core.control_metrics import (
     ONE_COUNT_DEG,
     control_metrics,
     electrical_energy_j,
     step_response,
     update_time_us,
 )
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
 
 T = np.round(np.arange(0, 10.0 + 1e-9, 0.01), 10)
 

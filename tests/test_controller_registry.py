@@ -130,7 +130,7 @@ def test_the_pi_with_one_gain_set_per_batched_variant_equals_one_pi_per_variant(
 
 
 def test_the_model_based_controllers_get_the_design_model_and_their_gains():
-    from smajoint_mj.params import JointParams
+    from smajoint_mj.core.params import JointParams
 
     design = JointParams().with_overrides({"wire.length_mm": 100.0})
     c = R.make_controller("cascade", {"kp": 3.0}, params=design)

@@ -15,15 +15,15 @@ from gymnasium.utils.env_checker import check_env
 
 import smajoint_mj.envs  # noqa: F401  (registers smajoint/Joint-v0)
 from controllers.pi import AntagonisticPI
-from smajoint_mj.cli import main
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.params import JointParams, ParamError
 from smajoint_mj.envs import ENV_ID
 from smajoint_mj.envs.core import DEFAULT_RANDOMIZATION, RewardWeights, reward, violation
 from smajoint_mj.envs.env import JointEnv
 from smajoint_mj.envs.policies import FeedbackPolicy
 from smajoint_mj.envs.vector import JointVectorEnv
-from smajoint_mj.experiments import run_experiment
-from smajoint_mj.params import JointParams, ParamError
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim.plant import SimPlant
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -19,9 +19,9 @@ import math
 
 import pytest
 
-from smajoint_mj.joint import SimJoint
-from smajoint_mj.model import transmission_m_per_rad
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.sim.joint import SimJoint
+from smajoint_mj.sim.model import transmission_m_per_rad
 
 
 def hand_computation(p: JointParams, k: float):

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from controllers import PI_PRESETS
-from smajoint_mj.experiments import WIRE_TEMP_CEILING_C, default_controller, excite_metrics
-from smajoint_mj.loop import Recording
-from smajoint_mj.registry import RunOptions
+from smajoint_mj.experiments.loop import Recording
+from smajoint_mj.experiments.paper import WIRE_TEMP_CEILING_C, default_controller, excite_metrics
+from smajoint_mj.experiments.spec import RunOptions
 
 
 def _record(with_temps=True, n=101):

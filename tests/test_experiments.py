@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from controllers import PI_PRESETS, AntagonisticPI, OpenLoopPulse
-from smajoint_mj import experiments as X
-from smajoint_mj.loop import Recording, tick_count
-from smajoint_mj.params import PRESETS, JointParams
+from smajoint_mj.core.params import PRESETS, JointParams
+from smajoint_mj.experiments import paper as X
+from smajoint_mj.experiments.loop import Recording, tick_count
 
 PERIOD_S = JointParams().control.period_s  # 10 ms
 
@@ -211,7 +211,7 @@ def fast_params():
 
 
 def test_open_loop_run_drives_the_left_side_for_two_seconds(fast_params):
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.sim.plant import SimPlant
 
     run = X.run_experiment("open-loop", SimPlant(fast_params), fast_params)
     t, left, right = run.recording["time_s"], run.recording["duty_left"], run.recording["duty_right"]
@@ -223,7 +223,7 @@ def test_open_loop_run_drives_the_left_side_for_two_seconds(fast_params):
 
 
 def test_step_and_sine_runs_follow_their_references(fast_params):
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.sim.plant import SimPlant
 
     run = X.run_experiment("step", SimPlant(fast_params), fast_params)
     t = run.recording["time_s"]
@@ -301,7 +301,7 @@ def test_design_sweep_rows_and_meta():
 
 
 def test_run_experiment_passes_its_arguments_on(fast_params):
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.sim.plant import SimPlant
 
     ticks = []
     run = X.run_experiment("sine", SimPlant(fast_params), fast_params, freq=1.0,
@@ -321,7 +321,7 @@ def test_run_experiment_passes_its_arguments_on(fast_params):
 
 
 def test_run_names_and_a_fresh_registry():
-    from smajoint_mj.registry import Registry
+    from smajoint_mj.experiments.spec import Registry
 
     sine, step = X.EXPERIMENTS["sine"], X.EXPERIMENTS["step"]
     assert sine.label(sine.resolve()) == "sine-0.05hz" and sine.key(sine.resolve()) == "sine-0.05"
@@ -336,7 +336,7 @@ def test_run_names_and_a_fresh_registry():
 def test_an_experiment_with_a_seed_option_resolves_it():
     import dataclasses
 
-    from smajoint_mj.registry import Registry, RunOptions
+    from smajoint_mj.experiments.spec import Registry, RunOptions
 
     seeded = dataclasses.replace(X.EXPERIMENTS["step"], name="seeded", options=("seed",),
                                  defaults=RunOptions(seed=5))

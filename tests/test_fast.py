@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smajoint_mj import fast
-from smajoint_mj.joint import SimJoint
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.sim import fast
+from smajoint_mj.sim.joint import SimJoint
 
 SCHEMES = {"slaved": {"scheme": "slaved"}, "full": {"scheme": "full", "timestep_s": 2e-4}}
 

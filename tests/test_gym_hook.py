@@ -129,7 +129,7 @@ def test_the_switch(value, off, monkeypatch):
 
 
 def test_models_dir_prefers_the_checkout_and_falls_back_to_the_wheels_copy(tmp_path):
-    from smajoint_mj.model import models_dir
+    from smajoint_mj.sim.model import models_dir
 
     pkg = tmp_path / "site" / "smajoint_mj"
     (pkg / "models").mkdir(parents=True)
@@ -162,7 +162,7 @@ def test_a_wheel_install_loads_the_model_without_the_checkout(tmp_path):
     with zipfile.ZipFile(wheel) as z:
         assert {"smajoint_mj/models/smajoint.xml", "smajoint_mj/models/scene.xml"} <= set(z.namelist())
         z.extractall(site_dir)
-    code = ("import smajoint_mj, smajoint_mj.model as m; "
+    code = ("import smajoint_mj, smajoint_mj.sim.model as m; "
             f"assert smajoint_mj.__file__.startswith({str(site_dir)!r}), smajoint_mj.__file__; "
             "print(m.MODELS_DIR, m.load_model().njnt)")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

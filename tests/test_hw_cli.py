@@ -6,7 +6,7 @@ import pytest
 
 
 def smajoint(*args, timeout=120):
-    code = "import sys; from smajoint_mj.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from smajoint_mj.cli.main import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout)
 
 

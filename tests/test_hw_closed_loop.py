@@ -24,11 +24,12 @@ import sys
 import numpy as np
 import pytest
 
-from hardware.hil import open_serial_plant, pi_gains, run_hil
+from hardware.connect import open_serial_plant
 from hardware.latency import SampleToPin
-from smajoint_mj.experiments import make_controller, run_experiment
-from smajoint_mj.params import JointParams
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.board import pi_gains, run_hil
+from smajoint_mj.experiments.paper import make_controller, run_experiment
+from smajoint_mj.sim.plant import SimPlant
 
 pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
@@ -104,7 +105,7 @@ def test_bias_pi_through_the_emulated_board_follows_its_simulation():
     0.000 deg, every one of 2001 readings equal; 8 s here. The sample-to-pin latency the simulation
     assumes is the one the board shows: 6 ms on every duty change (1826 of 1827 over 20 s; the other
     is the BYE at the end)."""
-    from smajoint_mj.compare import default_entries, make
+    from smajoint_mj.studies.compare import default_entries, make
 
     entry = next(e for e in default_entries() if e.label == "bias-pi")
     sim, hil, rms, delays = _compare(8.0, experiment="sine", freq=0.1,
@@ -122,8 +123,8 @@ def test_step_staircase_with_emulate_via_cli(tmp_path):
     out = tmp_path / "hil-step"
     proc = subprocess.run([sys.executable, "-m", "smajoint_mj", "hil", "--emulate", "step", "--out", str(out),
                            "--no-figure"], capture_output=True, text=True, timeout=600)
-    if proc.returncode != 0 and "No module named smajoint_mj.cli.__main__" in proc.stderr:
-        pytest.skip("smajoint_mj.cli is not runnable with -m")
+    if proc.returncode != 0 and "No module named smajoint_mj.cli.main.__main__" in proc.stderr:
+        pytest.skip("smajoint_mj.cli.main is not runnable with -m")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "rmse_deg" in proc.stdout and "link:" in proc.stdout
     summary = json.loads((out / "summary.json").read_text())

@@ -167,8 +167,8 @@ def test_close_sends_bye_and_the_board_drops_to_zero():
 def test_onboard_pi_matches_the_python_pi_sample_by_sample():
     """The firmware's PI (float32) against controllers.pi on the same counts and references."""
     from controllers.pi import AntagonisticPI
-    from hardware.hil import open_serial_plant
-    from smajoint_mj.params import JointParams
+    from hardware.connect import open_serial_plant
+    from smajoint_mj.core.params import JointParams
 
     params = JointParams()
     kp, ki = 0.3, 0.1  # the tracking gains: a large integral term exercises the anti-windup

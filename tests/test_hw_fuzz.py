@@ -194,9 +194,9 @@ def test_python_parser_on_corrupted_firmware_stream_over_a_pty(device_stream, da
 # ---- lost ports ---------------------------------------------------------------------------------
 def test_port_closed_mid_run_reconnects_and_keeps_counting():
     from controllers.pi import AntagonisticPI
-    from hardware.hil import open_serial_plant
-    from smajoint_mj.loop import run_loop
-    from smajoint_mj.params import JointParams
+    from hardware.connect import open_serial_plant
+    from smajoint_mj.core.params import JointParams
+    from smajoint_mj.experiments.loop import run_loop
 
     params = JointParams()
     with open_serial_plant(emulate=True, params=params) as plant:
@@ -230,7 +230,7 @@ def test_port_closed_mid_run_reconnects_and_keeps_counting():
 
 def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
     from hardware.cosim import CoSimClock
-    from smajoint_mj.loop import run_loop
+    from smajoint_mj.experiments.loop import run_loop
 
     with Emulator() as emu:
         clock = CoSimClock(emu, dtr_reset=False)
@@ -259,9 +259,9 @@ def test_port_gone_for_good_ends_the_run_and_the_board_goes_to_zero():
 
 
 def test_emulator_dying_mid_run_is_an_error_not_a_crash():
-    from hardware.hil import open_serial_plant
-    from smajoint_mj.loop import run_loop
-    from smajoint_mj.params import JointParams
+    from hardware.connect import open_serial_plant
+    from smajoint_mj.core.params import JointParams
+    from smajoint_mj.experiments.loop import run_loop
 
     with open_serial_plant(emulate=True, params=JointParams()) as plant:
         emu = plant.clock.emu

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hardware.bench import hold
-from hardware.hil import SAMPLE_COLUMNS, open_serial_plant, write_samples
-from smajoint_mj.params import JointParams
+from hardware.connect import SAMPLE_COLUMNS, open_serial_plant, write_samples
+from smajoint_mj.core.params import JointParams
 
 pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 

@@ -12,11 +12,11 @@ from hypothesis import strategies as st
 
 from hardware import protocol as P
 from hardware.board import UNO, Board
-from hardware.hil import check_params_for_board
+from hardware.connect import check_params_for_board
 from hardware.pacing import Command, CommandPacer
 from hardware.serial_plant import SerialPlant
-from smajoint_mj.params import JointParams, SensorParams
-from smajoint_mj.plant import duty_level, quantize_duty
+from smajoint_mj.core.params import JointParams, SensorParams
+from smajoint_mj.core.plant import duty_level, quantize_duty
 
 SET = Command(P.SET, P.set_payload(1, 2, False))  # 11 bytes on the line
 
@@ -127,7 +127,7 @@ def test_one_nan_rule_for_every_plant():
 
 
 def test_the_simulated_plant_applies_the_same_rule():
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.sim.plant import SimPlant
 
     plant = SimPlant(JointParams())
     plant.write(math.nan, 0.3, False)

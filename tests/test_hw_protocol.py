@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from hardware import protocol as P
 from hardware.calibration import Calibration, CalibrationError
-from smajoint_mj.params import SensorParams
-from smajoint_mj.sensor import Encoder
+from smajoint_mj.core.params import SensorParams
+from smajoint_mj.core.sensor import Encoder
 
 FUZZ = settings(derandomize=True, database=None, max_examples=300, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow])

@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 
 from controllers.excitation import MAX_FULL_PULSE_S, ExcitationProgram
-from smajoint_mj.identify.fit import parse_fit
-from smajoint_mj.identify.logs import LogError, read_log
-from smajoint_mj.identify.report import params_toml
-from smajoint_mj.params import JointParams, ParamError
+from smajoint_mj.core.params import JointParams, ParamError
+from smajoint_mj.studies.identify.fit import parse_fit
+from smajoint_mj.studies.identify.logs import LogError, read_log
+from smajoint_mj.studies.identify.report import params_toml
 
 PERIOD_S = 0.01
 
 
 def smajoint(*args, timeout=1800):
-    code = "import sys; from smajoint_mj.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from smajoint_mj.cli.main import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout, check=False)
 
 
@@ -145,7 +145,7 @@ def test_fitted_toml_round_trips():
 
 
 def test_shift_and_efficiency_act_as_stated():
-    from smajoint_mj.sma import WireConstants
+    from smajoint_mj.core.sma import WireConstants
 
     base = WireConstants.from_si([JointParams().si()])
     moved = WireConstants.from_si([JointParams().with_overrides(

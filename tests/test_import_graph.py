@@ -1,4 +1,5 @@
-"""The project's import graph has no circle, counting imports inside functions too.
+"""The project's import graph has no circle and never points up a layer, counting imports inside
+functions too (the layer order is :data:`smajoint_mj.layers.LAYERS`).
 
 A lazy import hides a circle rather than removing it (the hardware CLI used to import the main
 CLI inside its functions for that reason): this reads every module's imports with ``ast``,
@@ -65,7 +66,33 @@ def test_the_finder_finds_a_planted_cycle():
 def test_the_project_import_graph_has_no_cycle():
     mods = project_modules()
     graph = {name: imports_of(name, path, mods) for name, path in mods.items()}
-    assert "hardware.cli" in graph["smajoint_mj.cli"]  # the reader sees the imports at all
-    assert "smajoint_mj.cli_common" in graph["hardware.cli"]
+    assert "smajoint_mj.cli.hardware" in graph["smajoint_mj.cli.main"]  # the reader sees the imports at all
+    assert "smajoint_mj.cli.common" in graph["smajoint_mj.cli.hardware"]
     cycle = find_cycle(graph)
     assert cycle is None, " -> ".join(cycle)
+
+
+def test_the_layer_rule_refuses_an_upward_import():
+    from smajoint_mj.layers import may_import
+
+    assert may_import("smajoint_mj.cli.main", "smajoint_mj.core.params")
+    assert may_import("smajoint_mj.sim.joint", "smajoint_mj.sim.model")  # within a layer
+    assert may_import("hardware.cosim", "smajoint_mj.sim.joint")
+    assert not may_import("smajoint_mj.core.params", "smajoint_mj.sim.model")
+    assert not may_import("controllers.pi", "smajoint_mj.experiments.paper")
+    assert not may_import("hardware.serial_plant", "smajoint_mj.cli.common")
+    assert not may_import("smajoint_mj.studies.sweep", "smajoint_mj.envs.env")  # side by side: apart
+    assert not may_import("smajoint_mj.envs.env", "smajoint_mj.studies.sweep")
+
+
+def test_every_module_has_a_layer_and_imports_only_downwards():
+    from smajoint_mj.layers import layer_of, may_import
+
+    mods = project_modules()
+    unlisted = sorted(m for m in mods if m != "smajoint_mj" and layer_of(m) is None)
+    assert not unlisted, f"modules in no layer of smajoint_mj.layers.LAYERS: {unlisted}"
+    upward = sorted(f"{m} -> {dep}" for m, path in mods.items() for dep in imports_of(m, path, mods)
+                    if m != "smajoint_mj" and not may_import(m, dep))
+    assert "smajoint_mj.studies.sweep" in mods and imports_of("smajoint_mj.studies.sweep",
+                                                              mods["smajoint_mj.studies.sweep"], mods)
+    assert not upward, "imports that point up a layer:\n" + "\n".join(upward)

@@ -13,7 +13,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import learn_policy  # noqa: E402
 
-from smajoint_mj.cli import main  # noqa: E402
+from smajoint_mj.cli.main import main  # noqa: E402
 
 
 @pytest.mark.slow

@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from smajoint_mj import metrics as M
-from smajoint_mj.params import JointParams
+from smajoint_mj.core import metrics as M
+from smajoint_mj.core.params import JointParams
 
 DT = 0.01  # the control period (params.control.period_s): the metrics see one sample per tick
 

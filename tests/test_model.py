@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from smajoint_mj.model import SCENE_XML, load_model, transmission_m_per_rad
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.sim.model import SCENE_XML, load_model, transmission_m_per_rad
 
 
 def _strand_cosines(model, data, tendon: str):
@@ -131,7 +131,7 @@ def test_transmission_follows_parameters():
 
 
 def test_design_sweep_matches_eq12(params):
-    from smajoint_mj.experiments import design_sweep
+    from smajoint_mj.experiments.paper import design_sweep
 
     run = design_sweep(params, lengths_mm=(50, 80, 120), dr_mm=(1.0, 2.0, 5.0))
     c = run.recording.columns

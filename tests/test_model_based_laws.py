@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from controllers.thermal import HeatLaw
-from smajoint_mj.params import ZERO_C_K, JointParams
+from smajoint_mj.core.params import ZERO_C_K, JointParams
 
 P = JointParams()
 DT = 0.01
@@ -203,10 +203,10 @@ def test_static_inverse_saturates_at_a_f_where_the_wire_would_be_all_austenite()
 
 
 def test_observer_is_the_wire_model_on_the_duties_sent_and_the_strains_the_angle_implies():
-    """An independent copy of the wire model (smajoint_mj.sma), fed the 8-bit duties the controller
+    """An independent copy of the wire model (smajoint_mj.core.sma), fed the 8-bit duties the controller
     returned and the strains eps_0 -/+ (r1 - r2)/2 theta / l (Eq. 10-12), fan on, ends where the
     observer's estimate (t_est, sigma_est) says."""
-    from smajoint_mj.sma import WireConstants, WireState, wire_step
+    from smajoint_mj.core.sma import WireConstants, WireState, wire_step
 
     si = P.si()
     wc = WireConstants.from_si([si, si])

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from smajoint_mj.cli import main
-from smajoint_mj.parallel import ClusterError, map_chunks
+from smajoint_mj.cli.main import main
+from smajoint_mj.studies.executor import ClusterError, map_chunks
 
 SWEEP = ["sweep", "open-loop", "--vary", "wire.length_mm=70,80,90", "--vary", "joint.r2_mm=10.2,11.2",
          "--duration", "4", "--jobs", "2"]

@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from smajoint_mj.params import PRESETS, JointParams, ParamError, source_table
+from smajoint_mj.core.params import PRESETS, JointParams, ParamError, source_table
 
 
 def test_table2_values_and_si_conversion(params):
@@ -109,7 +109,7 @@ def test_unknown_section_and_key_in_overrides():
 
 
 def test_relations_are_checked_on_construction():
-    from smajoint_mj.params import PulleyParams, WireParams
+    from smajoint_mj.core.params import PulleyParams, WireParams
 
     with pytest.raises(ParamError, match="'joint.r2_mm' = 13.2 must be smaller than 'joint.r1_mm' = 13.2"):
         JointParams(joint=PulleyParams(r2_mm=13.2))

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from smajoint_mj.params import (
+from smajoint_mj.core.params import (
     MAX_STEPS_PER_TICK,
     ZERO_C_K,
     JointParams,

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smajoint_mj.plant import quantize_duty
+from smajoint_mj.core.plant import quantize_duty
 
 
 @pytest.mark.parametrize("duty, want", [
@@ -26,7 +26,7 @@ def test_arrays_and_other_resolutions():
 
 
 def test_nan_duty_heats_nothing_scalar_or_array():
-    from smajoint_mj.plant import duty_level
+    from smajoint_mj.core.plant import duty_level
 
     assert duty_level(float("nan")) == 0 and quantize_duty(float("nan")) == 0.0
     np.testing.assert_array_equal(duty_level(np.array([np.nan, 0.5, np.inf, -np.inf])), [0, 128, 255, 0])
@@ -34,7 +34,7 @@ def test_nan_duty_heats_nothing_scalar_or_array():
 
 
 def test_the_actuation_delay_in_whole_physics_steps():
-    from smajoint_mj.plant import delay_steps
+    from smajoint_mj.core.plant import delay_steps
 
     assert delay_steps(0.006, 5e-4) == 12  # the measured 6 ms at the default 0.5 ms step
     assert delay_steps(0.0062, 5e-4) == 12 and delay_steps(0.0063, 5e-4) == 13  # rounded to the nearest

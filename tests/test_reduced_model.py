@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from reduced_model import ReducedPlant
 
-from smajoint_mj.experiments import run_experiment
-from smajoint_mj.model import load_model, transmission_m_per_rad
-from smajoint_mj.params import JointParams
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim.model import load_model, transmission_m_per_rad
+from smajoint_mj.sim.plant import SimPlant
 
 REDUCED_DT = 1e-4
 

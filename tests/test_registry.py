@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smajoint_mj import cli_common
-from smajoint_mj.cli import main
-from smajoint_mj.columns import CATALOGUE, CSV_FIRST
-from smajoint_mj.experiments import EXPERIMENTS, PAPER_VALUES, staircase
-from smajoint_mj.metrics import tracking_metrics
-from smajoint_mj.registry import Experiment, RunOptions
+from smajoint_mj.cli import common as cli_common
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.columns import CATALOGUE, CSV_FIRST
+from smajoint_mj.core.metrics import tracking_metrics
+from smajoint_mj.experiments.paper import EXPERIMENTS, PAPER_VALUES, staircase
+from smajoint_mj.experiments.spec import Experiment, RunOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -24,17 +24,17 @@ def _python(code: str) -> subprocess.CompletedProcess:
 
 
 def test_the_cli_modules_import_in_either_order_and_the_leaf_imports_no_command_module():
-    for first, second in (("hardware.cli", "smajoint_mj.cli"), ("smajoint_mj.cli", "hardware.cli")):
+    for first, second in (("smajoint_mj.cli.hardware", "smajoint_mj.cli.main"), ("smajoint_mj.cli.main", "smajoint_mj.cli.hardware")):
         proc = _python(f"import {first}, {second}")
         assert proc.returncode == 0, proc.stderr
-    proc = _python("import sys, smajoint_mj.cli_common; "
-                   "print('smajoint_mj.cli' in sys.modules, 'hardware.cli' in sys.modules)")
+    proc = _python("import sys, smajoint_mj.cli.common; "
+                   "print('smajoint_mj.cli.main' in sys.modules, 'smajoint_mj.cli.hardware' in sys.modules)")
     assert proc.stdout.split() == ["False", "False"], proc.stderr
 
 
 def test_a_broken_hardware_package_is_an_error_not_a_missing_command():
-    proc = _python("import sys; sys.modules['hardware.cli'] = None; import smajoint_mj.cli")
-    assert proc.returncode != 0 and "hardware.cli" in proc.stderr
+    proc = _python("import sys; sys.modules['smajoint_mj.cli.hardware'] = None; import smajoint_mj.cli.main")
+    assert proc.returncode != 0 and "smajoint_mj.cli.hardware" in proc.stderr
 
 
 def test_every_registered_experiment_is_a_command_of_both_clis_and_of_sweep():
@@ -48,7 +48,7 @@ def test_every_registered_experiment_is_a_command_of_both_clis_and_of_sweep():
 
 
 def test_the_paper_plan_is_what_the_paper_reports():
-    from smajoint_mj.cli import paper_plan
+    from smajoint_mj.cli.main import paper_plan
 
     keys = {EXPERIMENTS[n].key(EXPERIMENTS[n].resolve(o)) for n, o in paper_plan()}
     assert keys == set(PAPER_VALUES) - {"design-sweep"}
@@ -158,7 +158,7 @@ def test_every_column_of_a_simulated_run_is_in_the_catalogue_and_the_csv_starts_
 
 def test_the_rerun_layout_reads_the_catalogue():
     pytest.importorskip("rerun")
-    from smajoint_mj.rerun_layout import series_path, series_style
+    from smajoint_mj.io.rerun.layout import series_path, series_style
 
     for c in CATALOGUE.values():
         if c.panel:

@@ -12,11 +12,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from smajoint_mj import signals
-from smajoint_mj.cli import main
-from smajoint_mj.experiments import EXPERIMENTS
-from smajoint_mj.output import atomic_path
-from smajoint_mj.params import SECTIONS, JointParams, ParamError, param_table
+from smajoint_mj.cli.main import main
+from smajoint_mj.core import signals
+from smajoint_mj.core.files import atomic_path
+from smajoint_mj.core.params import SECTIONS, JointParams, ParamError, param_table
+from smajoint_mj.experiments.paper import EXPERIMENTS
 
 
 def test_a_utf8_bom_is_accepted(tmp_path, capsys):
@@ -53,7 +53,7 @@ def _numeric_fields():
 def test_every_range_edge_builds_or_is_refused_in_one_line(edge):
     """At each end of each range a parameter set either is accepted and its MJCF model compiles,
     or is refused with a ParamError (a relation with another parameter), never another exception."""
-    from smajoint_mj.model import load_model
+    from smajoint_mj.sim.model import load_model
 
     accepted = 0
     for section, f in _numeric_fields():
@@ -91,7 +91,7 @@ def test_steps_per_tick_are_bounded():
 def test_a_non_finite_state_stops_the_run_naming_it(tmp_path, monkeypatch, capsys):
     """A wire temperature that becomes NaN after 0.3 s: exit 1, one line naming temp_left_c, the rows
     before it kept (none of them NaN), the summary says why."""
-    from smajoint_mj import sim_plant
+    from smajoint_mj.sim import plant as sim_plant
 
     original = sim_plant.SimPlant.telemetry
 
@@ -115,8 +115,8 @@ def test_a_non_finite_state_stops_the_run_naming_it(tmp_path, monkeypatch, capsy
 def test_mujoco_divergence_is_caught(params):
     """MuJoCo resets a diverged state to the rest pose and carries on; the plant turns its alarm into
     an error instead of a finite but meaningless run."""
-    from smajoint_mj.loop import NonFiniteState
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.core.plant import NonFiniteState
+    from smajoint_mj.sim.plant import SimPlant
 
     full = params.with_overrides({"sim": {"scheme": "full", "timestep_s": 2e-4}})  # MuJoCo steps its data
     plant = SimPlant(full)
@@ -136,9 +136,9 @@ def test_mujoco_divergence_is_caught(params):
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
 def test_the_dry_metric_names_are_what_a_run_reports(name, params):
     """sweep checks --metric before any work from a dry computation; it must match a real run."""
-    from smajoint_mj.experiments import run_experiment
-    from smajoint_mj.sim_plant import SimPlant
-    from smajoint_mj.sweep import metric_names
+    from smajoint_mj.experiments.paper import run_experiment
+    from smajoint_mj.sim.plant import SimPlant
+    from smajoint_mj.studies.sweep import metric_names
 
     for duration in (0.5, 2.5):
         run = run_experiment(name, SimPlant(params), params, duration=duration)

@@ -1,4 +1,4 @@
-"""Visual logging with rerun (smajoint_mj.rerun_log, smajoint_mj.rerun_scene).
+"""Visual logging with rerun (smajoint_mj.io.rerun.log, smajoint_mj.io.rerun.scene).
 
 The recordings are read back with rerun's own reader (rerun.chunk.RrdReader) and checked
 against the run's CSV and against MuJoCo's own kinematics; ``rerun rrd verify`` checks the file.
@@ -22,9 +22,9 @@ import pytest
 
 rr = pytest.importorskip("rerun")
 
-from smajoint_mj.experiments import RunResult  # noqa: E402
-from smajoint_mj.loop import Recording  # noqa: E402
-from smajoint_mj.model import load_model  # noqa: E402
+from smajoint_mj.experiments.loop import Recording  # noqa: E402
+from smajoint_mj.experiments.paper import RunResult  # noqa: E402
+from smajoint_mj.sim.model import load_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 BODIES = ("base", "pcb_2", "pcb_4", "fixed_pulley", "movable_pulley_1", "movable_pulley_2")
@@ -71,7 +71,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 @pytest.fixture(scope="module")
 def step_run(tmp_path_factory):
     """A 2 s step run with --rrd, through the CLI."""
-    from smajoint_mj.cli import main
+    from smajoint_mj.cli.main import main
 
     out = tmp_path_factory.mktemp("rerun_step")
     rrd = out / "run.rrd"
@@ -135,7 +135,7 @@ def test_angle_series_equals_the_csv(step_run):
 
 
 def test_one_transform_per_body_per_logged_frame(step_run):
-    from smajoint_mj.rerun_log import FRAME_STRIDE
+    from smajoint_mj.io.rerun.log import FRAME_STRIDE
 
     ents, c = step_run["entities"], step_run["csv"]
     frame_times = c["time_s"][::FRAME_STRIDE]
@@ -157,7 +157,7 @@ def test_one_transform_per_body_per_logged_frame(step_run):
 
 
 def test_sma_colour_follows_temperature(step_run):
-    from smajoint_mj.rerun_log import FRAME_STRIDE
+    from smajoint_mj.io.rerun.log import FRAME_STRIDE
 
     ents, c = step_run["entities"], step_run["csv"]
     # No static colour: static data would shadow the colour logged per frame.
@@ -181,7 +181,7 @@ def test_force_wire_strips_follow_the_wrap_path(step_run):
 # --- the scene, against MuJoCo ----------------------------------------------------------------
 @pytest.mark.parametrize("theta", [0.0, 0.6, -1.0, 1.6])
 def test_tendon_path_length_matches_mujoco(theta):
-    from smajoint_mj.rerun_scene import MjcfScene
+    from smajoint_mj.io.rerun.scene import MjcfScene
 
     model = load_model()
     scene = MjcfScene(model)
@@ -199,7 +199,7 @@ def test_tendon_path_length_matches_mujoco(theta):
 
 
 def test_quaternion_order():
-    from smajoint_mj.rerun_scene import xyzw
+    from smajoint_mj.io.rerun.scene import xyzw
 
     np.testing.assert_array_equal(xyzw(np.array([1.0, 2.0, 3.0, 4.0])), [2.0, 3.0, 4.0, 1.0])
 
@@ -219,7 +219,7 @@ def hardware_like_run(n: int = 101) -> RunResult:
 
 
 def test_hardware_run_shows_the_angle_only(tmp_path):
-    from smajoint_mj.rerun_log import FRAME_STRIDE, RerunSink
+    from smajoint_mj.io.rerun.log import FRAME_STRIDE, RerunSink
 
     run = hardware_like_run()
     rrd = tmp_path / "sub" / "hw.rrd"
@@ -244,7 +244,7 @@ def test_hardware_run_shows_the_angle_only(tmp_path):
 
 def test_missing_and_nan_columns_are_handled(tmp_path):
     """A hardware run cut by lost samples (NaN angle) and without PI terms still logs."""
-    from smajoint_mj.rerun_log import RerunSink
+    from smajoint_mj.io.rerun.log import RerunSink
 
     run = hardware_like_run(50)
     cols = run.recording.columns
@@ -261,9 +261,9 @@ def test_missing_and_nan_columns_are_handled(tmp_path):
 # --- live streaming ---------------------------------------------------------------------------------
 def test_live_stream_sends_every_row_once_in_batches(tmp_path, monkeypatch):
     """on_tick batches rows into columns; finish() flushes the rest; nothing is sent twice."""
-    from smajoint_mj import rerun_log
-    from smajoint_mj.cli import run_simulated
-    from smajoint_mj.params import JointParams
+    from smajoint_mj.cli.main import run_simulated
+    from smajoint_mj.core.params import JointParams
+    from smajoint_mj.io.rerun import log as rerun_log
 
     live_file = tmp_path / "live.rrd"
 
@@ -289,10 +289,10 @@ def test_live_stream_sends_every_row_once_in_batches(tmp_path, monkeypatch):
 # --- no rerun without the flags ------------------------------------------------------------------------
 CHECK_IMPORT = textwrap.dedent("""
     import sys
-    from smajoint_mj.cli import main
+    from smajoint_mj.cli.main import main
     args = ["step", "--duration", "0.2", "--no-figure", "--out", sys.argv[1]] + sys.argv[2:]
     assert main(args) == 0
-    print("rerun" in sys.modules, "smajoint_mj.rerun_log" in sys.modules)
+    print("rerun" in sys.modules, "smajoint_mj.io.rerun.log" in sys.modules)
 """)
 
 
@@ -310,7 +310,7 @@ def test_rerun_is_imported_only_with_a_flag(tmp_path, flags, loaded):
 def _headless_gl_available() -> bool:
     proc = subprocess.run(
         [sys.executable, "-c", "import os; os.environ.setdefault('MUJOCO_GL','egl'); import mujoco; "
-         "from smajoint_mj.render import make_renderer as _make_renderer; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
+         "from smajoint_mj.io.render import make_renderer as _make_renderer; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
          "_make_renderer(m, 32, 24).close()"],
         cwd=ROOT, capture_output=True, timeout=120)
     return proc.returncode == 0
@@ -324,8 +324,8 @@ def test_video_frames_are_rendered_headless(tmp_path):
 
     from PIL import Image
 
-    from smajoint_mj.cli import main
-    from smajoint_mj.rerun_log import VIDEO_SIZE, VIDEO_STRIDE
+    from smajoint_mj.cli.main import main
+    from smajoint_mj.io.rerun.log import VIDEO_SIZE, VIDEO_STRIDE
 
     rrd = tmp_path / "v.rrd"
     assert main(["step", "--duration", "1", "--rrd", str(rrd), "--video", "--out", str(tmp_path), "--no-figure"]) == 0
@@ -376,7 +376,7 @@ def test_generic_model_wraps_spheres_and_pulleys(angle):
     """Sphere wraps with a side site, cylinder wraps without one, pulleys: drawn length = MuJoCo's."""
     import mujoco
 
-    from smajoint_mj.rerun_scene import MjcfScene
+    from smajoint_mj.io.rerun.scene import MjcfScene
 
     model = mujoco.MjModel.from_xml_string(GENERIC_MJCF)
     scene = MjcfScene(model)
@@ -401,7 +401,7 @@ def test_generic_model_wraps_spheres_and_pulleys(angle):
 def test_generic_model_geoms_become_primitives():
     import mujoco
 
-    from smajoint_mj.rerun_scene import MjcfScene
+    from smajoint_mj.io.rerun.scene import MjcfScene
 
     model = mujoco.MjModel.from_xml_string(GENERIC_MJCF)
     scene = MjcfScene(model)
@@ -416,7 +416,7 @@ def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
     import signal
     import socket
 
-    from smajoint_mj.cli import main
+    from smajoint_mj.cli.main import main
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 from controllers.registry import make_controller
-from smajoint_mj.batch import run_batch
-from smajoint_mj.compare import plants
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.batch import run_batch
+from smajoint_mj.studies.compare import plants
 
 PLANTS = ["nominal", "h0x0.5", "h0x2", "noise1count"]
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from smajoint_mj.params import SensorParams
-from smajoint_mj.sensor import Encoder
+from smajoint_mj.core.params import SensorParams
+from smajoint_mj.core.sensor import Encoder
 
 
 def test_counts_follow_analogread():

@@ -9,9 +9,9 @@ import pytest
 from controllers import AntagonisticPI
 from controllers.pi import DifferentialPI
 from controllers.registry import make_controller, spec
-from smajoint_mj.batch import run_batch
-from smajoint_mj.compare import perturbed
-from smajoint_mj.params import JointParams
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.batch import run_batch
+from smajoint_mj.studies.compare import perturbed
 
 
 def test_the_sign_of_the_output_picks_the_wire():

@@ -20,13 +20,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from smajoint_mj import slaved
-from smajoint_mj.cli import main
-from smajoint_mj.experiments import run_experiment
-from smajoint_mj.joint import SimJoint, check_timestep
-from smajoint_mj.model import load_model, transmission_m_per_rad
-from smajoint_mj.params import JointParams, ParamError
-from smajoint_mj.sim_plant import SimPlant
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.params import JointParams, ParamError
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim import slaved
+from smajoint_mj.sim.joint import SimJoint, check_timestep
+from smajoint_mj.sim.model import load_model, transmission_m_per_rad
+from smajoint_mj.sim.plant import SimPlant
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -187,8 +187,8 @@ def test_the_limit_is_where_the_integrator_diverges(factor, diverges):
 
 FRESH_RUN = """
 import json, sys
-from smajoint_mj import slaved
-from smajoint_mj.joint import SimJoint
+from smajoint_mj.sim import slaved
+from smajoint_mj.sim.joint import SimJoint
 j = SimJoint()
 j.advance(0.5, 1.0, 0.0)
 s = slaved._run.stats

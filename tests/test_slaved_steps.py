@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from smajoint_mj import slaved
-from smajoint_mj.joint import SimJoint
-from smajoint_mj.model import load_model
-from smajoint_mj.params import JointParams
-from smajoint_mj.slaved import (
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.sim import slaved
+from smajoint_mj.sim.joint import SimJoint
+from smajoint_mj.sim.model import load_model
+from smajoint_mj.sim.slaved import (
     B_ARM,
     B_DAMPING,
     B_L0,

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smajoint_mj.joint import SmaTendons
-from smajoint_mj.params import ZERO_C_K, JointParams
-from smajoint_mj.sma import WireConstants, WireState, wire_step
+from smajoint_mj.core.params import ZERO_C_K, JointParams
+from smajoint_mj.core.sma import WireConstants, WireState, wire_step
+from smajoint_mj.sim.joint import SmaTendons
 
 
 class SoftWire:

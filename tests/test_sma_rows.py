@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from smajoint_mj.params import JointParams
-from smajoint_mj.sma import CONST_FIELDS, IDLE, STATE_FIELDS, WireConstants, WireState
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.core.sma import CONST_FIELDS, IDLE, STATE_FIELDS, WireConstants, WireState
 
 
 def test_every_si_value_lands_in_its_row():

@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from smajoint_mj.joint import SimJoint, check_timestep, full_max_stable_timestep, max_stable_timestep
-from smajoint_mj.params import ZERO_C_K, JointParams, ParamError
-from smajoint_mj.slaved import max_stable_timestep as slaved_limit
+from smajoint_mj.core.params import ZERO_C_K, JointParams, ParamError
+from smajoint_mj.sim.joint import SimJoint, check_timestep, full_max_stable_timestep, max_stable_timestep
+from smajoint_mj.sim.slaved import max_stable_timestep as slaved_limit
 
 FULL = JointParams().with_overrides({"sim": {"scheme": "full", "timestep_s": 2e-4, "stepping": "python"}})
 
@@ -155,7 +155,7 @@ def test_run_is_that_many_steps_compiled_or_not():
 
 def test_a_model_without_the_named_tendons_or_motors_is_refused():
     j = SimJoint(FULL)
-    from smajoint_mj.joint import SmaTendons
+    from smajoint_mj.sim.joint import SmaTendons
 
     si = FULL.si()
     with pytest.raises(ValueError, match=r"^model lacks one of the tendons \['nope', 'sma_right'\] or actuators"):
@@ -165,7 +165,7 @@ def test_a_model_without_the_named_tendons_or_motors_is_refused():
 
 
 def test_a_given_model_is_used_and_the_hinge_is_read_by_name():
-    from smajoint_mj.model import load_model
+    from smajoint_mj.sim.model import load_model
 
     p = JointParams().with_overrides({"sim.stepping": "python"})
     m = load_model(p)

@@ -7,17 +7,17 @@ import tomllib
 import pytest
 
 from controllers.registry import load_controller_file
-from smajoint_mj.cli import main
-from smajoint_mj.params import JointParams
-from smajoint_mj.tuning import evaluate, objective, tune
+from smajoint_mj.cli.main import main
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.studies.tune import evaluate, objective, tune
 
 BAD = {"kp": 0.05, "ki": 0.001}  # 0.05 duty per degree: the joint barely leaves the dead zone
 
 
 def test_batched_evaluation_equals_one_run_per_gain_set():
-    from smajoint_mj.control_metrics import control_metrics
-    from smajoint_mj.experiments import make_controller, run_experiment
-    from smajoint_mj.sim_plant import SimPlant
+    from smajoint_mj.core.control_metrics import control_metrics
+    from smajoint_mj.experiments.paper import make_controller, run_experiment
+    from smajoint_mj.sim.plant import SimPlant
 
     p = JointParams()
     sets = [{"kp": 0.3, "ki": 0.1}, {"kp": 1.2, "ki": 0.1}]
@@ -81,7 +81,7 @@ def test_bad_controller_input_is_one_line_and_exit_2(tmp_path, capsys, argv, mes
 
 
 def test_objective_adds_a_degree_per_100_mpa_of_stress_above_the_limit_and_a_degree_per_kelvin():
-    from smajoint_mj.tuning import STRESS_LIMIT_MPA, TEMP_LIMIT_C
+    from smajoint_mj.studies.tune import STRESS_LIMIT_MPA, TEMP_LIMIT_C
 
     m = {"rmse_deg": 1.0, "peak_abs_error_after_start_deg": 2.0, "overshoot_max_deg": 0.5,
          "peak_temp_c": TEMP_LIMIT_C - 5.0, "peak_stress_mpa": STRESS_LIMIT_MPA - 10.0}

@@ -14,7 +14,7 @@ gymnasium < 1.0, that load them::
 """
 from __future__ import annotations
 
-from ..gym_hook import ENV_ID, register
+from smajoint_mj.gym_hook import ENV_ID, register
 
 __all__ = ["ENV_ID", "register_envs"]
 

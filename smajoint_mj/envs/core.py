@@ -2,8 +2,8 @@
 observation, the reward and the safety check, over arrays of N sub-environments (N = 1 alone).
 
 Only the plant differs between the two: :class:`~smajoint_mj.envs.env.JointEnv` steps a
-:class:`~smajoint_mj.sim_plant.SimPlant`, :class:`~smajoint_mj.envs.vector.JointVectorEnv` a
-:class:`~smajoint_mj.batch.BatchJoint` (N joints in one MuJoCo model). Everything an episode
+:class:`~smajoint_mj.sim.plant.SimPlant`, :class:`~smajoint_mj.envs.vector.JointVectorEnv` a
+:class:`~smajoint_mj.sim.batch.BatchJoint` (N joints in one MuJoCo model). Everything an episode
 draws (parameters, reference, sensor noise) comes from the sub-environment's own generator in
 one fixed order, so the same seed gives the same episode in either.
 
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from ..joint import check_timestep
-from ..params import SECTIONS, ZERO_C_K, JointParams, ParamError
-from .references import check_name, default_length_s, make_reference
+from smajoint_mj.core.params import SECTIONS, ZERO_C_K, JointParams, ParamError
+from smajoint_mj.envs.references import check_name, default_length_s, make_reference
+from smajoint_mj.sim.joint import check_timestep
 
 # Domain randomisation used with ``randomize=True`` (none by default). Each range is a
 # plausible spread of a quantity the paper gives one value for or leaves open.
@@ -90,10 +90,10 @@ def violation(temps_c, theta_true_deg, s: SafetyLimits = SafetyLimits()) -> np.n
 def bundle_power_w(constants: np.ndarray, duty: np.ndarray) -> np.ndarray:
     """Electrical power of each bundle (all its wires) at ``duty``: Eq. 19 (or PWM), Eq. 9's P.
 
-    ``constants`` is :class:`~smajoint_mj.sma.WireConstants` ``.array`` (fields x bundles).
+    ``constants`` is :class:`~smajoint_mj.core.sma.WireConstants` ``.array`` (fields x bundles).
     The same law as the SMA kernel's heating (``sma._wire_power``), times the wires per bundle.
     """
-    from ..sma import C_N, C_PWM, C_RES, C_SERIES, C_V_SUPPLY
+    from smajoint_mj.core.sma import C_N, C_PWM, C_RES, C_SERIES, C_V_SUPPLY
 
     c = constants
     d = np.clip(duty, 0.0, 1.0)

@@ -3,7 +3,7 @@
 One step is one control period: the two duties (and, with ``fan_action=True``, the fan) are
 quantised to the UNO's 8-bit PWM, held for the period's physics steps, and the angle is read
 through the encoder and 10-bit ADC model, exactly as the experiments' loop does
-(:mod:`smajoint_mj.loop`). What is observed, rewarded and randomised: :mod:`.core`.
+(:mod:`smajoint_mj.experiments.loop`). What is observed, rewarded and randomised: :mod:`.core`.
 
     import gymnasium as gym
     import smajoint_mj.envs  # registers smajoint/Joint-v0 (gymnasium 1.x loads no plugins itself)
@@ -18,11 +18,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from ..joint import SimJoint
-from ..model import load_model
-from ..params import ZERO_C_K, JointParams
-from ..sim_plant import SimPlant
-from .core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.core.params import ZERO_C_K, JointParams
+from smajoint_mj.envs.core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.sim.joint import SimJoint
+from smajoint_mj.sim.model import load_model
+from smajoint_mj.sim.plant import SimPlant
 
 RENDER_SIZE = (320, 240)
 
@@ -121,7 +121,7 @@ class JointEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array" or self.plant is None:
             return None
-        from ..render import CameraFrames, make_renderer
+        from smajoint_mj.io.render import CameraFrames, make_renderer
 
         joint = self.plant.joint
         if self._renderer is None or self._renderer[0] is not joint.model:
@@ -163,9 +163,9 @@ class JointEnv(gym.Env):
     def _write_recording(self) -> None:
         if self.rrd is None or not self._rows:
             return
-        from ..experiments import RunResult
-        from ..loop import Recording
-        from ..rerun_log import RerunSink
+        from smajoint_mj.experiments.loop import Recording
+        from smajoint_mj.experiments.paper import RunResult
+        from smajoint_mj.io.rerun.log import RerunSink
 
         rows, self._rows = self._rows, []
         cols = {k: np.array([r.get(k, np.nan) for r in rows], float) for k in dict.fromkeys(k for r in rows for k in r)}

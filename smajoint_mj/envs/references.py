@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..experiments import SINE_AMPLITUDE_DEG, STEP_LEVELS_DEG, STEP_PERIOD_S, sinusoid, staircase
+from smajoint_mj.experiments.paper import SINE_AMPLITUDE_DEG, STEP_LEVELS_DEG, STEP_PERIOD_S, sinusoid, staircase
 
 RANDOM_KINDS = ("random-steps", "random-sines", "random-smooth")
 NAMES = ("staircase", "sine-<f>", *RANDOM_KINDS, "random")

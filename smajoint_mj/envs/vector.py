@@ -5,7 +5,7 @@
 Sub-environment ``i`` behaves as ``JointEnv`` would with seed ``seed + i`` (gymnasium's
 convention for an int seed), and autoresets on the step after its episode ended (gymnasium's
 default ``NEXT_STEP`` mode), so its rollout equals a ``SyncVectorEnv`` of N single envs
-(tests/test_env.py checks it). All N step together in one :class:`~smajoint_mj.batch.BatchJoint`:
+(tests/test_env.py checks it). All N step together in one :class:`~smajoint_mj.sim.batch.BatchJoint`:
 one compiled call per control period for all of them. A sub-environment that resets alone
 gets its joint's coordinates and its wires' constants and state rewritten in place; what all
 share (the model's geometry, the time step, the sensor, the control period:
@@ -18,11 +18,11 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from ..batch import BatchJoint
-from ..params import ZERO_C_K
-from ..plant import quantize_duty
-from ..sensor import Encoder
-from .core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.core.params import ZERO_C_K
+from smajoint_mj.core.plant import quantize_duty
+from smajoint_mj.core.sensor import Encoder
+from smajoint_mj.envs.core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.sim.batch import BatchJoint
 
 
 class JointVectorEnv(VectorEnv):

@@ -1,0 +1,1 @@
+"""The ``smajoint`` command line: one module per group of commands; the top layer."""

@@ -1,0 +1,85 @@
+"""The column catalogue: every recorded column once, with its unit, label, panel and colour.
+
+A run's recording is a set of named columns, one row per control tick. The loop writes the
+control columns, the plants add their telemetry (the simulated joint's wire state, the serial
+link's counters), the controllers their terms. This catalogue is the one description of them
+that the CSV writer (column order), the rerun layout (entity paths, legends, colours), the
+figures (labels, colours) and the tests read. Columns not listed here (a plant's extra counters)
+are still recorded and written; they follow the catalogued ones.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+RGB = tuple[int, int, int]
+RED, BLUE, GREEN, GREY = (214, 39, 40), (31, 119, 180), (44, 160, 44), (215, 215, 215)
+LIGHT_RED, LIGHT_BLUE, PURPLE, BLACK = (240, 140, 140), (140, 180, 230), (148, 103, 189), (0, 0, 0)
+LIGHT_GREEN = (150, 210, 150)
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str  # the CSV header and the key in a recording
+    unit: str  # "" for a pure number
+    label: str  # legend / axis label
+    panel: str  # where it is plotted: a rerun entity path under plots/ ("" = not plotted)
+    colour: RGB = GREY
+
+    @property
+    def matplotlib_colour(self) -> tuple[float, float, float]:
+        return tuple(c / 255 for c in self.colour)
+
+
+def _sides(stem: str, unit: str, label: str, panel: str) -> tuple[Column, Column]:
+    """The left (red) and right (blue) bundle's column; ``label`` has a ``{side}`` field."""
+    return tuple(Column(f"{stem}_{side}{unit and '_' + unit}", unit, label.format(side=side), f"{panel}/{side}",
+                        colour) for side, colour in (("left", RED), ("right", BLUE)))
+
+
+COLUMNS: tuple[Column, ...] = (
+    # the control loop (smajoint_mj/experiments/loop.py)
+    Column("time_s", "s", "time", ""),
+    Column("theta_deg", "deg", "actual θ, measured (deg)", "angle/theta", GREEN),
+    Column("theta_ref_deg", "deg", "desired θ (deg)", "angle/theta_ref", GREY),
+    Column("error_deg", "deg", "error (deg)", "error/error", PURPLE),
+    Column("duty_left", "", "duty left", "duty/left", RED),
+    Column("duty_right", "", "duty right", "duty/right", BLUE),
+    # the simulated joint (smajoint_mj/sim/joint.py SimJoint.telemetry)
+    *_sides("temp", "c", "T {side} (°C)", "wire/temperature"),
+    *_sides("xi", "", "ξ {side}", "wire/martensite"),
+    *_sides("stress", "mpa", "σ {side} (MPa)", "wire/stress"),
+    *_sides("strain", "", "ε {side}", "wire/strain"),
+    *_sides("tension", "n", "tension {side} (N)", "wire/tension"),
+    Column("fan", "", "fan", "other/fan", BLACK),
+    Column("plant_time_s", "s", "plant_time_s", "other/plant_time_s", GREY),
+    Column("theta_true_deg", "deg", "true θ, simulated (deg)", "angle/theta_true", LIGHT_GREEN),
+    Column("qpos_hinge_rad", "rad", "hinge qpos", ""),
+    Column("qpos_pulley_1_m", "m", "movable pulley 1 qpos", ""),
+    Column("qpos_pulley_2_m", "m", "movable pulley 2 qpos", ""),
+    # the PI controller's terms (controllers/pi.py AntagonisticPI.terms)
+    Column("p_left", "", "P left", "pi/p_left", RED),
+    Column("i_left", "", "I left", "pi/i_left", LIGHT_RED),
+    Column("p_right", "", "P right", "pi/p_right", BLUE),
+    Column("i_right", "", "I right", "pi/i_right", LIGHT_BLUE),
+    # the serial plant (hardware/serial_plant.py): duties the board reports it applied
+    Column("duty_left_applied", "", "duty left, applied by the board", "duty/left_applied", LIGHT_RED),
+    Column("duty_right_applied", "", "duty right, applied by the board", "duty/right_applied", LIGHT_BLUE),
+)
+CATALOGUE: dict[str, Column] = {c.name: c for c in COLUMNS}
+if len(CATALOGUE) != len(COLUMNS):  # a name listed twice would silently hide one entry
+    raise RuntimeError("smajoint_mj.core.columns: a column is listed twice")
+
+# The CSV's first columns, in this order (the run's main signals, then the wire state).
+CSV_FIRST: tuple[str, ...] = tuple(c.name for c in COLUMNS[:14])
+
+
+def ordered(names) -> list[str]:
+    """``names`` in catalogue order for a CSV: the main signals first, then the rest as given."""
+    names = list(names)
+    first = [c for c in CSV_FIRST if c in names]
+    return first + [c for c in names if c not in CSV_FIRST]
+
+
+def label(name: str) -> str:
+    c = CATALOGUE.get(name)
+    return c.label if c else name

@@ -1,0 +1,123 @@
+"""Figures with the panels of the paper's figures (matplotlib, headless)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from smajoint_mj.core.columns import CATALOGUE  # noqa: E402
+from smajoint_mj.experiments.paper import EXPERIMENTS, RunResult  # noqa: E402
+from smajoint_mj.experiments.spec import RunOptions  # noqa: E402
+
+
+def _colour(name: str):
+    """A column's colour from the catalogue (the same as in the rerun viewer)."""
+    return CATALOGUE[name].matplotlib_colour
+
+
+def _wire_panel(ax, c) -> None:
+    for side in ("left", "right"):
+        if f"temp_{side}_c" in c:
+            ax.plot(c["time_s"], c[f"temp_{side}_c"], color=_colour(f"temp_{side}_c"), label=f"T {side}")
+    ax.set_ylabel("wire temp (°C)")
+    ax2 = ax.twinx()
+    for side in ("left", "right"):
+        if f"xi_{side}" in c:
+            ax2.plot(c["time_s"], c[f"xi_{side}"], color=_colour(f"xi_{side}"), ls=":", label=f"ξ {side}")
+    ax2.set_ylabel("martensite fraction ξ")
+    ax2.set_ylim(-0.05, 1.05)
+    ax.legend(loc="upper left", fontsize=8)
+    ax2.legend(loc="upper right", fontsize=8)
+
+
+def _angle_pulse_panel(ax, c, run: RunResult) -> None:
+    """Fig. 8's panel: the angle with the heating pulse shaded (the pulse's length from its duties)."""
+    t = c["time_s"]
+    on = t[np.asarray(c.get("duty_left", np.zeros_like(t))) + np.asarray(c.get("duty_right", np.zeros_like(t))) > 0]
+    t_off = float(on[-1]) + float(run.meta.get("period_s", 0.0)) if on.size else 0.0
+    if t_off > 0:
+        ax.axvspan(0, t_off, color="orange", alpha=0.15, label="power on")
+        ax.axvspan(t_off, t[-1], color="tab:blue", alpha=0.08, label="power off")
+    ax.plot(t, c["theta_deg"], color="k", label="simulated angle")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
+def _angle_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["theta_ref_deg"], "k--", label="desired")
+    ax.plot(c["time_s"], c["theta_deg"], color=_colour("theta_deg"), label="actual")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
+def _angle_only_panel(ax, c, run) -> None:
+    """An open-loop run's angle (no reference to draw)."""
+    ax.plot(c["time_s"], c["theta_deg"], color="tab:green", label="measured angle")
+    ax.set_ylabel("θ (deg)")
+    ax.legend(fontsize=8)
+
+
+def _error_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["error_deg"], color=_colour("error_deg"))
+    ax.set_ylabel("error (deg)")
+
+
+def _duty_panel(ax, c, run) -> None:
+    ax.plot(c["time_s"], c["duty_left"], color=_colour("duty_left"), label="left")
+    ax.plot(c["time_s"], c["duty_right"], color=_colour("duty_right"), label="right")
+    ax.set_ylabel("duty cycle")
+    ax.legend(fontsize=8)
+
+
+# The panels an experiment's registry entry may name, top to bottom.
+PANELS = {
+    "angle_pulse": _angle_pulse_panel,
+    "angle": _angle_panel,
+    "angle_only": _angle_only_panel,
+    "error": _error_panel,
+    "duty": _duty_panel,
+    "wire": lambda ax, c, run: _wire_panel(ax, c),
+}
+
+
+def _plot_design_sweep(run: RunResult):
+    c = run.recording.columns
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for length in np.unique(c["length_mm"]):
+        sel = c["length_mm"] == length
+        line, = ax.plot(c["dr_mm"][sel], c["angle_model_deg"][sel], label=f"l = {length:g} mm")
+        ax.plot(c["dr_mm"][sel], c["angle_eq12_deg"][sel], ls=":", color=line.get_color())
+    ax.set_xlabel("r1 - r2 (mm)")
+    ax.set_ylabel("rotation θ1 (deg)")
+    ax.set_title("Rotation for a 2 % stroke: MJCF model (solid), Eq. 12 (dotted) (cf. Fig. 3)")
+    ax.set_ylim(0, 300)
+    ax.legend(fontsize=8, ncol=2)
+    return fig
+
+
+def plot_run(run: RunResult, path: Path) -> None:
+    """The figure of ``run``: its experiment's panels (registry entry), or Fig. 3 for the design sweep."""
+    if run.name == "design-sweep":
+        fig = _plot_design_sweep(run)
+    else:
+        exp = EXPERIMENTS[run.name]
+        c = run.recording.columns
+        panels = exp.panels
+        fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.25 * len(panels) + 0.5 * (len(panels) < 3) * 1.5),
+                                 sharex=True, squeeze=False)
+        axes = axes[:, 0]
+        for ax, panel in zip(axes, panels):
+            PANELS[panel](ax, c, run)
+        axes[0].set_title(exp.title(exp.resolve(RunOptions(freq_hz=run.meta.get("freq_hz"),
+                                                           seed=run.meta.get("seed")))))
+        if len(panels) > 2:
+            for ax, letter in zip(axes, "abcdefgh"):
+                ax.text(-0.08, 1.0, f"({letter})", transform=ax.transAxes, fontsize=10)
+        axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,262 @@
+"""Parameter sweeps: every combination of the given values, on all cores, batched per core.
+
+``smajoint sweep open-loop --vary wire.length_mm=50:120:8 --vary joint.r2_mm=8.2:12.2:5``
+is Fig. 3 as a dynamic open-loop sweep. The variants are split over worker processes;
+each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.sim.batch`);
+``--ray`` sends the same chunks to a Ray runtime or cluster (:mod:`smajoint_mj.studies.executor`).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from smajoint_mj.core.params import JointParams, ParamError
+
+MAX_BATCH = 64  # bigger batches gain nothing more (scripts/bench.py) and use more memory
+MAX_VALUES = 1000  # values of one --vary axis
+MAX_VARIANTS = 4096  # variants of one sweep
+MAX_VARIANT_TICKS = 20_000_000  # variants x control ticks (~25 min of compute here; ~40 MB per 64 variants)
+
+
+@dataclass
+class Axis:
+    key: str
+    values: list
+
+
+def parse_axis(text: str) -> Axis:
+    """``section.key=a:b:n`` (n values from a to b) or ``section.key=v1,v2,...``."""
+    if "=" not in text:
+        raise ParamError(f"--vary expects section.key=a:b:n or section.key=v1,v2; got '{text}'")
+    key, spec = (s.strip() for s in text.split("=", 1))
+    try:
+        if ":" in spec:
+            a, b, n = spec.split(":")
+            n = int(n)
+            if n < 1:
+                raise ValueError
+            if n > MAX_VALUES:
+                raise ParamError(f"--vary {key}: {n} values; at most {MAX_VALUES} per axis")
+            a, b = float(a), float(b)
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError
+            values = [float(v) for v in np.linspace(a, b, n)]
+        else:
+            values = [_number_or_text(v) for v in spec.split(",") if v.strip()]
+    except ValueError:
+        raise ParamError(f"--vary {key}: cannot read '{spec}' (use a:b:n or v1,v2,...)") from None
+    if not values:
+        raise ParamError(f"--vary {key}: no values")
+    if len(values) > MAX_VALUES:
+        raise ParamError(f"--vary {key}: {len(values)} values; at most {MAX_VALUES} per axis")
+    return Axis(key, values)
+
+
+def _number_or_text(v: str):
+    v = v.strip()
+    for cast in (int, float):
+        try:
+            return cast(v)
+        except ValueError:
+            pass
+    return v
+
+
+def make_variants(base: JointParams, axes: list[Axis]) -> tuple[list[dict], list[JointParams]]:
+    """The cartesian product of the axes, each checked like a parameter file (one-line errors)."""
+    total = math.prod(len(a.values) for a in axes)
+    if total > MAX_VARIANTS:
+        raise ParamError(f"--vary: {total} combinations; at most {MAX_VARIANTS} variants per sweep")
+    settings, variants = [], []
+    for combo in itertools.product(*(a.values for a in axes)):
+        overrides = {a.key: v for a, v in zip(axes, combo)}
+        variants.append(base.with_overrides(overrides, origin="--vary"))
+        settings.append(overrides)
+    return settings, variants
+
+
+def common_stable_timestep(variants: list[JointParams]) -> float | None:
+    """A time step that divides the control period and is stable for every variant, or None if the
+    variants' own time step already is (variants step together, so they share one)."""
+    from smajoint_mj.sim.joint import max_stable_timestep
+
+    dt = variants[0].sim.timestep_s
+    limit = min(max_stable_timestep(p) for p in variants)
+    if dt <= limit:
+        return None
+    period = variants[0].control.period_s
+    return period / math.ceil(period / limit)
+
+
+def metric_names(name: str, params: JointParams, duration=None, freq=None, seed=None) -> list[str]:
+    """The metrics experiment ``name`` reports for a run of this length, without running it: its
+    metrics function on a recording that follows the reference exactly (a dry computation)."""
+    from smajoint_mj.experiments.loop import Recording, tick_count
+    from smajoint_mj.experiments.paper import EXPERIMENTS
+    from smajoint_mj.experiments.spec import RunOptions
+
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    d = duration if duration is not None else exp.duration_s(opts)
+    t = np.arange(tick_count(d, params.control.period_s)) * params.control.period_s
+    reference = exp.reference(opts)
+    ref = np.array([reference(x) for x in t])
+    # every catalogued column a simulated run records (zeros: the wire state, the duties), the
+    # angle on the reference; a metrics function may read any of them
+    from smajoint_mj.core.columns import CATALOGUE
+
+    cols = {name: np.zeros_like(t) for name in CATALOGUE}
+    cols.update(time_s=t, theta_deg=ref, theta_ref_deg=ref, theta_true_deg=ref)
+    return list(exp.metrics(Recording(cols), opts))
+
+
+def non_finite(rec) -> str:
+    """The first state quantity of ``rec`` that is not finite, and when ("" if none)."""
+    from smajoint_mj.core.plant import STATE_COLUMNS
+
+    for col in STATE_COLUMNS:
+        if col in rec.columns:
+            bad = np.flatnonzero(~np.isfinite(rec.columns[col]))
+            if bad.size:
+                return f"{col} non-finite at t = {rec.columns['time_s'][bad[0]]:.3f} s"
+    return ""
+
+
+def _run_chunk(args):
+    """Metrics and the first non-finite quantity of every variant of a chunk; None if interrupted."""
+    name, variants, duration, freq, seed = args
+    from smajoint_mj.core import signals
+    from smajoint_mj.experiments.batch import run_batch
+
+    try:
+        results = run_batch(name, variants, duration=duration, freq=freq, seed=seed,
+                            on_tick=lambda k: signals.check_stop())
+    except KeyboardInterrupt:
+        if not signals.in_worker():
+            raise
+        return None
+    return [(r.metrics, non_finite(r.recording)) for r in results]
+
+
+def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
+              progress=None, seed: int | None = None, ray: str | None = None) -> list[dict]:
+    """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish.
+
+    The variants go out in chunks (each batched in one MuJoCo model): local worker processes,
+    or Ray tasks through :func:`smajoint_mj.studies.executor.map_chunks` with ``ray`` ("local", "auto" or
+    "HOST:PORT"). The chunks are the same either way, so the metrics are too. The returned list's
+    ``retries`` says how many chunks were resubmitted. A signal raises ``KeyboardInterrupt``
+    (:func:`run_sweep_kept` keeps the variants done instead).
+    """
+    from smajoint_mj.studies.executor import Results
+
+    results, stopped_by = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed, ray)
+    if stopped_by:
+        raise KeyboardInterrupt(stopped_by)
+    out = Results(m for m, _ in results)
+    out.backend, out.retries = results.backend, results.retries
+    return out
+
+
+def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
+                   progress=None, seed: int | None = None, ray: str | None = None) -> tuple[list, str]:
+    """``([(metrics, problem) or None per variant], stopped_by)``: a signal (``stopped_by``, e.g.
+    "SIGTERM") ends the sweep and keeps the variants done so far (None for the others); ``problem``
+    names a variant's first non-finite quantity ("" if none)."""
+    from concurrent.futures import ProcessPoolExecutor, wait
+
+    from smajoint_mj.core import signals
+    from smajoint_mj.studies.executor import Results, map_chunks
+
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
+    per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
+    chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
+    tasks = [(name, c, duration, freq, seed) for c in chunks]
+    out: list = [None] * len(tasks)
+    stopped_by = ""
+    backend, retries = "local", 0
+    if ray is not None:  # Ray tasks: a signal ends the sweep (Ray's workers are Ray's), nothing kept
+        try:
+            done = map_chunks(_run_chunk, tasks, jobs=jobs, ray=ray,
+                              progress=(lambda i: progress(len(chunks[i]))) if progress else None)
+            out, backend, retries = list(done), done.backend, done.retries
+        except KeyboardInterrupt as err:
+            stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+    elif jobs == 1:
+        for i, t in enumerate(tasks):
+            try:
+                out[i] = _run_chunk(t)
+            except KeyboardInterrupt as err:  # the main process's signal (no worker between)
+                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+                break
+            if progress:
+                progress(len(t[1]))
+    else:
+        stop = signals.make_stop()
+        with ProcessPoolExecutor(max_workers=jobs, initializer=signals.install_worker, initargs=(stop,)) as pool:
+            futures = [pool.submit(_run_chunk, t) for t in tasks]
+            try:
+                for i, f in enumerate(futures):
+                    out[i] = f.result()
+                    if progress and out[i] is not None:
+                        progress(len(tasks[i][1]))
+            except KeyboardInterrupt as err:
+                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+                signals.stop_workers(stop, stopped_by)
+                with signals.deferred():
+                    for f in futures:
+                        f.cancel()
+                    wait(futures)
+                    for i, f in enumerate(futures):
+                        if not f.cancelled() and f.exception() is None:
+                            out[i] = f.result()
+            if stop.value and not stopped_by:  # a worker was signalled on its own
+                import signal as _signal
+
+                stopped_by = _signal.Signals(stop.value).name
+    flat = Results()
+    for t, chunk in zip(tasks, out):
+        flat.extend(chunk if chunk is not None else [None] * len(t[1]))
+    flat.backend, flat.retries = backend, retries
+    return flat, stopped_by
+
+
+def plot_sweep(settings: list[dict], metrics: list[dict], axes: list[Axis], metric: str, path, title: str):
+    """Plot ``metric`` over the first axis, one line per value of the second (``path``: written whole)."""
+    from smajoint_mj.core.files import atomic_path
+
+    with atomic_path(path) as tmp:
+        _plot_sweep(settings, metrics, axes, metric, tmp, title)
+
+
+def _plot_sweep(settings, metrics, axes, metric, path, title) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x_axis = axes[0]
+    groups = axes[1].values if len(axes) > 1 else [None]
+    for g in groups:
+        xs, ys = [], []
+        for s, m in zip(settings, metrics):
+            if g is None or s[axes[1].key] == g:
+                xs.append(s[x_axis.key])
+                ys.append(m.get(metric, math.nan))
+        label = f"{axes[1].key} = {g:g}" if g is not None and isinstance(g, (int, float)) else (
+            f"{axes[1].key} = {g}" if g is not None else None)
+        ax.plot(xs, ys, marker="o", label=label)
+    ax.set_xlabel(x_axis.key)
+    ax.set_ylabel(metric)
+    ax.set_title(title)
+    if len(axes) > 1:
+        ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
