@@ -232,11 +232,11 @@ def test_fresh_venv_first_and_second_run_use_the_compiled_cache(tmp_path):
     assert first["compiled"] and second["compiled"] and first["signatures"] == second["signatures"] == 1
     assert first["misses"] == 1 and first["hits"] == 0  # compiled, and written to the cache
     assert second["hits"] == 1 and second["misses"] == 0  # loaded from the cache: no compilation
-    assert list((tmp_path / "src" / "smajoint_mj" / "__pycache__").glob("slaved._run_py-*.nbi"))
+    assert list((tmp_path / "src" / "smajoint_mj" / "sim" / "__pycache__").glob("slaved._run_py-*.nbi"))
     assert first["qpos"] == second["qpos"] and first["state"] == second["state"]
     assert first["qpos"][0] > 0.1  # it moved
     # the kernel inlines sma.py's step: an edit there must invalidate the cached kernel too
-    sma_py = tmp_path / "src" / "smajoint_mj" / "sma.py"
+    sma_py = tmp_path / "src" / "smajoint_mj" / "core" / "sma.py"
     sma_py.write_text(sma_py.read_text() + "\n# edited\n")
     r = subprocess.run([str(python), "-c", FRESH_RUN], capture_output=True, text=True, env=env,
                        cwd=tmp_path, timeout=300, check=False)

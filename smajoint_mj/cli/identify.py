@@ -150,17 +150,10 @@ def write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_t
 def cmd_targets(args) -> int:
     """``smajoint identify --targets paper``: the fit to the paper's reported numbers, and its report."""
     from smajoint_mj.studies.executor import ray_session
+    from smajoint_mj.studies.identify.fit import parse_fit, run_fit, with_values
+    from smajoint_mj.studies.identify.replay import default_jobs, shutdown
     from smajoint_mj.studies.identify.report import params_toml, print_table, write_json
-    from smajoint_mj.studies.identify.targets import (
-        PAPER_FIT,
-        default_jobs,
-        parse_fit,
-        run_fit,
-        shutdown,
-        target_problem,
-        target_table,
-        with_values,
-    )
+    from smajoint_mj.studies.identify.targets import PAPER_FIT, target_problem, target_table
 
     base = load_params(args)
     fit = parse_fit(args.fit or PAPER_FIT, base)
