@@ -52,16 +52,19 @@ class PIController:
 
     def __post_init__(self) -> None:
         if self.kc is None:
-            self.kc = self.ki / self.kp if self.kp else 0.0
+            kc = back_calculation_gain(self.kp, self.ki)
+            self.kc = float(kc) if np.ndim(kc) == 0 else kc
 
-    def update(self, error: float, dt: float) -> float:
+    def update(self, error: float, dt: float, extra: float = 0.0) -> float:
         """Advance by ``dt`` seconds with error ``error`` (degrees); return the duty in [u_min, u_max].
 
         ``error`` may be an array (one entry per joint): the state then becomes arrays too.
+        ``extra`` is added to u before the saturation (a bias or a derivative term a caller adds;
+        the back-calculation sees it like the rest of u); 0 in the paper's law.
         """
         self.p_term = self.kp * error
         self.i_term = self.integral
-        u = self.p_term + self.i_term
+        u = self.p_term + self.i_term + extra
         # np.clip so that arrays of errors (many joints at once) work with the same code
         u_s = np.clip(u, self.u_min, self.u_max) if isinstance(u, np.ndarray) else min(max(u, self.u_min), self.u_max)
         # Back-calculation: while saturated, (u_s - u) pulls the integral back.

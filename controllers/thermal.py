@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smajoint_mj.core.params import ZERO_C_K, JointParams
+from smajoint_mj.core.power import duty_fraction, wire_power
 
 
 @dataclass(frozen=True)
@@ -23,26 +24,25 @@ class HeatLaw:
     h0: float  # W/(m^2 K), fan on (Table 2)
     h2: float  # W/(m^2 K^3), T in deg C (Eq. 9)
     t_ambient: float  # K
-    full_power: float  # W in one wire at duty 1 (the drive's efficiency included, as in the wire model)
-    pwm_power: bool  # P = duty P_full (pwm) or duty^2 P_full (Eq. 19, average voltage)
+    full_power: float  # W in one wire at duty 1: power.wire_power(1, params) / n (efficiency included)
+    pwm_power: bool  # P = duty P_full (pwm) or duty^2 P_full (Eq. 19, average voltage): power.duty_fraction
     levels: int  # PWM levels the board applies (8 bit: 255)
 
     @classmethod
     def from_params(cls, params: JointParams) -> HeatLaw:
         s = params.si()
-        v = s.supply_voltage / (s.n_wires if s.series else 1)  # series wires share the supply
-        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient, s.drive_efficiency * v * v / s.resistance,
-                   s.pwm_power, params.drive.pwm_levels)
+        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient,
+                   float(wire_power(1.0, s)) / s.n_wires, s.pwm_power, params.drive.pwm_levels)
 
     def conductance(self, temp_k):
         t_c = temp_k - ZERO_C_K
         return (self.h0 + self.h2 * t_c * t_c) * self.surface  # W/K
 
     def power(self, duty):
-        d = np.clip(duty, 0.0, 1.0)
-        return self.full_power * (d if self.pwm_power else d * d)
+        return self.full_power * duty_fraction(duty, self.pwm_power)
 
     def duty_for_power(self, power):
+        """The inverse of :meth:`power` (of :func:`~smajoint_mj.core.power.duty_fraction`)."""
         x = np.clip(power / self.full_power, 0.0, 1.0)
         return x if self.pwm_power else np.sqrt(x)
 

@@ -198,9 +198,9 @@ def control_bench(log) -> dict:
 
     Each runs its own 0.1 Hz sine on the nominal twin (registry default gains), then a fresh copy
     replays that run's reference and measured angle tick by tick
-    (:func:`smajoint_mj.core.control_metrics.update_time_us`, the one ``compare-controllers`` reports)."""
+    (:func:`smajoint_mj.core.metrics.update_time_us`, the one ``compare-controllers`` reports)."""
     from controllers.registry import CONTROLLERS, make_controller
-    from smajoint_mj.core.control_metrics import update_time_us
+    from smajoint_mj.core.metrics import update_time_us
 
     p = JointParams()
     period = p.control.period_s

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # short name -> the module mutmut names its mutants by
 MODULES = {
     "metrics": "smajoint_mj.core.metrics",
-    "control_metrics": "smajoint_mj.core.control_metrics",
+    "power": "smajoint_mj.core.power",
     "experiments": "smajoint_mj.experiments.paper",
     "registry": "smajoint_mj.experiments.spec",
     "pi": "controllers.pi",

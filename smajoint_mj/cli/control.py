@@ -24,6 +24,7 @@ from smajoint_mj.cli.common import (
     progress_bar,
 )
 from smajoint_mj.experiments.paper import EXPERIMENTS
+from smajoint_mj.io.output import json_safe
 
 
 def _design_params(args, fallback):
@@ -114,10 +115,10 @@ def cmd_tune(args) -> int:
         w = csv.DictWriter(f, fieldnames=list(result.history[0]))
         w.writeheader()
         w.writerows(result.history)
-    (out / "summary.json").write_text(json.dumps({
+    (out / "summary.json").write_text(json.dumps(json_safe({
         "controller": args.controller, "experiment": args.experiment, "freq_hz": freq, "start": result.start,
         "best": result.best, "start_metrics": result.start_metrics, "best_metrics": result.best_metrics,
-        "wall_s": wall, "backend": f"ray ({args.ray})" if args.ray else "local"}, indent=2, default=lambda v: None) + "\n")
+        "wall_s": wall, "backend": f"ray ({args.ray})" if args.ray else "local"}), indent=2, default=lambda v: None) + "\n")
     print(f"{'':14s} {'objective':>10s} {'rmse_deg':>9s} {'peak_deg':>9s} {'T_peak_c':>9s}  gains")
     for label, g, m in (("start", result.start, result.start_metrics), ("best", result.best, result.best_metrics)):
         peak = m.get("overshoot_max_deg") if args.experiment == "step" else m.get("peak_abs_error_after_start_deg")

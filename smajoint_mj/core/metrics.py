@@ -1,36 +1,57 @@
-"""Run metrics, computed from a run's columns (time in s, angles in degrees).
+"""Run metrics, computed from a run's columns (time in s, angles in degrees, duties 0..1): the
+paper's experiments, the controller comparison, tuning and identification all read these.
 
-Response time (the paper does not define it): for a step at t_k from the angle
-theta_0 measured at t_k to the angle theta_f the joint settles at (the mean over
-the last 0.5 s before the next step), the time until theta first covers 90 % of
-theta_f - theta_0. This is the usual 90 % response time; it is measured against
-where the joint settles, not against the reference, because the step preset is
-almost pure P control and leaves a steady offset.
+One definition per quantity, and one key per definition (the paper reports only RMSE, peak
+error and response time; the rest are ours):
 
-Control metrics (for comparing controllers on the staircase; the paper reports none of them):
+* **tracking** (:func:`tracking_metrics`): the error is ref - theta; ``rmse_deg``,
+  ``peak_abs_error_deg``, ``mean_error_deg``, and after the cold start (t >= ``COLD_START_S``,
+  while the wires first heat from ambient to A_s) ``rmse_after_start_deg`` and
+  ``peak_abs_error_after_start_deg``.
+* **response time** of a step (the paper does not define it): from the step at t_k, where the
+  angle is theta_0, until theta first covers ``RESPONSE_FRACTION`` (90 %) of theta_f - theta_0,
+  theta_f the angle the joint settles at (the mean over the last ``SETTLE_WINDOW_S`` before
+  the next step). Measured against where the joint settles, not against the reference, because
+  the step preset is almost pure P control and leaves a steady offset.
+* **overshoot** of a step: how far theta goes past the step's reference level, in the
+  direction of the reference's change at the step (0 if it never does). Measured against the
+  reference: a comparison asks "did it pass the target".
+* **settling**, two quantities under two names: ``settle_to_final``, the time from the step
+  until theta stays within the band of its settled angle theta_f (how long the transient
+  lasts, offset or not); ``settle_to_ref``, the time until theta stays within the band of the
+  reference level (how long until it holds the target). The band is one ADC count
+  (:func:`smajoint_mj.core.sensor.one_count_deg` of the run's sensor), inclusive: narrower
+  cannot be resolved.
+* **hold ripple**: the peak-to-peak angle over the last ``HOLD_WINDOW_S`` of each step; above
+  ``LIMIT_CYCLE_COUNTS`` counts it is a limit cycle (``limit_cycle`` = 1).
+* **electrical energy** (:func:`electrical_energy_j`) and the wires' peak temperature and
+  stress (:func:`wire_metrics`).
 
-* overshoot, per step: how far the angle goes past the step's reference level, in the
-  direction of the step (0 if it never does); measured against the reference, because a
-  controller comparison asks "did it pass the target", and P control may never reach it;
-* settling time, per step: from the step until the angle stays within ``SETTLING_BAND_DEG``
-  (one ADC count) of the angle it settles at (the same settled angle as the response time);
-* electrical energy: what the MOSFETs draw from the supply, see :func:`electrical_energy_j`.
+Values that are not numbers: **"never settled" is ``inf``** (theta is outside the band on the
+step's last sample): it is a settling time longer than any, so a max or a mean over steps that
+include one is ``inf`` too, and an objective ranks it last. **NaN means undefined**: no step
+change (no overshoot direction), no sample in a window, no complete step; means and maxima
+leave NaN steps out. summary.json writes ``inf`` as the string "inf" and NaN as null; CSV and
+the terminal write ``inf`` and ``nan`` (the comparison's table: "never" and "-").
 """
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable, Mapping
 
 import numpy as np
+
+from smajoint_mj.core.power import wire_power
 
 SETTLE_WINDOW_S = 0.5
 RESPONSE_FRACTION = 0.9
 MIN_RESPONSE_DEG = 1.0  # a step that moves the joint less than this has no response time
-
-
 COLD_START_S = 2.0  # the wires first have to heat from ambient to A_s
-# One count of the UNO's 10-bit ADC over the encoder's 360 deg (Section 4.1): a band narrower
-# than this cannot be resolved by the sensor.
-SETTLING_BAND_DEG = 360.0 / 1024
+HOLD_WINDOW_S = 2.0
+LIMIT_CYCLE_COUNTS = 3  # a hold ripple of more than 3 counts (1.05 deg at 10 bits) is a sustained oscillation
+BAND_SLACK_DEG = 1e-9  # a sample exactly one count away (up to rounding) is inside the band
+NEVER = math.inf  # a step that never settled
 
 
 def tracking_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray) -> dict[str, float]:
@@ -42,15 +63,21 @@ def tracking_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray) -> dict[
     }
     warm = t >= COLD_START_S
     if warm.any():
+        out["rmse_after_start_deg"] = float(np.sqrt(np.mean(err[warm] ** 2)))
         out["peak_abs_error_after_start_deg"] = float(np.max(np.abs(err[warm])))
     return out
 
 
-def response_times(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int) -> list[float]:
-    times = []
+def _step_windows(t: np.ndarray, step_period_s: float, n_steps: int):
+    """(t0, t1, mask) for each step k: the samples from t0 = k period up to the next step."""
     for k in range(n_steps):
         t0, t1 = k * step_period_s, (k + 1) * step_period_s
-        window = (t >= t0) & (t < t1 - 1e-9)
+        yield t0, t1, (t >= t0) & (t < t1 - 1e-9)
+
+
+def response_times(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int) -> list[float]:
+    times = []
+    for t0, t1, window in _step_windows(t, step_period_s, n_steps):
         if not window.any():
             times.append(math.nan)
             continue
@@ -69,13 +96,6 @@ def response_times(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_ste
     return times
 
 
-def _step_windows(t: np.ndarray, step_period_s: float, n_steps: int):
-    """(k, t0, t1, mask) for each step k: the samples from t0 = k period up to the next step."""
-    for k in range(n_steps):
-        t0, t1 = k * step_period_s, (k + 1) * step_period_s
-        yield k, t0, t1, (t >= t0) & (t < t1 - 1e-9)
-
-
 def overshoots_deg(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, step_period_s: float,
                    n_steps: int) -> list[float]:
     """Per step: max(0, how far theta passes the step's reference level in the step's direction).
@@ -84,7 +104,7 @@ def overshoots_deg(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, step_perio
     it; for the first step from the angle at t = 0). NaN for a step with no samples or no change.
     """
     out = []
-    for _, _, _, window in _step_windows(t, step_period_s, n_steps):
+    for _, _, window in _step_windows(t, step_period_s, n_steps):
         idx = np.nonzero(window)[0]
         if idx.size == 0:
             out.append(math.nan)
@@ -100,76 +120,99 @@ def overshoots_deg(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, step_perio
     return out
 
 
-def settling_times(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int,
-                   band_deg: float = SETTLING_BAND_DEG) -> list[float]:
+def _settle_time(tw: np.ndarray, th: np.ndarray, target, t0: float, band_deg: float) -> float:
+    """From t0 until ``th`` stays within ``band_deg`` of ``target``: 0 if inside from the first
+    sample, NEVER if outside on the last."""
+    outside = np.nonzero(np.abs(th - target) > band_deg + BAND_SLACK_DEG)[0]
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == th.size - 1:
+        return NEVER
+    return float(tw[outside[-1] + 1] - t0)
+
+
+def settle_to_final_s(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int,
+                      band_deg: float) -> list[float]:
     """Per step: time from the step until theta stays within ``band_deg`` of its settled angle.
 
     The settled angle is the mean over the last ``SETTLE_WINDOW_S`` before the next step (as for
-    the response time). 0 if it is inside the band from the first sample; NaN if it leaves the band
-    at the last sample (it never settled) or the step has no settle window.
+    the response time). NEVER if theta is outside the band on the step's last sample; NaN if the
+    step has no settle window.
     """
     out = []
-    for _, t0, t1, window in _step_windows(t, step_period_s, n_steps):
+    for t0, t1, window in _step_windows(t, step_period_s, n_steps):
         tw, th = t[window], theta[window]
         settle = tw >= t1 - SETTLE_WINDOW_S
-        if not settle.any():
-            out.append(math.nan)
-            continue
-        outside = np.nonzero(np.abs(th - float(np.mean(th[settle]))) > band_deg)[0]
-        if outside.size == 0:
-            out.append(0.0)
-        elif outside[-1] == th.size - 1:
-            out.append(math.nan)
-        else:
-            out.append(float(tw[outside[-1] + 1] - t0))
+        out.append(_settle_time(tw, th, float(np.mean(th[settle])), t0, band_deg) if settle.any() else math.nan)
     return out
 
 
-def side_resistance_ohm(params) -> float:
-    """One side's bundle resistance: n wires of R_0 l in series (n R) or in parallel (R / n)."""
-    si = params.si()
-    return si.resistance * si.n_wires if si.series else si.resistance / si.n_wires
+def settle_to_ref_s(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, step_period_s: float, n_steps: int,
+                    band_deg: float) -> list[float]:
+    """Per step: time from the step until theta stays within ``band_deg`` of the step's reference
+    level (the reference at its first sample).
 
-
-def electrical_energy_j(t: np.ndarray, duty_left: np.ndarray, duty_right: np.ndarray, params) -> float:
-    """Energy the two MOSFETs draw from the supply, J: E = sum over sides of duty V^2 / R_side dt.
-
-    V is ``drive.supply_voltage_v`` (Section 4.1: 4.5 V) and R_side the side's bundle resistance
-    (:func:`side_resistance_ohm`); a switched MOSFET at duty d delivers d V^2 / R on average. Each
-    duty is held from its sample to the next (as the loop writes it), so dt is the gap to the next
-    sample and the last sample, which nothing follows, adds nothing. The wires' Joule heat in the
-    default ``drive.power_model = "average_voltage"`` (Eq. 19, (d V)^2 / R) is smaller than this.
+    NEVER if theta is outside the band on the step's last sample; NaN for a step without samples.
     """
-    t = np.asarray(t, float)
-    if t.size < 2:
-        return 0.0
-    duty = np.clip(duty_left, 0, 1) + np.clip(duty_right, 0, 1)
-    v = params.drive.supply_voltage_v
-    return float(np.sum(duty[:-1] * np.diff(t)) * v * v / side_resistance_ohm(params))
+    out = []
+    for t0, _, window in _step_windows(t, step_period_s, n_steps):
+        tw, th = t[window], theta[window]
+        out.append(_settle_time(tw, th, float(ref[window][0]), t0, band_deg) if tw.size else math.nan)
+    return out
 
 
-def _nanmean(values) -> float:
-    v = [x for x in values if not math.isnan(x)]
+def hold_ripples_deg(t: np.ndarray, theta: np.ndarray, step_period_s: float, n_steps: int) -> list[float]:
+    """Per step: the peak-to-peak theta over its last ``HOLD_WINDOW_S``; NaN without samples there."""
+    out = []
+    for _, t1, window in _step_windows(t, step_period_s, n_steps):
+        hold = window & (t >= t1 - HOLD_WINDOW_S)
+        out.append(float(np.ptp(theta[hold])) if hold.any() else math.nan)
+    return out
+
+
+def _defined(values) -> list[float]:
+    return [x for x in values if not math.isnan(x)]
+
+
+def _mean(values) -> float:
+    """The mean over the defined (non-NaN) values; NEVER if one of them is; NaN if none is."""
+    v = _defined(values)
     return float(np.mean(v)) if v else math.nan
 
 
-def step_metrics(t, theta, ref, step_period_s: float, phases: dict[str, range]) -> dict[str, float]:
+def _max(values) -> float:
+    v = _defined(values)
+    return float(max(v)) if v else math.nan
+
+
+def step_metrics(t, theta, ref, step_period_s: float, phases: dict[str, range], band_deg: float) -> dict[str, float]:
+    """Everything about a staircase: tracking, and per complete step response time, overshoot,
+    both settling times, hold ripple, with their means (and maxima) over the steps.
+
+    ``phases`` names groups of steps (their response-time means); steps past the last phase
+    and an incomplete last step are left out. ``band_deg`` is one count of the run's sensor
+    (:func:`smajoint_mj.core.sensor.one_count_deg`).
+    """
     out = tracking_metrics(t, theta, ref)
     n_steps = max(max(r) for r in phases.values()) + 1
     n_done = math.floor((t[-1] + 1e-9) / step_period_s)  # complete steps only
-    rts = response_times(t, theta, step_period_s, min(n_steps, n_done))
+    n = min(n_steps, n_done)
+    rts = response_times(t, theta, step_period_s, n)
     for i, rt in enumerate(rts):
         out[f"response_time_step{i + 1}_s"] = rt
-    out["response_time_mean_s"] = _nanmean(rts)
+    out["response_time_mean_s"] = _mean(rts)
     for phase, idx in phases.items():
-        out[f"response_time_{phase}_s"] = _nanmean([rts[i] for i in idx if i < len(rts)])
-    n = min(n_steps, n_done)
-    for name, values in (("overshoot", overshoots_deg(t, theta, ref, step_period_s, n)),
-                         ("settling_time", settling_times(t, theta, step_period_s, n))):
-        unit = "deg" if name == "overshoot" else "s"
+        out[f"response_time_{phase}_s"] = _mean([rts[i] for i in idx if i < len(rts)])
+    for name, unit, values in (
+            ("overshoot", "deg", overshoots_deg(t, theta, ref, step_period_s, n)),
+            ("settle_to_final", "s", settle_to_final_s(t, theta, step_period_s, n, band_deg)),
+            ("settle_to_ref", "s", settle_to_ref_s(t, theta, ref, step_period_s, n, band_deg))):
         for i, v in enumerate(values):
             out[f"{name}_step{i + 1}_{unit}"] = v
-        out[f"{name}_mean_{unit}"] = _nanmean(values)
+        out[f"{name}_mean_{unit}"] = _mean(values)
+        out[f"{name}_max_{unit}"] = _max(values)
+    out["hold_ripple_max_deg"] = ripple = _max(hold_ripples_deg(t, theta, step_period_s, n))
+    out["limit_cycle"] = float(ripple > LIMIT_CYCLE_COUNTS * band_deg + BAND_SLACK_DEG)  # NaN: no
     return out
 
 
@@ -181,3 +224,58 @@ def open_loop_metrics(t, theta, on_time_s: float) -> dict[str, float]:
         "final_angle_deg": float(theta[-1]),
         "angle_at_power_off_deg": float(np.interp(on_time_s, t, theta)),
     }
+
+
+def electrical_energy_j(t, duty_left, duty_right, params) -> float:
+    """Electrical energy into both bundles, J: the sum over samples of
+    (wire_power(d_left) + wire_power(d_right)) (t[k+1] - t[k]).
+
+    :func:`smajoint_mj.core.power.wire_power` (Eq. 9, 19; the drive's efficiency included) is
+    the power the wire model heats with. Each duty is held from its sample to the next (as the
+    loop writes it); the last sample, which nothing follows (the loop ends at zero duty), adds
+    nothing.
+    """
+    t = np.asarray(t, float)
+    if t.size < 2:
+        return 0.0
+    power = wire_power(duty_left, params) + wire_power(duty_right, params)
+    return float(np.sum(power[:-1] * np.diff(t)))
+
+
+def wire_metrics(rec, params) -> dict[str, float]:
+    """What the wires went through in a simulated run: peak temperature and stress (either side)
+    and the electrical energy (:func:`electrical_energy_j`)."""
+    return {
+        "peak_temp_c": float(max(np.max(rec["temp_left_c"]), np.max(rec["temp_right_c"]))),
+        "peak_stress_mpa": float(max(np.max(rec["stress_left_mpa"]), np.max(rec["stress_right_mpa"]))),
+        "energy_j": electrical_energy_j(rec["time_s"], rec["duty_left"], rec["duty_right"], params),
+    }
+
+
+def combine(*parts: Mapping[str, float]) -> dict[str, float]:
+    """One dict of metrics from several; a key in two of them is a bug (one would hide the other)."""
+    out: dict[str, float] = {}
+    for part in parts:
+        twice = out.keys() & part.keys()
+        if twice:
+            raise ValueError(f"metric {sorted(twice)[0]!r} computed twice")
+        out.update(part)
+    return out
+
+
+def update_time_us(make: Callable[[], object], ref_deg, theta_deg, period_s: float, repeat: int = 3) -> dict:
+    """Wall time of one ``update`` (and its ``terms``) of a fresh scalar controller from ``make()``,
+    replaying a recorded run's reference and measured angle tick by tick: the median and the worst
+    tick, us. Each tick's time is the least over ``repeat`` replays (a preempted tick is the
+    machine's, not the controller's; what stays is the controller's own worst case)."""
+    best = None
+    for _ in range(repeat):
+        c = make()
+        times = np.empty(len(ref_deg))
+        for k, (r, th) in enumerate(zip(ref_deg, theta_deg)):
+            t0 = time.perf_counter()
+            c.update(float(r), float(th), period_s)
+            c.terms()
+            times[k] = time.perf_counter() - t0
+        best = times if best is None else np.minimum(best, times)
+    return {"median_us": float(np.median(best) * 1e6), "max_us": float(np.max(best) * 1e6)}

@@ -14,6 +14,12 @@ import numpy as np
 from smajoint_mj.core.params import SensorParams
 
 
+def one_count_deg(p: SensorParams) -> float:
+    """The angle one ADC count stands for: the encoder's range over 2^bits (Section 4.1's BRT38
+    over the UNO's 10 bits: 360 / 1024 = 0.352 deg). The narrowest band the sensor resolves."""
+    return p.encoder_range_deg / 2**p.adc_bits
+
+
 class Encoder:
     """Angle -> volts -> ADC counts -> measured angle, with optional noise.
 
@@ -66,4 +72,4 @@ class Encoder:
 
     @property
     def resolution_rad(self) -> float:
-        return self.p.adc_vref_v / self.full_scale / self.volts_per_rad
+        return math.radians(one_count_deg(self.p))

@@ -63,6 +63,7 @@ import math
 import numpy as np
 
 from smajoint_mj.core.params import ZERO_C_K, SiParams
+from smajoint_mj.core.power import wire_power
 
 try:
     from numba import njit
@@ -77,11 +78,10 @@ _TINY = 1e-12
 CONST_FIELDS = (
     "E_A", "E_M", "eps_L", "n_wires", "area", "length", "As", "Af", "Ms", "Mf", "C_A", "C_M",
     "heat_capacity",  # m c_p of one wire, J/K
-    "resistance",  # one wire, ohm
+    "full_power",  # W in one wire at duty 1: power.wire_power(1, params) / n (drive efficiency included)
     "surface",  # one wire, m^2
-    "series",  # 1: the bundle's wires are electrically in series; 0: in parallel
-    "h0_forced", "h2_forced", "h0_natural", "h2_natural", "T_ambient", "supply_voltage",
-    "pwm_power",  # 1: P = duty V^2 / R; 0: Eq. 19's P = (duty V)^2 / R
+    "h0_forced", "h2_forced", "h0_natural", "h2_natural", "T_ambient",
+    "pwm_power",  # 1: P = duty P_full; 0: Eq. 19's P = duty^2 P_full (power.duty_fraction)
 )
 # The per-bundle state, one row each of WireState.array.
 STATE_FIELDS = (
@@ -96,9 +96,8 @@ STATE_FIELDS = (
 _C = {name: i for i, name in enumerate(CONST_FIELDS)}
 _S = {name: i for i, name in enumerate(STATE_FIELDS)}
 # The same rows as plain integers, for the compiled kernel (numba folds them as constants).
-(C_EA, C_EM, C_EPS_L, C_N, C_AREA, C_LENGTH, C_AS, C_AF, C_MS, C_MF, C_CA, C_CM, C_HEAT_CAP, C_RES,
- C_SURFACE, C_SERIES, C_H0_FORCED, C_H2_FORCED, C_H0_NATURAL, C_H2_NATURAL, C_T_AMB, C_V_SUPPLY,
- C_PWM) = range(len(CONST_FIELDS))
+(C_EA, C_EM, C_EPS_L, C_N, C_AREA, C_LENGTH, C_AS, C_AF, C_MS, C_MF, C_CA, C_CM, C_HEAT_CAP, C_FULL_POWER,
+ C_SURFACE, C_H0_FORCED, C_H2_FORCED, C_H0_NATURAL, C_H2_NATURAL, C_T_AMB, C_PWM) = range(len(CONST_FIELDS))
 (S_TEMP, S_XI, S_STRESS, S_STRAIN, S_XI_M, S_ONE_MINUS_XI_A, S_MODE, S_RED_A, S_RED_M) = range(len(STATE_FIELDS))
 
 
@@ -135,18 +134,17 @@ class WireConstants(_Rows):
             values = dict(
                 E_A=s.E_A, E_M=s.E_M, eps_L=s.eps_L, n_wires=s.n_wires, area=s.area, length=s.length,
                 As=s.As, Af=s.Af, Ms=s.Ms, Mf=s.Mf, C_A=s.C_A, C_M=s.C_M, heat_capacity=s.mass * s.cp,
-                # losses in the drive (efficiency < 1) act as a larger resistance: P = eta V^2 / R
-                resistance=s.resistance / s.drive_efficiency, surface=s.surface, series=float(s.series),
+                full_power=float(wire_power(1.0, s)) / s.n_wires, surface=s.surface,
                 h0_forced=s.h0_forced, h2_forced=s.h2_forced, h0_natural=s.h0_natural,
-                h2_natural=s.h2_natural, T_ambient=s.T_ambient, supply_voltage=s.supply_voltage,
-                pwm_power=float(s.pwm_power),
+                h2_natural=s.h2_natural, T_ambient=s.T_ambient, pwm_power=float(s.pwm_power),
             )
             for name, v in values.items():
                 a[_C[name], j] = v
         return cls(a)
 
-    def wire_power(self, duty) -> np.ndarray:
-        """Joule power in ONE wire of each bundle for a MOSFET duty (Eq. 9, 19)."""
+    def heating_power_w(self, duty) -> np.ndarray:
+        """The kernel's Joule power in ONE wire of each bundle at a MOSFET duty (Eq. 9, 19): what
+        the wires are heated with (``power.wire_power`` / n, which a test holds it to)."""
         return np.array([_wire_power(self.array, i, float(d)) for i, d in enumerate(np.broadcast_to(duty, (self.n,)))])
 
 
@@ -204,10 +202,10 @@ def martensite_curve(reduced_temp, Mf, Ms):
 
 @njit(cache=True)
 def _wire_power(c, i, duty):
+    # power.wire_power inline (numba cannot call it): the full power per wire from the row it
+    # filled, times power.duty_fraction
     d = min(max(duty, 0.0), 1.0)
-    # n wires in series share the supply voltage; in parallel each gets all of it.
-    v = c[C_V_SUPPLY, i] / (c[C_N, i] if c[C_SERIES, i] > 0.5 else 1.0)
-    full = v * v / c[C_RES, i]
+    full = c[C_FULL_POWER, i]
     return d * full if c[C_PWM, i] > 0.5 else d * d * full
 
 

@@ -13,7 +13,7 @@ Reward per step (the defaults, :class:`RewardWeights`)::
 
 with e = theta_ref - theta (deg, the *measured* angle at the end of the step, as the paper's
 metrics use), E the electrical energy both bundles drew during the step (J; Eq. 9 and 19's
-power at the applied 8-bit duty) and T each bundle's temperature at the end of the step.
+power at the applied 8-bit duty, :func:`smajoint_mj.core.power.wire_power`) and T each bundle's temperature at the end of the step.
 110 degC is above A_f = 98 degC (Table 2): a hotter wire gains no stroke, it only ages. The
 scales make a 10 deg error, ~1 s of full duty on one side and 10 degC over the limit cost
 about 1 each per 10 ms step.
@@ -88,18 +88,17 @@ def violation(temps_c, theta_true_deg, s: SafetyLimits = SafetyLimits()) -> np.n
 
 
 def bundle_power_w(constants: np.ndarray, duty: np.ndarray) -> np.ndarray:
-    """Electrical power of each bundle (all its wires) at ``duty``: Eq. 19 (or PWM), Eq. 9's P.
+    """Electrical power of each bundle (all its wires) at ``duty``: Eq. 9's P with Eq. 19 (or PWM).
 
-    ``constants`` is :class:`~smajoint_mj.core.sma.WireConstants` ``.array`` (fields x bundles).
-    The same law as the SMA kernel's heating (``sma._wire_power``), times the wires per bundle.
+    ``constants`` is :class:`~smajoint_mj.core.sma.WireConstants` ``.array`` (fields x bundles),
+    whose full-power row :func:`~smajoint_mj.core.power.wire_power` filled (drive efficiency
+    included): the power the wire kernel heats with, the energy metric's law.
     """
-    from smajoint_mj.core.sma import C_N, C_PWM, C_RES, C_SERIES, C_V_SUPPLY
+    from smajoint_mj.core.power import duty_fraction
+    from smajoint_mj.core.sma import C_FULL_POWER, C_N, C_PWM
 
     c = constants
-    d = np.clip(duty, 0.0, 1.0)
-    v = c[C_V_SUPPLY] / np.where(c[C_SERIES] > 0.5, c[C_N], 1.0)
-    full = v * v / c[C_RES]
-    return c[C_N] * np.where(c[C_PWM] > 0.5, d * full, d * d * full)
+    return c[C_N] * c[C_FULL_POWER] * duty_fraction(duty, c[C_PWM] > 0.5)
 
 
 # --- domain randomisation ------------------------------------------------------------------

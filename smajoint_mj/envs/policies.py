@@ -1,26 +1,27 @@
 """Policies that act on ``Joint-v0`` observations, for N sub-environments at once.
 
-:class:`FeedbackPolicy` is the paper's antagonistic PI (Section 3.3, Eq. 17-18: one PI per side,
-left on e, right on -e, back-calculation anti-windup with kC = kI / kP), widened by two terms a
-search may use: a derivative gain on the error and a common bias duty that keeps both wires
-warm. With ``kd = bias = 0`` it is the paper's controller (tests/test_env.py checks it against
-:class:`controllers.pi.AntagonisticPI`). Gains may differ per sub-environment (a population).
+:class:`FeedbackPolicy` is the paper's antagonistic PI (:class:`controllers.pi.AntagonisticPI`,
+Section 3.3, Eq. 17-18: one PI per side, left on e, right on -e, back-calculation anti-windup
+with kC = kI / kP) read from the observation, widened by two terms a search may use: a
+derivative gain on the error and a common bias duty that keeps both wires warm, both added to
+each side's u before its saturation. With ``kd = bias = 0`` it is the paper's controller. Gains
+may differ per sub-environment (a population).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from controllers import PI_PRESETS
+from controllers.pi import AntagonisticPI
 
 
 class FeedbackPolicy:
     def __init__(self, kp, ki, kd=0.0, bias=0.0, n: int = 1) -> None:
         b = lambda v: np.broadcast_to(np.asarray(v, float), (n,)).copy()
         self.n = n
-        self.kp, self.ki, self.kd, self.bias = b(kp), b(ki), b(kd), b(bias)
-        self.kc = np.divide(self.ki, self.kp, out=np.zeros(n), where=self.kp > 0)  # Section 3.3: kC = kI / kP
-        self.integral = np.zeros((n, 2))
-        self.prev_error = np.full(n, np.nan)
+        self.kd, self.bias = b(kd), b(bias)
+        self.pi = AntagonisticPI(b(kp), b(ki))  # kC = kI / kP per sub-environment (back_calculation_gain)
+        self.reset()
 
     @classmethod
     def paper(cls, reference: str, n: int = 1) -> FeedbackPolicy:
@@ -29,9 +30,10 @@ class FeedbackPolicy:
         return cls(g.kp, g.ki, n=n)
 
     def reset(self, mask=None) -> None:
-        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        self.integral[mask] = 0.0
-        self.prev_error[mask] = np.nan
+        keep = np.zeros(self.n, bool) if mask is None else ~np.asarray(mask, bool)
+        for side in (self.pi.left, self.pi.right):
+            side.integral = np.where(keep, side.integral, 0.0)
+        self.prev_error = np.where(keep, getattr(self, "prev_error", np.nan), np.nan)
 
     def __call__(self, obs: np.ndarray, dt: float) -> np.ndarray:
         """Duties (n, 2) for observations (n, dim) (or one observation (dim,))."""
@@ -40,13 +42,9 @@ class FeedbackPolicy:
         e = obs[:, 1] - obs[:, 0]  # theta_ref - theta (deg)
         de = np.where(np.isnan(self.prev_error), 0.0, (e - self.prev_error) / dt)
         self.prev_error = e
-        out = np.empty((self.n, 2))
-        for side, sign in ((0, 1.0), (1, -1.0)):
-            es = sign * e
-            u = self.bias + self.kp * es + self.integral[:, side] + self.kd * sign * de
-            us = np.clip(u, 0.0, 1.0)
-            self.integral[:, side] += dt * (self.ki * es + self.kc * (us - u))  # Eq. 17, back-calculation
-            out[:, side] = us
+        kd_de = self.kd * de
+        out = np.column_stack([self.pi.left.update(e, dt, self.bias + kd_de),
+                               self.pi.right.update(-e, dt, self.bias - kd_de)])
         return out[0] if single else out
 
 

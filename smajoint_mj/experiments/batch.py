@@ -92,5 +92,5 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
                 "batch_size": n}
         for key in exp.options:
             meta[key] = getattr(opts, key)
-        results.append(RunResult(name, rec, compute_metrics(name, rec, opts), meta))
+        results.append(RunResult(name, rec, compute_metrics(name, rec, opts, variants[i]), meta))
     return results

@@ -24,6 +24,7 @@ from controllers.registry import make_controller as make_named_controller
 from smajoint_mj.core.metrics import open_loop_metrics, step_metrics, tracking_metrics
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.core.plant import Plant
+from smajoint_mj.core.sensor import one_count_deg
 from smajoint_mj.experiments.loop import Recording, run_loop, tick_count
 from smajoint_mj.experiments.spec import Experiment, Registry, RunOptions
 
@@ -80,7 +81,7 @@ def _zero(t: float) -> float:
     return 0.0
 
 
-def excite_metrics(rec, opts) -> dict[str, float]:
+def excite_metrics(rec, opts, params) -> dict[str, float]:
     """The excitation run: what it covered (angle range, time heated) and its safety margin.
 
     A board measures no wire temperature (the columns are absent there, the metric then NaN)."""
@@ -103,7 +104,7 @@ EXPERIMENTS = Registry([
         "open-loop", "Fig. 8: left wires at 4.5 V for 2 s, 15 s in all", "Fig. 8",
         duration_s=lambda o: OPEN_LOOP_DURATION_S,
         reference=lambda o: _zero,
-        metrics=lambda rec, o: open_loop_metrics(rec["time_s"], rec["theta_deg"], OPEN_LOOP_ON_S),
+        metrics=lambda rec, o, p: open_loop_metrics(rec["time_s"], rec["theta_deg"], OPEN_LOOP_ON_S),
         controller="pulse", gains={"on_time_s": OPEN_LOOP_ON_S, "duty": 1.0, "side": 0.0},
         closed_loop=False, sweep_metric="peak_angle_deg", panels=("angle_pulse", "wire"),
         title=lambda o: "Open loop, left wires at 4.5 V for 2 s (cf. Fig. 8)",
@@ -113,8 +114,8 @@ EXPERIMENTS = Registry([
         "step", "Fig. 9: the step staircase 0 -> 30 -> -30 -> 0 deg", "Fig. 9",
         duration_s=lambda o: STEP_PERIOD_S * len(STEP_LEVELS_DEG),
         reference=lambda o: staircase,
-        metrics=lambda rec, o: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
-                                            STEP_PERIOD_S, STEP_PHASES),
+        metrics=lambda rec, o, p: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
+                                               STEP_PERIOD_S, STEP_PHASES, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
         title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),)),
@@ -122,7 +123,7 @@ EXPERIMENTS = Registry([
         "sine", "Fig. 10-11: 30 deg sinusoid tracking", "Fig. 10-11",
         duration_s=lambda o: 2.0 / o.freq_hz,  # two periods
         reference=lambda o: sinusoid(o.freq_hz),
-        metrics=lambda rec, o: tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
+        metrics=lambda rec, o, p: tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
         controller="pi", gains={"kp": PI_PRESETS["tracking"].kp, "ki": PI_PRESETS["tracking"].ki},
         sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
         title=lambda o: f"Tracking, {o.freq_hz:g} Hz (cf. Fig. 10-11)",
@@ -132,8 +133,8 @@ EXPERIMENTS = Registry([
         "single-step", "one 10 deg step from rest, held 5 s (the first step of Section 4.3)", "Fig. 9",
         duration_s=lambda o: STEP_PERIOD_S,
         reference=lambda o: lambda t: float(STEP_LEVELS_DEG[0]),
-        metrics=lambda rec, o: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
-                                            STEP_PERIOD_S, {"step": range(0, 1)}),
+        metrics=lambda rec, o, p: step_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"],
+                                               STEP_PERIOD_S, {"step": range(0, 1)}, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
         title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
@@ -226,14 +227,15 @@ def run_experiment(
             "interrupted": rec.interrupted, "error": rec.error}
     for key in exp.options:
         meta[key] = getattr(opts, key)
-    return RunResult(name, rec, compute_metrics(name, rec, opts), meta)
+    return RunResult(name, rec, compute_metrics(name, rec, opts, params), meta)
 
 
-def compute_metrics(name: str, rec: Recording, opts: RunOptions | None = None) -> dict[str, float]:
+def compute_metrics(name: str, rec: Recording, opts: RunOptions | None, params: JointParams) -> dict[str, float]:
+    """Experiment ``name``'s metrics of a run made with ``params`` (its sensor sets the one-count band)."""
     if len(rec) == 0:
         return {}
     exp = EXPERIMENTS[name]
-    return exp.metrics(rec, exp.resolve(opts))
+    return exp.metrics(rec, exp.resolve(opts), params)
 
 
 def n_ticks(name: str, params: JointParams, duration: float | None, freq: float | None = None,

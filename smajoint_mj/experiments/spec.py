@@ -29,7 +29,7 @@ class Experiment:
     figure: str  # the paper's figure it reproduces ("" if none)
     duration_s: Callable[[RunOptions], float]  # default duration
     reference: Callable[[RunOptions], Callable[[float], float]]  # t (s) -> theta_ref (deg)
-    metrics: Callable[[Any, RunOptions], dict[str, float]]  # (Recording, options) -> metrics
+    metrics: Callable[[Any, RunOptions, Any], dict[str, float]]  # (Recording, options, JointParams) -> metrics
     controller: str  # default controller: a name of controllers.CONTROLLERS
     sweep_metric: str  # what `smajoint sweep` plots by default
     panels: tuple[str, ...]  # the figure's panels, top to bottom (see smajoint_mj.io.figures)

@@ -72,9 +72,15 @@ class RowStreamer:
             self.path.unlink(missing_ok=True)
 
 
-def _clean(v):
+def json_safe(v):
+    """``v`` (numbers, dicts, lists) as JSON can hold it: NaN (undefined) as null, +-inf (e.g. a
+    step that never settled, :mod:`smajoint_mj.core.metrics`) as the strings "inf" / "-inf"."""
     if isinstance(v, float) and not math.isfinite(v):
-        return None
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
     return v
 
 
@@ -108,7 +114,7 @@ def _write_summary(run: RunResult, path: Path, extra: dict | None, late: str | N
         "experiment": run.name,
         **interruption(run, late),
         "meta": run.meta,
-        "metrics": {k: _clean(v) for k, v in run.metrics.items()},
+        "metrics": json_safe(run.metrics),
         "paper": {k: {"value": v, "source": s} for k, (v, s) in paper.items()},
         **(extra or {}),
     }

@@ -12,9 +12,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from smajoint_mj.core.control_metrics import ONE_COUNT_DEG, control_metrics
-from smajoint_mj.core.control_metrics import update_time_us as replay_update_time_us
+from smajoint_mj.core.metrics import combine, wire_metrics
+from smajoint_mj.core.metrics import update_time_us as replay_update_time_us
 from smajoint_mj.core.params import JointParams
+from smajoint_mj.core.sensor import one_count_deg
 
 TUNED_DIR = Path(__file__).resolve().parents[2] / "controllers" / "tuned"
 
@@ -113,9 +114,8 @@ def _task(task) -> dict:
     controller = make(entry, experiment, freq, design)
     runs = run_batch(experiment, variants, duration=duration, freq=freq, controller=controller)
     rows, traces = [], {}
-    step = 5.0 if experiment == "step" else None
     for label, p, r in zip(labels, variants, runs):
-        m = {**r.metrics, **control_metrics(r.recording, p, step)}
+        m = combine(r.metrics, wire_metrics(r.recording, p))
         rows.append({"controller": entry.label, "run": run_key(experiment, freq), "plant": label, **m})
         rec = r.recording
         traces[label] = rec["error_deg"][::TRACE_EVERY].copy()
@@ -153,14 +153,15 @@ def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=R
                    next(r for r in results if r["entry"] == e.label))
         timing[e.label] = update_time_us(e, res["experiment"], res["freq"], design, res["nominal_ref"],
                                          res["nominal_theta"])
-    return {"rows": rows, "results": results, "timing": timing, "plants": labels}
+    return {"rows": rows, "results": results, "timing": timing, "plants": labels,
+            "one_count_deg": one_count_deg(base.sensor)}
 
 
 # --- the tables -------------------------------------------------------------------------------
 NOMINAL_COLUMNS = (
     ("rmse_deg", "RMSE", "{:.2f}"), ("peak_abs_error_after_start_deg", "peak>2s", "{:.2f}"),
     ("response_time_mean_s", "t_resp", "{:.2f}"), ("overshoot_max_deg", "oversh", "{:.2f}"),
-    ("settle_one_count_max_s", "t_1cnt", "{:.2f}"), ("peak_temp_c", "T_peak", "{:.1f}"),
+    ("settle_to_ref_max_s", "t_1cnt", "{:.2f}"), ("peak_temp_c", "T_peak", "{:.1f}"),
     ("peak_stress_mpa", "s_peak", "{:.0f}"),
     ("energy_j", "energy_J", "{:.0f}"),
 )
@@ -227,7 +228,7 @@ def plot(result: dict, path: Path) -> None:
                 if label != "nominal":
                     ax.plot(res["time_s"], err, color=col, lw=0.4, alpha=0.35)
             ax.plot(res["time_s"], res["errors"]["nominal"], color=col, lw=1.2, label=res["entry"])
-        ax.axhspan(-ONE_COUNT_DEG, ONE_COUNT_DEG, color="0.85", zorder=0)
+        ax.axhspan(-result["one_count_deg"], result["one_count_deg"], color="0.85", zorder=0)
         ax.set_ylim(-6, 6)
         ax.set_ylabel("error, deg")
         ax.set_title(f"{run}: nominal plant (bold) and the perturbed plants (thin); grey: +-1 ADC count",

@@ -111,7 +111,7 @@ def metric_names(name: str, params: JointParams, duration=None, freq=None, seed=
 
     cols = {name: np.zeros_like(t) for name in CATALOGUE}
     cols.update(time_s=t, theta_deg=ref, theta_ref_deg=ref, theta_true_deg=ref)
-    return list(exp.metrics(Recording(cols), opts))
+    return list(exp.metrics(Recording(cols), opts, params))
 
 
 def non_finite(rec) -> str:

@@ -27,7 +27,7 @@ import numpy as np
 
 from controllers.registry import ControllerSpec
 from controllers.registry import spec as controller_spec
-from smajoint_mj.core.control_metrics import control_metrics
+from smajoint_mj.core.metrics import combine, wire_metrics
 from smajoint_mj.core.params import JointParams
 
 TEMP_WEIGHT = 1.0  # deg of objective per kelvin above the limit
@@ -79,10 +79,9 @@ def _eval_chunk(task) -> list[dict]:
     name, gain_sets, experiment, params, duration, freq, temp_limit = task
     controller = batched_controller(controller_spec(name), gain_sets, params)
     runs = run_batch(experiment, [params] * len(gain_sets), duration=duration, freq=freq, controller=controller)
-    step = 5.0 if experiment == "step" else None
     out = []
     for r in runs:
-        m = {**r.metrics, **control_metrics(r.recording, params, step)}
+        m = combine(r.metrics, wire_metrics(r.recording, params))
         m["objective"] = objective(m, experiment, temp_limit)
         out.append(m)
     return out

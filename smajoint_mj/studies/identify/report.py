@@ -31,18 +31,10 @@ def params_toml(params: JointParams, header: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _clean(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
-
-
 def write_json(data: dict, path: Path) -> None:
-    path.write_text(json.dumps(_clean(data), indent=2) + "\n")
+    from smajoint_mj.io.output import json_safe
+
+    path.write_text(json.dumps(json_safe(data), indent=2) + "\n")
 
 
 def print_table(stats: dict, file=None) -> None:
