@@ -279,13 +279,13 @@ def test_a_variant_without_preheat_stays_off_in_a_batch_with_one_that_has_it():
 
 
 def test_the_heat_law_counts_the_drive_efficiency_as_the_wire_model_does():
-    """P = eta V^2 / R (sma.WireConstants: the resistance divided by the efficiency)."""
+    """P = eta V^2 / R (power.wire_power, the wire kernel's full-power row)."""
     from smajoint_mj.core.sma import WireConstants
 
     p = P.with_overrides({"drive.efficiency": 0.8}, origin="test")
     law = HeatLaw.from_params(p)
     assert law.full_power == pytest.approx(0.8 * _by_hand_wire()[2], rel=1e-12)
-    assert law.power(1.0) == pytest.approx(float(WireConstants.from_si([p.si()]).wire_power(1.0)[0]), rel=1e-12)
+    assert law.power(1.0) == pytest.approx(float(WireConstants.from_si([p.si()]).heating_power_w(1.0)[0]), rel=1e-12)
 
 
 def test_batched_pi_logs_the_same_terms_as_scalar_pis():

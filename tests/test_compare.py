@@ -7,7 +7,7 @@ import csv
 import pytest
 
 from smajoint_mj.cli.main import main
-from smajoint_mj.core.control_metrics import control_metrics
+from smajoint_mj.core.metrics import combine, wire_metrics
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.experiments.paper import make_controller, run_experiment
 from smajoint_mj.sim.plant import SimPlant
@@ -45,7 +45,7 @@ def test_compare_command_rows_equal_single_runs(tmp_path, capsys):
     entry: Entry = next(e for e in default_entries() if e.label == "cascade")
     controller = make_controller("sine", "cascade", entry.gains_for("sine-0.1"), params=JointParams())
     alone = run_experiment("sine", SimPlant(plant), plant, duration=3.0, freq=0.1, controller=controller)
-    m = control_metrics(alone.recording, plant)
+    m = combine(alone.metrics, wire_metrics(alone.recording, plant))
     row = next(r for r in rows if r["controller"] == "cascade" and r["plant"] == "h0x2")
     assert float(row["rmse_deg"]) == pytest.approx(m["rmse_deg"], abs=1e-6)
     assert float(row["energy_j"]) == pytest.approx(m["energy_j"], rel=1e-9)

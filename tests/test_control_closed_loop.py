@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smajoint_mj.core.control_metrics import control_metrics
+from smajoint_mj.core.metrics import combine, wire_metrics
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.experiments.paper import make_controller, run_experiment
 from smajoint_mj.sim.plant import SimPlant
@@ -20,7 +20,7 @@ P = JointParams()
 
 def _run(name, controller, duration, freq=None, params=P):
     run = run_experiment(name, SimPlant(params), params, duration=duration, freq=freq, controller=controller)
-    return run, control_metrics(run.recording, params, 5.0 if name == "step" else None)
+    return run, combine(run.metrics, wire_metrics(run.recording, params))
 
 
 def _tuned(label, run):
@@ -60,7 +60,7 @@ def test_bias_pi_steps_fast_without_a_limit_cycle():
     for label in ("bias-pi",):
         run, m = _run("step", _tuned(label, "step"), 10.0)
         print(f"staircase 10 s, {label}: response {run.metrics['response_time_mean_s']:.3f} s, overshoot "
-              f"{m['overshoot_max_deg']:.3f}, within a count after {m['settle_one_count_max_s']:.2f} s, "
+              f"{m['overshoot_max_deg']:.3f}, within a count after {m['settle_to_ref_max_s']:.2f} s, "
               f"ripple {m['hold_ripple_max_deg']:.3f}, T_peak {m['peak_temp_c']:.1f}")
         assert run.metrics["response_time_mean_s"] < 0.45, label
         assert m["overshoot_max_deg"] < 3.0, label

@@ -141,7 +141,7 @@ def test_open_loop_metrics_read_the_power_off_time():
     t = sample_times(15.0)
     theta = np.where(t < 4.0, 10.0 * t, 0.0)
     rec = Recording({"time_s": t, "theta_deg": theta, "theta_ref_deg": 0 * t})
-    out = X.compute_metrics("open-loop", rec)
+    out = X.compute_metrics("open-loop", rec, None, JointParams())
     assert out["angle_at_power_off_deg"] == pytest.approx(20.0)  # at t = 2 s, Section 4.2
     assert out["peak_angle_deg"] == pytest.approx(39.9) and out["final_angle_deg"] == 0.0
 
@@ -150,7 +150,7 @@ def test_step_metrics_read_the_staircase_period_and_phases():
     t = sample_times(60.0)
     ref = np.array([X.staircase(x) for x in t])
     rec = Recording({"time_s": t, "theta_deg": ref - 1.0, "theta_ref_deg": ref})
-    out = X.compute_metrics("step", rec)
+    out = X.compute_metrics("step", rec, None, JointParams())
     assert out["rmse_deg"] == pytest.approx(1.0)
     assert "response_time_step12_s" in out and "response_time_step13_s" not in out
     assert {"response_time_increase_1_s", "response_time_decrease_s", "response_time_increase_2_s"} <= set(out)
@@ -271,8 +271,9 @@ def test_n_ticks_of_the_default_and_given_durations():
 
 
 def test_compute_metrics_of_an_empty_and_a_one_row_recording():
-    assert X.compute_metrics("open-loop", Recording({"time_s": np.array([]), "theta_deg": np.array([])})) == {}
-    one = X.compute_metrics("open-loop", Recording({"time_s": np.array([0.0]), "theta_deg": np.array([3.0])}))
+    p = JointParams()
+    assert X.compute_metrics("open-loop", Recording({"time_s": np.array([]), "theta_deg": np.array([])}), None, p) == {}
+    one = X.compute_metrics("open-loop", Recording({"time_s": np.array([0.0]), "theta_deg": np.array([3.0])}), None, p)
     assert one["peak_angle_deg"] == 3.0 and one["final_angle_deg"] == 3.0
 
 

@@ -153,8 +153,8 @@ def test_shift_and_efficiency_act_as_stated():
     for row in ("As", "Af", "Ms", "Mf"):
         assert getattr(moved, row)[0] - getattr(base, row)[0] == pytest.approx(6.0)
     # P = eta (V / n)^2 / R per wire, by hand: (4.5 / 2)^2 / (12.2 * 0.08) = 5.187 W at full duty
-    assert base.wire_power(1.0)[0] == pytest.approx(2.25**2 / (12.2 * 0.08), rel=1e-9)
-    assert moved.wire_power(1.0)[0] == pytest.approx(0.8 * base.wire_power(1.0)[0], rel=1e-12)
+    assert base.heating_power_w(1.0)[0] == pytest.approx(2.25**2 / (12.2 * 0.08), rel=1e-9)
+    assert moved.heating_power_w(1.0)[0] == pytest.approx(0.8 * base.heating_power_w(1.0)[0], rel=1e-12)
 
 
 # --- fits (slow: each runs the twin many times) ------------------------------------------------

@@ -617,7 +617,9 @@ def test_a_partial_last_step_is_left_out_and_a_step_of_two_samples_counts():
     assert m["settle_to_ref_max_s"] == math.inf and m["settle_to_ref_mean_s"] == math.inf
     assert m["settle_to_ref_step3_s"] == 0.25 and "settle_to_ref_step4_s" not in m  # in the band from 1.25 s
     assert m["hold_ripple_max_deg"] == pytest.approx(2.5) and m["limit_cycle"] == 1.0  # hold = whole step
-    np.testing.assert_equal(steps(t[:7], theta[:7], ref[:7], 0.5), m)  # the same three steps without the partial one
+    # the same three steps without the partial one (the tracking metrics are of every sample)
+    per_step = lambda d: {k: v for k, v in d.items() if k not in M.tracking_metrics(t, theta, ref)}
+    np.testing.assert_equal(per_step(steps(t[:7], theta[:7], ref[:7], 0.5)), per_step(m))
 
 
 def test_a_step_that_never_settles_is_infinite():

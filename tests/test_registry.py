@@ -68,7 +68,7 @@ def hold_experiment():
     """A new experiment added in one place: a registry entry and its reference/metrics functions."""
     entry = EXPERIMENTS.add(Experiment(
         "test-hold", "hold 15 deg", "", duration_s=lambda o: 1.5, reference=lambda o: lambda t: 15.0,
-        metrics=lambda rec, o: tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
+        metrics=lambda rec, o, p: tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
         controller="pi", gains={"kp": 0.3, "ki": 0.1}, sweep_metric="rmse_deg", panels=("angle", "duty"),
         title=lambda o: "hold 15 deg"))
     yield entry

@@ -82,12 +82,12 @@ def test_series_and_parallel_wiring_power():
     ser = JointParams()
     par = ser.with_overrides({"wire": {"wiring": "parallel"}})
     c, _ = bundles([ser, par])
-    p = c.wire_power(np.array([1.0, 1.0]))
+    p = c.heating_power_w(np.array([1.0, 1.0]))
     assert p[0] == pytest.approx((4.5 / 2) ** 2 / (12.2 * 0.08))
     assert p[1] == pytest.approx(4 * p[0])
     pwm = ser.with_overrides({"drive": {"power_model": "pwm"}})
     c2, _ = bundles([ser, pwm])
-    half = c2.wire_power(np.array([0.5, 0.5]))
+    half = c2.heating_power_w(np.array([0.5, 0.5]))
     assert half[0] == pytest.approx(0.25 * p[0])  # Eq. 19: (duty V)^2 / R
     assert half[1] == pytest.approx(0.5 * p[0])  # switched average: duty V^2 / R
 

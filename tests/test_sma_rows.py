@@ -20,11 +20,14 @@ def test_every_si_value_lands_in_its_row():
     c = WireConstants.from_si([a, b])
     for j, s in enumerate((a, b)):
         want = {name: getattr(s, name) for name in CONST_FIELDS if hasattr(s, name)}
-        want.update(heat_capacity=s.mass * s.cp, series=float(s.series), pwm_power=float(s.pwm_power))
+        # (V_IN / k)^2 / R_0 l per wire at duty 1, k = 2 in series, 1 in parallel (Eq. 9, 19)
+        v = 4.5 / (2 if s.series else 1)
+        want.update(heat_capacity=s.mass * s.cp, full_power=v * v / (12.2 * s.length), pwm_power=float(s.pwm_power))
         assert set(want) == set(CONST_FIELDS)
         for name in CONST_FIELDS:
             assert getattr(c, name)[j] == pytest.approx(want[name], rel=1e-12), name
-    assert c.n == 2 and c.length[1] == pytest.approx(0.1) and c.series[1] == 0.0 and c.pwm_power[1] == 1.0
+    assert c.n == 2 and c.length[1] == pytest.approx(0.1) and c.pwm_power[1] == 1.0
+    assert c.full_power[1] == pytest.approx(4.5**2 / (12.2 * 0.1))  # parallel: each wire sees all 4.5 V
 
 
 def test_initial_state_by_hand():
@@ -53,15 +56,15 @@ def test_copy_is_independent_and_unknown_rows_are_attribute_errors():
     assert s.temp[0] == pytest.approx(293.15) and t.temp[0] == 400.0
     with pytest.raises(AttributeError, match="^nope$"):
         _ = s.nope
-    assert math.isfinite(c.wire_power(1.0)[0])
+    assert math.isfinite(c.heating_power_w(1.0)[0])
 
 
-def test_drive_losses_act_as_a_larger_resistance():
-    """P = eta V^2 / R: an efficiency of 0.8 puts R / 0.8 in the resistance row (and 80 % of the power in)."""
+def test_drive_losses_scale_the_full_power():
+    """P = eta V^2 / R: an efficiency of 0.8 puts 80 % of the power in the full-power row."""
     base = JointParams().si()
     lossy = JointParams().with_overrides({"drive.efficiency": 0.8}).si()
     c = WireConstants.from_si([base, lossy])
-    assert c.resistance[0] == pytest.approx(12.2 * 0.08, rel=1e-12)
-    assert c.resistance[1] == pytest.approx(12.2 * 0.08 / 0.8, rel=1e-12)
-    power = c.wire_power(np.array([1.0, 1.0]))
+    assert c.full_power[0] == pytest.approx(2.25**2 / (12.2 * 0.08), rel=1e-12)
+    assert c.full_power[1] == pytest.approx(0.8 * 2.25**2 / (12.2 * 0.08), rel=1e-12)
+    power = c.heating_power_w(np.array([1.0, 1.0]))
     assert power[1] / power[0] == pytest.approx(0.8, rel=1e-12)

@@ -15,7 +15,7 @@ BAD = {"kp": 0.05, "ki": 0.001}  # 0.05 duty per degree: the joint barely leaves
 
 
 def test_batched_evaluation_equals_one_run_per_gain_set():
-    from smajoint_mj.core.control_metrics import control_metrics
+    from smajoint_mj.core.metrics import combine, wire_metrics
     from smajoint_mj.experiments.paper import make_controller, run_experiment
     from smajoint_mj.sim.plant import SimPlant
 
@@ -25,7 +25,7 @@ def test_batched_evaluation_equals_one_run_per_gain_set():
     for g, m in zip(sets, batched):
         run = run_experiment("sine", SimPlant(p), p, duration=3.0, freq=0.1,
                              controller=make_controller("sine", "pi", g))
-        single = {**run.metrics, **control_metrics(run.recording, p)}
+        single = combine(run.metrics, wire_metrics(run.recording, p))
         assert m["rmse_deg"] == pytest.approx(single["rmse_deg"], abs=1e-6)
         assert m["objective"] == pytest.approx(objective(single, "sine"), abs=1e-6)
     assert batched[0]["rmse_deg"] != batched[1]["rmse_deg"]

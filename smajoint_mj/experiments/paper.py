@@ -81,7 +81,7 @@ def _zero(t: float) -> float:
     return 0.0
 
 
-def excite_metrics(rec, opts, params) -> dict[str, float]:
+def excite_metrics(rec, opts, params=None) -> dict[str, float]:
     """The excitation run: what it covered (angle range, time heated) and its safety margin.
 
     A board measures no wire temperature (the columns are absent there, the metric then NaN)."""
