@@ -7,6 +7,7 @@
     python scripts/bench.py --only learning   # only the gymnasium env, and sweep and tune with / without Ray
     python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
     python scripts/bench.py --only control    # only the controllers' update time against the 10 ms period
+    python scripts/bench.py --only sweep      # only the 128-variant sweep on 1 and on 2 cores
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
@@ -158,11 +159,60 @@ def reduced_plant(p, dt, k):
     return ReducedPlant(p, dt=dt, transmission_m_per_rad=k)
 
 
+def sweep_bench(duration: float, log) -> dict:
+    """The same 2 x 64 variants on 1 core and on 2, through the one executor as a command runs it:
+    the pool is started once, then serves every sweep (its start-up is measured on its own, and in
+    the whole-process ratio)."""
+    from smajoint_mj.studies.executor import Executor
+
+    cores = min(2, os.cpu_count() or 1)
+    base = JointParams()
+    variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(128)]
+    r = {"cores_used": cores}
+    run_sweep("step", variants[:2], duration=0.1, jobs=1)  # compiled kernels loaded outside the timings
+    with Executor(1) as one, Executor(cores) as two:
+        t0 = time.perf_counter()
+        run_sweep("step", variants[:2 * cores], duration=0.1, executor=two)  # the pool's start
+        r["sweep_pool_start_s"] = time.perf_counter() - t0
+        w1 = w2 = math.inf
+        for _ in range(3):  # interleaved, so that both see the same moments of a loaded machine
+            w1 = min(w1, timed(lambda: run_sweep("step", variants, duration=duration, executor=one))[1])
+            w2 = min(w2, timed(lambda: run_sweep("step", variants, duration=duration, executor=two))[1])
+    r["sweep_wall_1core_s"], r["sweep_wall_2core_s"] = w1, w2
+    r["two_core_speedup"] = w1 / w2
+
+    def command(jobs):  # `smajoint sweep` as a whole process: imports, the pool's start, the files
+        def once():
+            with tempfile.TemporaryDirectory() as tmp:
+                subprocess.run([sys.executable, "-m", "smajoint_mj", "sweep", "step", "--duration", f"{duration:g}",
+                                "--vary", "wire.prestress_mpa=40:52.7:128", "--jobs", str(jobs), "--out", tmp],
+                               check=True, capture_output=True, cwd=ROOT)
+        return timed(once, 1)[1]
+    c1 = c2 = math.inf
+    for _ in range(2):
+        c1, c2 = min(c1, command(1)), min(c2, command(cores))
+    r["sweep_command_1core_s"], r["sweep_command_2core_s"] = c1, c2
+    r["two_core_speedup_command"] = c1 / c2
+    log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {cores} -> {r['two_core_speedup']:.2f}x "
+        f"(the pool's start {r['sweep_pool_start_s']:.2f} s, once per command); `smajoint sweep` as a whole "
+        f"process: {c1:.2f} s on 1, {c2:.2f} s on {cores} -> {r['two_core_speedup_command']:.2f}x")
+    return r
+
+
+SWEEP_ROWS = [
+    ("sweep of 128 variants, 1 core, wall s", "sweep_wall_1core_s", ""),
+    ("sweep of 128 variants, 2 cores, wall s", "sweep_wall_2core_s", ""),
+    ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
+    ("  the pool's start (once per command), s", "sweep_pool_start_s", ""),
+    ("2 cores / 1 core (`smajoint sweep`, whole process)", "two_core_speedup_command", ""),
+]
+
+
 def identify_bench(quick: bool, log) -> dict:
     """Identifying the default 6 parameters from three 60 s excite logs (seeds 0-2) on 2 cores.
 
     The logs come from a joint moved away from Table 2 (eps_L -25 %, h0 x1.6, +6 C, 80 % drive)."""
-    from smajoint_mj.studies.identify import replay as R
+    from smajoint_mj.studies.executor import Executor
     from smajoint_mj.studies.identify.fit import parse_fit, run_fit
     from smajoint_mj.studies.identify.logs import read_log
     from smajoint_mj.studies.identify.problems import log_problem
@@ -183,9 +233,9 @@ def identify_bench(quick: bool, log) -> dict:
     fit = parse_fit(None, JointParams())
     jobs = min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
-    res = run_fit(log_problem(JointParams(), fit, logs, jobs), max_evals=25)
+    with Executor(jobs) as ex:  # as `smajoint identify` runs it: one pool for every Jacobian
+        res = run_fit(log_problem(JointParams(), fit, logs, ex), max_evals=25)
     wall = time.perf_counter() - t0
-    R.shutdown()
     rate = res.model_evals * len(logs) / max(res.eval_wall_s, 1e-9)
     log(f"identify {len(fit)} parameters from {len(logs)} x {duration:g} s logs on {jobs} cores: {wall:.1f} s, "
         f"{res.n_evals} Jacobians, {rate:.2f} variant-log replays/s; converged {res.converged}")
@@ -237,8 +287,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
-    ap.add_argument("--only", choices=("all", "learning", "identify", "control"), default="all",
+    ap.add_argument("--only", choices=("all", "learning", "identify", "control", "sweep"), default="all",
                     help="'learning': only the environment and Ray figures (section 8); "
+                         "'sweep': only the sweep on 1 and 2 cores (section 6); "
                          "'identify': only the identification (section 9); "
                          "'control': only the controllers' update time (section 10)")
     args = ap.parse_args()
@@ -258,6 +309,9 @@ def main() -> int:
     if args.only == "control":
         r.update(control_bench(log))
         return report(r, args, rows=control_rows())
+    if args.only == "sweep":
+        r.update(sweep_bench(2.0 if quick else 5.0, log))
+        return report(r, args, rows=SWEEP_ROWS)
 
     # 1. the limit of the literal full model: bare mj_step
     n_bare = 20_000 if quick else 200_000
@@ -359,13 +413,7 @@ def main() -> int:
         f"wall-s (1 joint: {r['bare_mj_step_joint_s_per_wall_s_N1']:.1f})")
 
     # 6. worker processes: the same 2 x 64 variants on 1 and on 2 cores
-    cores = os.cpu_count() or 1
-    variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(128)]
-    _, w1 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=1), 2)
-    _, w2 = timed(lambda: run_sweep("step", variants, duration=batch_s, jobs=min(2, cores)), 2)
-    r["cores_used"] = min(2, cores)
-    r["two_core_speedup"] = w1 / w2
-    log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {r['cores_used']} -> {r['two_core_speedup']:.2f}x")
+    r.update(sweep_bench(batch_s, log))
 
     # 7. start-up and smajoint paper as whole processes (imports, compilation, figures, files)
     r.update(startup())
@@ -514,7 +562,7 @@ MAIN_ROWS = [
        ">= 200" if n == 64 else "") for n in (1, 16, 64, 256)],
     ("batch N=64 / N=1", "batch_speedup_64", ""),
     ("bare mj_step, 64 full joints: joint-s/wall-s", "bare_mj_step_joint_s_per_wall_s_N64", ""),
-    ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
+    *SWEEP_ROWS,
     ("smajoint step --duration 0.5, whole process, s", "startup_step_0p5_s", "<= 1.0"),
     ("  the same, CPU s", "startup_step_0p5_cpu_s", ""),
     ("  imports (incl. numba's during its cache load), s", "startup_import_s", ""),

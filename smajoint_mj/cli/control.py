@@ -78,7 +78,7 @@ def _experiment_and_freq(args):
 
 def cmd_tune(args) -> int:
     from controllers.registry import ControllerParamError, load_gains, spec
-    from smajoint_mj.studies.executor import ray_session
+    from smajoint_mj.studies.executor import Executor
     from smajoint_mj.studies.tune import gains_toml, tune
 
     try:
@@ -95,14 +95,14 @@ def cmd_tune(args) -> int:
     params = load_params(args)
     out = out_dir(args, f"tune-{args.controller}-{args.experiment}")
     total = args.generations * args.population
-    with ray_session(args.ray, args.jobs):  # an unreachable --ray fails here, before any folder or work
+    with Executor(args.jobs, args.ray) as ex:  # an unreachable --ray fails here, before any folder or work
         out.mkdir(parents=True, exist_ok=True)
         bar = progress_bar(total, f"tune {args.controller}", unit="candidate")
         t0 = time.perf_counter()
         try:
             result = tune(args.controller, args.experiment, params, start=start, generations=args.generations,
                           population=args.population, seed=args.seed, duration=args.duration, freq=freq,
-                          jobs=args.jobs, temp_limit_c=args.temp_limit_c, progress=bar.update, ray=args.ray)
+                          temp_limit_c=args.temp_limit_c, progress=bar.update, executor=ex)
         finally:
             bar.close()
         wall = time.perf_counter() - t0
@@ -171,6 +171,7 @@ def _runs(text: str):
 
 def cmd_compare(args) -> int:
     from smajoint_mj.studies.compare import PERTURBATIONS, compare, nominal_table, plot, robustness_table
+    from smajoint_mj.studies.executor import Executor
 
     params = load_params(args)
     design = _design_params(args, params)
@@ -191,8 +192,9 @@ def cmd_compare(args) -> int:
     bar = progress_bar(n_tasks, "compare-controllers", unit="run")
     t0 = time.perf_counter()
     try:
-        result = compare(entries, params, design, runs=runs, which=which, duration=args.duration, jobs=args.jobs,
-                         progress=lambda t: bar.update(1))
+        with Executor(args.jobs) as ex:
+            result = compare(entries, params, design, runs=runs, which=which, duration=args.duration,
+                             progress=lambda t: bar.update(1), executor=ex)
     finally:
         bar.close()
     wall = time.perf_counter() - t0

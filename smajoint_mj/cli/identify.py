@@ -52,7 +52,7 @@ def _progress(total: int, label: str):
 
 
 def cmd_identify(args) -> int:
-    from smajoint_mj.studies.executor import ray_session
+    from smajoint_mj.studies.executor import Executor
     from smajoint_mj.studies.identify import replay as R
     from smajoint_mj.studies.identify.fit import parse_fit, run_fit, with_values
     from smajoint_mj.studies.identify.logs import LogError, read_log
@@ -71,22 +71,21 @@ def cmd_identify(args) -> int:
         val_logs = [read_log(p) for p in args.validate]
     except LogError as err:
         raise UserError(str(err)) from None
-    jobs = args.jobs or R.default_jobs()
     out = out_dir(args, "identify")
     from smajoint_mj.studies.identify.problems import log_problem, rms_per_log
 
-    problem = log_problem(base, fit, logs, jobs, args.ray)
-    with ray_session(args.ray, jobs):  # one runtime for every Jacobian; an unreachable --ray fails first
+    # one pool (or Ray runtime) for every Jacobian; an unreachable --ray fails first
+    with Executor(args.jobs, args.ray) as ex:
+        problem = log_problem(base, fit, logs, ex)
         bar = _progress(args.max_evals + 1, "identify")
         try:
             result = run_fit(problem, max_evals=args.max_evals, on_eval=lambda: bar.update(1))
             fitted = with_values(base, fit, result.x)
             t0 = time.perf_counter()
-            val_traces = R.replay([base, fitted], val_logs, jobs, args.ray) if val_logs else []
+            val_traces = R.replay([base, fitted], val_logs, ex) if val_logs else []
             val_wall = time.perf_counter() - t0
         finally:
             bar.close()
-            R.shutdown()
     return write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_traces, val_wall,
                             rms_per_log)
 
@@ -149,15 +148,13 @@ def write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_t
 
 def cmd_targets(args) -> int:
     """``smajoint identify --targets paper``: the fit to the paper's reported numbers, and its report."""
-    from smajoint_mj.studies.executor import ray_session
+    from smajoint_mj.studies.executor import Executor
     from smajoint_mj.studies.identify.fit import parse_fit, run_fit, with_values
-    from smajoint_mj.studies.identify.replay import default_jobs, shutdown
     from smajoint_mj.studies.identify.report import params_toml, print_table, write_json
     from smajoint_mj.studies.identify.targets import PAPER_FIT, target_problem, target_table
 
     base = load_params(args)
     fit = parse_fit(args.fit or PAPER_FIT, base)
-    jobs = args.jobs or default_jobs()
     out = out_dir(args, "identify-paper")
     from tqdm import tqdm
 
@@ -165,12 +162,12 @@ def cmd_targets(args) -> int:
                file=sys.stderr, leave=False)
     t0 = time.perf_counter()
     try:
-        with ray_session(args.ray, jobs):  # one runtime for every Jacobian; an unreachable --ray fails first
-            result = run_fit(target_problem(base, fit, jobs, args.ray), max_evals=args.max_evals,
+        # one pool (or Ray runtime) for every Jacobian; an unreachable --ray fails first
+        with Executor(args.jobs, args.ray) as ex:
+            result = run_fit(target_problem(base, fit, ex), max_evals=args.max_evals,
                              on_eval=lambda: bar.update(1))
     finally:
         bar.close()
-        shutdown()
     fitted = with_values(base, fit, result.x)
     rows = target_table(result.start.extra, result.best.extra)
     out.mkdir(parents=True, exist_ok=True)

@@ -123,23 +123,28 @@ def paper_plan() -> list[tuple[str, object]]:
     return sorted(plan, key=lambda p: -EXPERIMENTS[p[0]].duration_s(EXPERIMENTS[p[0]].resolve(p[1])))
 
 
-def _paper_job(name, opts, params, folder, rrd, spawn, connect, video, figure, position=0):
-    """One experiment of ``smajoint paper``: run, write its folder, return the result (a worker process)."""
+def _paper_job(task):
+    """One run of ``smajoint paper`` (an executor task): run, write its folder, return the result.
+    A run a signal cut is written, then the signal goes on (``KeyboardInterrupt``): nothing after it runs."""
     from argparse import Namespace
 
     from smajoint_mj.io.output import write_run
 
-    sink = make_sink(Namespace(rrd=rrd, spawn=spawn, connect=connect, video=video), params, folder.name)
-    run = run_simulated(name, params, freq=opts.freq_hz, seed=opts.seed, label=folder.name, sink=sink,
-                        position=position)
+    name, opts, params, folder, rrd, spawn, connect, video, figure, position = task
+    if name == "design-sweep":
+        run = design_sweep(params)
+    else:
+        sink = make_sink(Namespace(rrd=rrd, spawn=spawn, connect=connect, video=video), params, folder.name)
+        run = run_simulated(name, params, freq=opts.freq_hz, seed=opts.seed, label=folder.name, sink=sink,
+                            position=position)
     write_run(run, folder, params, figure=figure)
+    if run.recording.stopped_by:
+        raise KeyboardInterrupt(run.recording.stopped_by)
     return run
 
 
 def cmd_paper(args) -> int:
-    from concurrent.futures import ProcessPoolExecutor
-
-    from smajoint_mj.io.output import write_run
+    from smajoint_mj.studies.executor import Executor
 
     params = load_params(args)
     plan = paper_plan()
@@ -160,48 +165,23 @@ def cmd_paper(args) -> int:
         rrd = folder / args.rrd.name if args.rrd else None
         tasks.append((name, opts, params, folder, rrd, args.spawn, args.connect, args.video, not args.no_figure,
                       i % jobs))
-    if jobs == 1:
-        runs, sweep = [], None
-        for t in tasks:
-            runs.append(_paper_job(*t))
-            signals.release()  # a signal while that run's files were written: stop here (they are whole)
-            if runs[-1].recording.interrupted:
-                break
-        else:
-            sweep = design_sweep(params)
-    else:
-        from concurrent.futures import wait
-
-        stop = signals.make_stop()
-        with ProcessPoolExecutor(max_workers=jobs, initializer=signals.install_worker, initargs=(stop,)) as pool:
-            futures = [pool.submit(_paper_job, *t) for t in tasks]
-            try:
-                sweep = design_sweep(params)  # meanwhile, here
-                runs = [f.result() for f in futures]
-            except KeyboardInterrupt as err:
-                # every worker ends its run at the next tick and writes what it has; runs not begun are dropped
-                by = str(err) if str(err).startswith("SIG") else "SIGINT"
-                signals.stop_workers(stop, by)
-                with signals.deferred():
-                    for f in futures:
-                        f.cancel()
-                    wait(futures)
-                print(f"smajoint: interrupted ({by}); the runs so far are in {out}/", file=sys.stderr)
-                return 130
-    if sweep is not None:
-        write_run(sweep, out / "design-sweep", params, figure=not args.no_figure)
+    tasks.append(("design-sweep", None, params, out / "design-sweep", None, False, False, None, not args.no_figure,
+                  0))
+    with Executor(jobs) as ex:
+        # a signal: every worker ends its run at the next tick and writes what it has; runs not begun are dropped
+        done = ex.map(_paper_job, tasks, keep=True)
+    if done.stopped_by:
+        print(f"smajoint: interrupted ({done.stopped_by}); the runs so far are in {out}/", file=sys.stderr)
+        return 130
+    *runs, sweep = done
     order = {name: k for k, name in enumerate(EXPERIMENTS)}  # the table in the registry's order
-    runs = sorted(runs, key=lambda r: (order[r.name], r.meta.get("freq_hz") or 0)) + ([sweep] if sweep else [])
+    runs = sorted(runs, key=lambda r: (order[r.name], r.meta.get("freq_hz") or 0)) + [sweep]
     wall = time.perf_counter() - t0
     failed = [r for r in runs if r.recording.error]
     if failed:  # e.g. a state that became non-finite: never a table of NaN reported as a success
         print(f"smajoint: error: {failed[0].paper_key} stopped early: {failed[0].recording.error} "
               f"(its data is in {out}/)", file=sys.stderr)
         return 1
-    interrupted = [r for r in runs if r.recording.interrupted]
-    if interrupted:
-        print(f"smajoint: interrupted; the data so far is in {out}/", file=sys.stderr)
-        return 130
     print_paper_table(runs)
     print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/")
     return 0
@@ -214,6 +194,7 @@ def cmd_sweep(args) -> int:
     from tqdm import tqdm
 
     from smajoint_mj.core.files import atomic_path, write_text_atomic
+    from smajoint_mj.studies.executor import Executor
     from smajoint_mj.studies.sweep import (
         MAX_VARIANT_TICKS,
         common_stable_timestep,
@@ -246,11 +227,11 @@ def cmd_sweep(args) -> int:
         print(f"note: time step lowered to {dt:.4g} s, stable for every variant", file=sys.stderr)
         variants = [v.with_overrides({"sim": {"timestep_s": dt}}) for v in variants]
     t0 = time.perf_counter()
-    with tqdm(total=len(variants), desc=f"sweep {args.experiment}", unit="variant", disable=None,
-              file=sys.stderr) as bar:
-        results, stopped_by = run_sweep_kept(args.experiment, variants, duration=args.duration,
-                                             freq=opts["freq"], jobs=args.jobs, progress=bar.update,
-                                             seed=opts["seed"], ray=args.ray)
+    with Executor(args.jobs, args.ray) as ex, tqdm(total=len(variants), desc=f"sweep {args.experiment}",
+                                                  unit="variant", disable=None, file=sys.stderr) as bar:
+        results = run_sweep_kept(args.experiment, variants, duration=args.duration, freq=opts["freq"],
+                                 progress=bar.update, seed=opts["seed"], executor=ex)
+    stopped_by = results.stopped_by
     wall = time.perf_counter() - t0
     keys = [a.key for a in axes]
     empty = {n: math.nan for n in names}

@@ -4,7 +4,7 @@ Each controller is designed on the design parameters (nominal Table 2 unless a f
 given) and then run, unchanged, on the nominal plant and on plants moved away from it
 (:data:`PERTURBATIONS`). One task is one (controller, run): all plants of it advance together
 in one batched MuJoCo model (:func:`smajoint_mj.experiments.batch.run_batch`); tasks go to worker processes
-through :func:`smajoint_mj.studies.tune.parallel_map`.
+through the one executor (:class:`smajoint_mj.studies.executor.Executor`).
 """
 from __future__ import annotations
 
@@ -134,9 +134,11 @@ def update_time_us(entry: Entry, experiment: str, freq, design: JointParams, ref
 
 
 def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=RUNS, which=None,
-            duration=None, jobs=None, progress=None) -> dict:
-    """Run the matrix; returns rows (one per controller x run x plant), traces and update times."""
-    from smajoint_mj.studies.tune import parallel_map
+            duration=None, jobs=None, progress=None, executor=None) -> dict:
+    """Run the matrix; returns rows (one per controller x run x plant), traces and update times.
+    The tasks go through ``executor`` (default: one for this call, of ``jobs`` workers);
+    ``progress(task)`` is called as each finishes."""
+    from smajoint_mj.studies.executor import using
 
     pl = plants(base, which)
     labels, variants = [a for a, _ in pl], [b for _, b in pl]
@@ -145,7 +147,8 @@ def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=R
     from smajoint_mj.experiments.paper import EXPERIMENTS, options
 
     tasks.sort(key=lambda t: -(t[6] or EXPERIMENTS[t[1]].duration_s(options(t[1], t[2]))))
-    results = parallel_map(_task, tasks, jobs, progress)
+    with using(executor, jobs) as ex:
+        results = ex.map(_task, tasks, (lambda i: progress(tasks[i])) if progress else None)
     rows = [r for res in results for r in res["rows"]]
     timing = {}
     for e in entries:  # on the nominal 0.1 Hz sine (or the first run), in this process

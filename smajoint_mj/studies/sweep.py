@@ -3,13 +3,13 @@
 ``smajoint sweep open-loop --vary wire.length_mm=50:120:8 --vary joint.r2_mm=8.2:12.2:5``
 is Fig. 3 as a dynamic open-loop sweep. The variants are split over worker processes;
 each worker advances its share together in one MuJoCo model (:mod:`smajoint_mj.sim.batch`);
-``--ray`` sends the same chunks to a Ray runtime or cluster (:mod:`smajoint_mj.studies.executor`).
+``--ray`` sends the same chunks to a Ray runtime or cluster, through the one executor
+(:mod:`smajoint_mj.studies.executor`).
 """
 from __future__ import annotations
 
 import itertools
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,102 +127,57 @@ def non_finite(rec) -> str:
 
 
 def _run_chunk(args):
-    """Metrics and the first non-finite quantity of every variant of a chunk; None if interrupted."""
+    """Metrics and the first non-finite quantity of every variant of a chunk (one executor task)."""
     name, variants, duration, freq, seed = args
     from smajoint_mj.core import signals
     from smajoint_mj.experiments.batch import run_batch
 
-    try:
-        results = run_batch(name, variants, duration=duration, freq=freq, seed=seed,
-                            on_tick=lambda k: signals.check_stop())
-    except KeyboardInterrupt:
-        if not signals.in_worker():
-            raise
-        return None
+    results = run_batch(name, variants, duration=duration, freq=freq, seed=seed,
+                        on_tick=lambda k: signals.check_stop())
     return [(r.metrics, non_finite(r.recording)) for r in results]
 
 
 def run_sweep(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-              progress=None, seed: int | None = None, ray: str | None = None) -> list[dict]:
+              progress=None, seed: int | None = None, ray: str | None = None, executor=None) -> list[dict]:
     """Metrics of every variant, in order. ``progress(n_done)`` is called as chunks finish.
 
-    The variants go out in chunks (each batched in one MuJoCo model): local worker processes,
-    or Ray tasks through :func:`smajoint_mj.studies.executor.map_chunks` with ``ray`` ("local", "auto" or
-    "HOST:PORT"). The chunks are the same either way, so the metrics are too. The returned list's
-    ``retries`` says how many chunks were resubmitted. A signal raises ``KeyboardInterrupt``
-    (:func:`run_sweep_kept` keeps the variants done instead).
+    The variants go out in chunks (each batched in one MuJoCo model) through ``executor`` (a
+    :class:`smajoint_mj.studies.executor.Executor`; default: one for this call, from ``jobs`` and
+    ``ray``). The chunks depend only on the executor's ``jobs``, so the metrics are the same on
+    local processes and on Ray. The returned list's ``retries`` says how many chunks were
+    resubmitted. A signal raises ``KeyboardInterrupt`` (:func:`run_sweep_kept` keeps the variants
+    done instead).
     """
     from smajoint_mj.studies.executor import Results
 
-    results, stopped_by = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed, ray)
-    if stopped_by:
-        raise KeyboardInterrupt(stopped_by)
+    results = run_sweep_kept(name, variants, duration, freq, jobs, progress, seed, ray, executor)
+    if results.stopped_by:
+        raise KeyboardInterrupt(results.stopped_by)
     out = Results(m for m, _ in results)
     out.backend, out.retries = results.backend, results.retries
     return out
 
 
 def run_sweep_kept(name: str, variants: list[JointParams], duration=None, freq=None, jobs: int | None = None,
-                   progress=None, seed: int | None = None, ray: str | None = None) -> tuple[list, str]:
-    """``([(metrics, problem) or None per variant], stopped_by)``: a signal (``stopped_by``, e.g.
-    "SIGTERM") ends the sweep and keeps the variants done so far (None for the others); ``problem``
-    names a variant's first non-finite quantity ("" if none)."""
-    from concurrent.futures import ProcessPoolExecutor, wait
+                   progress=None, seed: int | None = None, ray: str | None = None, executor=None):
+    """``[(metrics, problem) or None per variant]`` (a :class:`~smajoint_mj.studies.executor.Results`):
+    a signal (``.stopped_by``, e.g. "SIGTERM") ends the sweep and keeps the chunks done so far
+    (None for the variants of the others), on local processes and on Ray alike; ``problem`` names
+    a variant's first non-finite quantity ("" if none)."""
+    from smajoint_mj.studies.executor import Results, using
 
-    from smajoint_mj.core import signals
-    from smajoint_mj.studies.executor import Results, map_chunks
-
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(variants)))
-    per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / jobs)))
-    chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
-    tasks = [(name, c, duration, freq, seed) for c in chunks]
-    out: list = [None] * len(tasks)
-    stopped_by = ""
-    backend, retries = "local", 0
-    if ray is not None:  # Ray tasks: a signal ends the sweep (Ray's workers are Ray's), nothing kept
-        try:
-            done = map_chunks(_run_chunk, tasks, jobs=jobs, ray=ray,
-                              progress=(lambda i: progress(len(chunks[i]))) if progress else None)
-            out, backend, retries = list(done), done.backend, done.retries
-        except KeyboardInterrupt as err:
-            stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
-    elif jobs == 1:
-        for i, t in enumerate(tasks):
-            try:
-                out[i] = _run_chunk(t)
-            except KeyboardInterrupt as err:  # the main process's signal (no worker between)
-                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
-                break
-            if progress:
-                progress(len(t[1]))
-    else:
-        stop = signals.make_stop()
-        with ProcessPoolExecutor(max_workers=jobs, initializer=signals.install_worker, initargs=(stop,)) as pool:
-            futures = [pool.submit(_run_chunk, t) for t in tasks]
-            try:
-                for i, f in enumerate(futures):
-                    out[i] = f.result()
-                    if progress and out[i] is not None:
-                        progress(len(tasks[i][1]))
-            except KeyboardInterrupt as err:
-                stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
-                signals.stop_workers(stop, stopped_by)
-                with signals.deferred():
-                    for f in futures:
-                        f.cancel()
-                    wait(futures)
-                    for i, f in enumerate(futures):
-                        if not f.cancelled() and f.exception() is None:
-                            out[i] = f.result()
-            if stop.value and not stopped_by:  # a worker was signalled on its own
-                import signal as _signal
-
-                stopped_by = _signal.Signals(stop.value).name
+    with using(executor, jobs, ray) as ex:
+        n_jobs = max(1, min(ex.jobs, len(variants)))
+        per_chunk = max(1, min(MAX_BATCH, math.ceil(len(variants) / n_jobs)))
+        chunks = [variants[i:i + per_chunk] for i in range(0, len(variants), per_chunk)]
+        tasks = [(name, c, duration, freq, seed) for c in chunks]
+        done = ex.map(_run_chunk, tasks, progress=(lambda i: progress(len(chunks[i]))) if progress else None,
+                      keep=True)
     flat = Results()
-    for t, chunk in zip(tasks, out):
-        flat.extend(chunk if chunk is not None else [None] * len(t[1]))
-    flat.backend, flat.retries = backend, retries
-    return flat, stopped_by
+    for c, chunk in zip(chunks, done):
+        flat.extend(chunk if chunk is not None else [None] * len(c))
+    flat.backend, flat.retries, flat.stopped_by = done.backend, done.retries, done.stopped_by
+    return flat
 
 
 def plot_sweep(settings: list[dict], metrics: list[dict], axes: list[Axis], metric: str, path, title: str):

@@ -19,8 +19,6 @@ per worker process, each batch advancing all its candidates in one MuJoCo model
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,20 +41,6 @@ STRESS_WEIGHT = 0.01  # deg of objective per MPa above the limit (100 MPa over c
 MAX_BATCH = 32  # candidates per MuJoCo model
 
 
-def parallel_map(fn: Callable, tasks: list, jobs: int | None = None, progress: Callable | None = None,
-                 ray: str | None = None) -> list:
-    """``[fn(t) for t in tasks]`` over ``jobs`` worker processes (1: in this process), in order.
-
-    The one place `tune` and `compare-controllers` spread work: the shared executor
-    (:func:`smajoint_mj.studies.executor.map_chunks`, local processes, or Ray tasks with ``ray``).
-    ``progress(task)`` is called as each task finishes.
-    """
-    from smajoint_mj.studies.executor import map_chunks
-
-    tasks = list(tasks)
-    return list(map_chunks(fn, tasks, jobs, ray=ray, progress=(lambda i: progress(tasks[i])) if progress else None))
-
-
 def objective(m: dict, experiment: str, temp_limit_c: float = TEMP_LIMIT_C) -> float:
     peak = m.get("overshoot_max_deg") if experiment == "step" else m.get("peak_abs_error_after_start_deg")
     j = m["rmse_deg"] + (peak if peak is not None and math.isfinite(peak) else 0.0)
@@ -74,11 +58,13 @@ def batched_controller(s: ControllerSpec, gain_sets: list[dict], params: JointPa
 
 def _eval_chunk(task) -> list[dict]:
     """Run one batch of candidates (a worker process); metrics of each, objective included."""
+    from smajoint_mj.core import signals
     from smajoint_mj.experiments.batch import run_batch
 
     name, gain_sets, experiment, params, duration, freq, temp_limit = task
     controller = batched_controller(controller_spec(name), gain_sets, params)
-    runs = run_batch(experiment, [params] * len(gain_sets), duration=duration, freq=freq, controller=controller)
+    runs = run_batch(experiment, [params] * len(gain_sets), duration=duration, freq=freq, controller=controller,
+                     on_tick=lambda k: signals.check_stop())
     step = 5.0 if experiment == "step" else None
     out = []
     for r in runs:
@@ -90,15 +76,19 @@ def _eval_chunk(task) -> list[dict]:
 
 def evaluate(name: str, gain_sets: list[dict], experiment: str, params: JointParams, duration=None, freq=None,
              jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None,
-             ray: str | None = None) -> list[dict]:
-    """Metrics (with ``objective``) of every gain set, in order, in batches over the worker processes
-    (or Ray tasks, ``ray`` as in :func:`smajoint_mj.studies.executor.map_chunks`). The batches depend only on
-    ``jobs`` and the gain sets, never on where they run: the same ``jobs`` gives the same numbers."""
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(gain_sets)))
-    size = max(1, min(MAX_BATCH, math.ceil(len(gain_sets) / jobs)))
-    tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c)
-             for i in range(0, len(gain_sets), size)]
-    done = parallel_map(_eval_chunk, tasks, jobs, (lambda t: progress(len(t[1]))) if progress else None, ray)
+             ray: str | None = None, executor=None) -> list[dict]:
+    """Metrics (with ``objective``) of every gain set, in order, in batches through ``executor``
+    (:class:`smajoint_mj.studies.executor.Executor`; default: one for this call, from ``jobs`` and
+    ``ray``). The batches depend only on the executor's ``jobs`` and the gain sets, never on where
+    they run: the same ``jobs`` gives the same numbers. ``progress(n)`` as n candidates finish."""
+    from smajoint_mj.studies.executor import using
+
+    with using(executor, jobs, ray) as ex:
+        n_jobs = max(1, min(ex.jobs, len(gain_sets)))
+        size = max(1, min(MAX_BATCH, math.ceil(len(gain_sets) / n_jobs)))
+        tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c)
+                 for i in range(0, len(gain_sets), size)]
+        done = ex.map(_eval_chunk, tasks, (lambda i: progress(len(tasks[i][1]))) if progress else None)
     return [m for chunk in done for m in chunk]
 
 
@@ -143,10 +133,19 @@ class _Space:
 def tune(name: str, experiment: str, params: JointParams, start: dict | None = None, generations: int = 4,
          population: int = 16, seed: int = 0, duration=None, freq=None, jobs: int | None = None,
          temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None,
-         ray: str | None = None) -> TuneResult:
-    """Cross-entropy search of controller ``name``'s gains; see the module docstring. ``ray``: each
-    generation's batches as Ray tasks (wrap the call in :func:`smajoint_mj.studies.executor.ray_session` to
-    keep one runtime for all generations)."""
+         ray: str | None = None, executor=None) -> TuneResult:
+    """Cross-entropy search of controller ``name``'s gains; see the module docstring. Every
+    generation is one map of ``executor`` (default: one for the whole search, from ``jobs`` and
+    ``ray``), so its workers serve all generations."""
+    from smajoint_mj.studies.executor import using
+
+    with using(executor, jobs, ray) as ex:
+        return _tune(name, experiment, params, start, generations, population, seed, duration, freq,
+                     temp_limit_c, only, progress, ex)
+
+
+def _tune(name, experiment, params, start, generations, population, seed, duration, freq, temp_limit_c, only,
+          progress, ex) -> TuneResult:
     s = controller_spec(name)
     space = _Space(s, only)
     if not space.names:
@@ -162,7 +161,8 @@ def tune(name: str, experiment: str, params: JointParams, start: dict | None = N
         gains = [{**fixed, **space.from_unit(u)} for u in cands_u]
         if gen == 0:
             gains[0] = dict(base)  # the starting point exactly as given
-        metrics = evaluate(name, gains, experiment, params, duration, freq, jobs, temp_limit_c, progress, ray)
+        metrics = evaluate(name, gains, experiment, params, duration, freq, temp_limit_c=temp_limit_c,
+                           progress=progress, executor=ex)
         if gen == 0:
             start_metrics = metrics[0]
         for g, m in zip(gains, metrics):

@@ -9,11 +9,11 @@ from smajoint_mj.studies.identify.logs import Log
 from smajoint_mj.studies.identify.replay import replay
 
 
-def log_problem(base: JointParams, fit: list[FitParam], logs: list[Log], jobs: int, ray: str | None = None) -> Problem:
+def log_problem(base: JointParams, fit: list[FitParam], logs: list[Log], executor=None) -> Problem:
     """Residual: twin angle minus measured angle (deg), every tick of every log, one after the other.
-    ``ray``: replay on Ray (:func:`~smajoint_mj.studies.identify.replay.parallel_map`)."""
+    Every Jacobian's replays go through ``executor`` (:func:`~smajoint_mj.studies.identify.replay.replay`)."""
     def evaluate(variants: list[JointParams]):
-        traces = replay(variants, logs, jobs, ray)  # per log: (len(variants), len(log))
+        traces = replay(variants, logs, executor)  # per log: (len(variants), len(log))
         residuals = [np.concatenate([t[v] - log.theta_deg for t, log in zip(traces, logs)])
                      for v in range(len(variants))]
         extras = [[t[v] for t in traces] for v in range(len(variants))]

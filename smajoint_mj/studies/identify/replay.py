@@ -7,13 +7,9 @@ encoder's quantiser would make the fit's objective piecewise constant in the par
 finite-difference Jacobian of zeros), and the exact angle is its expectation to within the
 quantiser's bias, which the encoder model puts at zero (theta = 0 in the middle of a count).
 
-:func:`parallel_map` is the one place that spreads chunks over processes (or Ray tasks).
+:func:`replay` spreads the chunks over the command's executor (:mod:`smajoint_mj.studies.executor`).
 """
 from __future__ import annotations
-
-import os
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -50,49 +46,22 @@ def _task(args):
     return replay_chunk(variants, log)
 
 
-_POOL: dict[int, ProcessPoolExecutor] = {}
-
-
-def default_jobs() -> int:
-    return max(1, os.cpu_count() or 1)
-
-
-def parallel_map(fn: Callable, tasks: Iterable, jobs: int, ray: str | None = None) -> list:
-    """``[fn(t) for t in tasks]``, in order, over ``jobs`` worker processes (kept for the next call),
-    or, with ``ray``, as Ray tasks through the shared executor (:func:`smajoint_mj.studies.executor.map_chunks`).
-
-    Locally this keeps its own pool alive across calls rather than use ``map_chunks``, which opens
-    a pool per call: a fit makes one call per Jacobian (25 by default), and each fresh worker
-    re-imports mujoco and loads numba's kernels first. Measured (2 workers, 3 variants of a 6 s
-    log, 2 loaded cores): 0.06 s per call on the kept pool, 2 s per call with a pool per call. On Ray, workers persist by themselves as long as the runtime
-    does (``parallel.ray_session``, held by ``smajoint identify`` for the whole fit). Either way a
-    task's result depends only on the task, so both give the same numbers for the same ``jobs``.
-    """
-    tasks = list(tasks)
-    if ray is not None:
-        from smajoint_mj.studies.executor import map_chunks
-
-        return list(map_chunks(fn, tasks, jobs, ray=ray))
-    if jobs <= 1 or len(tasks) <= 1:
-        return [fn(t) for t in tasks]
-    pool = _POOL.get(jobs)
-    if pool is None:
-        pool = _POOL[jobs] = ProcessPoolExecutor(max_workers=jobs)
-    return list(pool.map(fn, tasks))
-
-
-def shutdown() -> None:
-    for pool in _POOL.values():
-        pool.shutdown(cancel_futures=True)
-    _POOL.clear()
-
-
-def replay(variants: list[JointParams], logs: list[Log], jobs: int = 1, ray: str | None = None) -> list[np.ndarray]:
+def replay(variants: list[JointParams], logs: list[Log], executor=None) -> list[np.ndarray]:
     """Every variant on every log: one array (len(variants), len(log)) per log.
 
-    The variants of a log are split into ``jobs`` chunks (one batched model each) so that both
-    the logs and the variants spread over the workers (local processes, or Ray tasks with ``ray``).
+    The variants of a log are split into chunks (one batched model each) so that both the logs
+    and the variants spread over the ``jobs`` workers of ``executor`` (the command's
+    :class:`~smajoint_mj.studies.executor.Executor`, kept for every Jacobian of a fit; default: this
+    process alone). The chunks depend only on ``jobs``: the same numbers on local processes and on Ray.
     """
+    from smajoint_mj.studies.executor import using
+
+    with using(executor, jobs=1) as ex:
+        return _replay(variants, logs, ex)
+
+
+def _replay(variants, logs, ex) -> list[np.ndarray]:
+    jobs = ex.jobs
     per_log = max(1, -(-jobs // max(1, len(logs))))  # chunks per log so that all workers have work
     size = max(1, -(-len(variants) // per_log))
     tasks, index = [], []
@@ -100,7 +69,7 @@ def replay(variants: list[JointParams], logs: list[Log], jobs: int = 1, ray: str
         for start in range(0, len(variants), size):
             tasks.append((variants[start:start + size], log))
             index.append(i)
-    results = parallel_map(_task, tasks, jobs, ray)
+    results = ex.map(_task, tasks)
     out: list[list[np.ndarray]] = [[] for _ in logs]
     for i, r in zip(index, results):
         out[i].append(r)

@@ -14,7 +14,6 @@ import numpy as np
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.experiments.paper import PAPER_VALUES
 from smajoint_mj.studies.identify.fit import FitParam, Problem
-from smajoint_mj.studies.identify.replay import parallel_map
 
 # (run key, metric, tolerance in the metric's unit): a residual of 1 = one tolerance off.
 PAPER_TARGETS: tuple[tuple[str, str, float], ...] = (
@@ -36,22 +35,25 @@ RUNS = (("open-loop", None), ("step", None), ("sine-0.05", 0.05), ("sine-0.1", 0
 
 
 def _run(args):
+    from smajoint_mj.core import signals
     from smajoint_mj.experiments.batch import run_batch
 
     key, freq, variants = args
     name = key.split("-0")[0] if key.startswith("sine") else key
-    return [r.metrics for r in run_batch(name, variants, freq=freq)]
+    return [r.metrics for r in run_batch(name, variants, freq=freq, on_tick=lambda k: signals.check_stop())]
 
 
-def paper_metrics(variants: list[JointParams], jobs: int, ray: str | None = None) -> list[dict[str, dict[str, float]]]:
-    """Per variant: {run key: metrics} of the four paper experiments."""
+def paper_metrics(variants: list[JointParams], executor) -> list[dict[str, dict[str, float]]]:
+    """Per variant: {run key: metrics} of the four paper experiments, through ``executor`` (its
+    ``jobs`` decide the chunks)."""
+    jobs = executor.jobs
     size = max(1, -(-len(variants) // max(1, jobs // len(RUNS) or 1)))
     tasks, where = [], []
     for key, freq in RUNS:
         for s in range(0, len(variants), size):
             tasks.append((key, freq, variants[s:s + size]))
             where.append((key, s))
-    results = parallel_map(_run, tasks, jobs, ray)
+    results = executor.map(_run, tasks)
     out: list[dict[str, dict[str, float]]] = [{} for _ in variants]
     for (key, s), metrics in zip(where, results):
         for j, m in enumerate(metrics):
@@ -68,9 +70,10 @@ def target_residuals(metrics: dict[str, dict[str, float]]) -> np.ndarray:
     return np.array(r)
 
 
-def target_problem(base: JointParams, fit: list[FitParam], jobs: int, ray: str | None = None) -> Problem:
+def target_problem(base: JointParams, fit: list[FitParam], executor) -> Problem:
+    """Every Jacobian's runs go through ``executor`` (the command's: its workers serve every one)."""
     def evaluate(variants):
-        ms = paper_metrics(variants, jobs, ray)
+        ms = paper_metrics(variants, executor)
         return [target_residuals(m) for m in ms], ms
 
     return Problem(base, fit, evaluate, rel_step=TARGET_REL_STEP)
