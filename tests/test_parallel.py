@@ -164,3 +164,62 @@ def test_tune_and_identify_on_ray_equal_the_local_path(tmp_path, capsys):
                        [r["rms_after_deg"] for r in report["logs"]])
     assert fits["ray"] == fits["local"]
     assert fits["local"][2] != [80.0, 50.0]  # the fit moved from Table 2's start: the comparison means something
+
+
+@pytest.mark.slow
+def test_a_ray_sweep_cut_by_sigint_keeps_the_chunks_done(tmp_path):
+    """`sweep --ray --jobs 1`: four chunks of 64 variants, one after another on a 1-CPU local Ray
+    runtime. SIGINT once the bar shows the first chunk done: exit 130, and sweep.csv has every
+    variant, those of the chunks done with their metrics ("ok"), the others "not run (interrupted)",
+    as a local sweep keeps them."""
+    from test_signals import Run, read_csv
+
+    folder = tmp_path / "out"
+    run = Run(["sweep", "step", "--duration", "4", "--jobs", "1", "--ray", "--vary", "wire.length_mm=60:100:64",
+               "--vary", "joint.r2_mm=9.2,10.2,11.2,12.2", "--out", str(folder)], tmp_path)
+    run.wait_for(lambda: run.ticks() >= 64, what="the first chunk done")
+    run.proc.send_signal(signal.SIGINT)
+    code = run.finish()
+    assert code == 130 and "Traceback" not in run.text, run.text[-800:]
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["interrupted"] and summary["stopped_by"] == "SIGINT" and summary["backend"] == "ray (local)"
+    rows = read_csv(folder / "sweep.csv")
+    assert len(rows) == 256
+    status = [r["status"] for r in rows]
+    done = status.count("ok")
+    assert done == summary["variants_done"] and done % 64 == 0 and 64 <= done < 256, (done, summary)
+    assert status.count("not run (interrupted)") == 256 - done
+    for r in rows:
+        assert (r["status"] == "ok") == (r["rmse_deg"] != "nan"), r
+
+
+def _pid(_):
+    return os.getpid()
+
+
+def test_the_pool_is_started_once_for_every_map():
+    """Two maps of one executor run on the same worker processes (not this one): the pool is
+    started once, at the first map, and serves the next."""
+    from smajoint_mj.studies.executor import Executor
+
+    with Executor(2) as ex:
+        first = set(ex.map(_pid, range(8)))
+        second = set(ex.map(_pid, range(8)))
+        assert ex.pools_started == 1
+    assert os.getpid() not in first and len(first) <= 2
+    assert second <= first, (first, second)
+
+
+_FORKS: list[int] = []
+os.register_at_fork(after_in_parent=lambda: _FORKS.append(1))
+
+
+@pytest.mark.slow
+def test_tune_forks_its_workers_once_for_every_generation(tmp_path):
+    """`tune --jobs 2` over 3 generations: 2 worker processes forked in all (one pool for the
+    command), not 2 per generation."""
+    _FORKS.clear()
+    argv = [a if a != "2" or i != TUNE.index("--generations") + 1 else "3" for i, a in enumerate(TUNE)]
+    assert main([*argv, "--out", str(tmp_path / "tune")]) == 0
+    assert len((tmp_path / "tune" / "history.csv").read_text().splitlines()) == 1 + 3 * 4
+    assert len(_FORKS) == 2, _FORKS
