@@ -193,17 +193,9 @@ def load_gains(path: Path) -> dict[str, float]:
 def load_controller_file(path: Path) -> tuple[str | None, dict[str, float]]:
     """(the controller the file names, or None; its gains). ``smajoint tune`` writes a [controller]
     table with ``name``; a hand-written file may be a flat table of numbers."""
-    import tomllib
+    from smajoint_mj.core.files import read_toml
 
-    from smajoint_mj.core.files import read_text
-
-    text = read_text(path, "controller parameter file", ControllerParamError)  # one line: FIFO, not UTF-8...
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ControllerParamError(f"{path}: not a TOML file ({str(err).splitlines()[0]})") from None
-    except RecursionError:
-        raise ControllerParamError(f"{path}: not a controller parameter file (nested too deeply)") from None
+    data = read_toml(path, "controller parameter file", ControllerParamError)  # one line: FIFO, not UTF-8...
     if isinstance(data.get("controller"), dict):  # [controller] table, as `smajoint tune` writes it
         table = data["controller"]
         name = table.get("name")

@@ -72,16 +72,10 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        from smajoint_mj.core.files import read_text
+        from smajoint_mj.core.files import read_json
 
         path = Path(path)
-        text = read_text(path, "calibration file", CalibrationError)
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise CalibrationError(f"{path}: not valid JSON ({err.msg}, line {err.lineno})") from None
-        except RecursionError:
-            raise CalibrationError(f"{path}: not a calibration file (nested too deeply)") from None
+        data = read_json(path, "calibration file", CalibrationError)
         if not isinstance(data, dict):
             raise CalibrationError(f"{path}: expected a JSON object with offset_counts, counts_per_deg, direction")
         known = {"offset_counts", "counts_per_deg", "direction"}

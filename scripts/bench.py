@@ -174,12 +174,15 @@ def sweep_bench(duration: float, log) -> dict:
         t0 = time.perf_counter()
         run_sweep("step", variants[:2 * cores], duration=0.1, executor=two)  # the pool's start
         r["sweep_pool_start_s"] = time.perf_counter() - t0
-        w1 = w2 = math.inf
-        for _ in range(3):  # interleaved, so that both see the same moments of a loaded machine
+        w1 = w2 = w2_fresh = math.inf
+        for _ in range(3):  # interleaved, so that all see the same moments of a loaded machine
             w1 = min(w1, timed(lambda: run_sweep("step", variants, duration=duration, executor=one))[1])
             w2 = min(w2, timed(lambda: run_sweep("step", variants, duration=duration, executor=two))[1])
+            # a pool of its own for this one sweep (forked, torn down after): what a pool per call costs
+            w2_fresh = min(w2_fresh, timed(lambda: run_sweep("step", variants, duration=duration, jobs=cores))[1])
     r["sweep_wall_1core_s"], r["sweep_wall_2core_s"] = w1, w2
     r["two_core_speedup"] = w1 / w2
+    r["two_core_speedup_pool_per_sweep"] = w1 / w2_fresh
 
     def command(jobs):  # `smajoint sweep` as a whole process: imports, the pool's start, the files
         def once():
@@ -194,7 +197,8 @@ def sweep_bench(duration: float, log) -> dict:
     r["sweep_command_1core_s"], r["sweep_command_2core_s"] = c1, c2
     r["two_core_speedup_command"] = c1 / c2
     log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {cores} -> {r['two_core_speedup']:.2f}x "
-        f"(the pool's start {r['sweep_pool_start_s']:.2f} s, once per command); `smajoint sweep` as a whole "
+        f"({r['two_core_speedup_pool_per_sweep']:.2f}x with a pool of its own; the pool's start "
+        f"{r['sweep_pool_start_s']:.2f} s, once per command); `smajoint sweep` as a whole "
         f"process: {c1:.2f} s on 1, {c2:.2f} s on {cores} -> {r['two_core_speedup_command']:.2f}x")
     return r
 
@@ -204,6 +208,7 @@ SWEEP_ROWS = [
     ("sweep of 128 variants, 2 cores, wall s", "sweep_wall_2core_s", ""),
     ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
     ("  the pool's start (once per command), s", "sweep_pool_start_s", ""),
+    ("  the same with a pool started for the sweep", "two_core_speedup_pool_per_sweep", ""),
     ("2 cores / 1 core (`smajoint sweep`, whole process)", "two_core_speedup_command", ""),
 ]
 

@@ -63,6 +63,37 @@ CASES: list[tuple[str, list[str]]] = [
     ("cal-dev-zero", EMU + ["step", "--calibration", "/dev/zero"]),
     ("cal-deep", EMU + ["step", "--calibration", "{d}/deep.json"]),
     ("cal-nan", EMU + ["step", "--calibration", "{d}/cal_nan.json"]),
+    # pathological values of --set and in every kind of file: nesting that would exhaust the stack,
+    # numbers past Python's integer-digit limit, very long values
+    ("set-deep-arrays", ["params", "--set", "wire.length_mm=" + "[" * 5000 + "]" * 5000]),
+    ("set-deep-tables", ["params", "--set", "wire.length_mm=" + "{a = " * 3000 + "1" + "}" * 3000]),
+    ("set-long-number", ["params", "--set", "wire.length_mm=" + "9" * 5000]),
+    ("set-long-text", ["step", "--set", "wire.length_mm=" + "x" * 100_000]),
+    ("set-long-key", ["params", "--set", "k" * 100_000 + ".x=1"]),
+    ("params-long-number", ["step", "--params", "{d}/long_number.toml"]),
+    ("gains-long-number", ["step", "--controller-params", "{d}/long_number.toml"]),
+    ("gains-deep-tables", ["step", "--controller-params", "{d}/deep_tables.toml"]),
+    ("cal-long-number", EMU + ["step", "--calibration", "{d}/long_number.json"]),
+    ("cal-deep-objects", EMU + ["step", "--calibration", "{d}/deep_objects.json"]),
+    # the env's policy parameters (read like every other file: a FIFO never blocks)
+    ("policy-fifo", ["env", "--policy-params", "{d}/fifo"]),
+    ("policy-dev-zero", ["env", "--policy-params", "/dev/zero"]),
+    ("policy-binary", ["env", "--policy-params", "{d}/garbage.bin"]),
+    ("policy-deep", ["env", "--policy-params", "{d}/deep_arrays.toml"]),
+    ("policy-long-number", ["env", "--policy-params", "{d}/long_number.toml"]),
+    ("policy-not-a-table", ["env", "--policy-params", "{d}/policy_list.toml"]),
+    # identify's logs (a run's CSV)
+    ("log-fifo", ["identify", "{d}/fifo"]),
+    ("log-dev-zero", ["identify", "/dev/zero"]),
+    ("log-folder", ["identify", "{d}"]),
+    ("log-binary", ["identify", "{d}/garbage.bin"]),
+    ("log-utf16", ["identify", "{d}/utf16.csv"]),
+    ("log-empty", ["identify", "{d}/empty.csv"]),
+    ("log-long-field", ["identify", "{d}/long_field.csv"]),
+    ("log-long-number", ["identify", "{d}/long_number.csv"]),
+    ("log-nul", ["identify", "{d}/nul.csv"]),
+    ("log-inf", ["identify", "{d}/inf.csv"]),
+    ("log-validate-fifo", ["identify", "{d}/ok.csv", "--validate", "{d}/fifo"]),
     # values that pass a type check but break a run
     ("seed-negative", ["step", "--set", "sensor.seed=-1"]),
     ("diameter-tiny", ["step", "--set", "wire.diameter_mm=1e-300"]),
@@ -196,6 +227,19 @@ def make_files(d: Path) -> None:
     (d / "gains_text.toml").write_text("kp = 'fast'\n")
     (d / "deep.json").write_text("[" * 200_000 + "]" * 200_000)
     (d / "cal_nan.json").write_text('{"offset_counts": NaN, "counts_per_deg": 2.8, "direction": 1}')
+    (d / "long_number.toml").write_text("[wire]\nlength_mm = " + "9" * 5000 + "\n")
+    (d / "long_number.json").write_text('{"offset_counts": ' + "9" * 5000 + "}")
+    (d / "deep_objects.json").write_text('{"a": ' * 100_000 + "1" + "}" * 100_000)
+    (d / "policy_list.toml").write_text("policy = [1, 2]\n")
+    header = "time_s,theta_deg,duty_left,duty_right\n"
+    ok = "".join(f"{k * 0.01:.2f},0,{1.0 if k < 50 else 0.0},0\n" for k in range(200))
+    (d / "ok.csv").write_text(header + ok)
+    (d / "utf16.csv").write_text(header + ok, encoding="utf-16")
+    (d / "empty.csv").write_text("")
+    (d / "long_field.csv").write_text(header + "1" * 200_000 + ",0,1,0\n" + ok)
+    (d / "long_number.csv").write_text(header + "0," + "9" * 5000 + ",1,0\n" + ok)
+    (d / "nul.csv").write_bytes((header + "0,0\x00,1,0\n" + ok).encode())
+    (d / "inf.csv").write_text(header + ok.replace("0.03,0,", "0.03,1e999,", 1))
     (d / "afile").write_text("not a folder\n")
     fifo = d / "fifo"
     if not fifo.exists():

@@ -85,7 +85,7 @@ def test_load_gains_flat_table_and_controller_section(tmp_path):
 
 @pytest.mark.parametrize("content, message", [
     (None, "cannot read controller parameter file (No such file or directory)"),
-    ("kp = = 1\n", "not a TOML file"),
+    ("kp = = 1\n", "not valid TOML"),
     (b"\xff\xfe kp", "the controller parameter file is UTF-16 text"),
 ])
 def test_load_gains_errors_are_one_line(tmp_path, content, message):
@@ -99,7 +99,7 @@ def test_load_gains_errors_are_one_line(tmp_path, content, message):
     text = str(err.value)
     assert text.startswith(f"{path}: {message}") and "\n" not in text
     if content == "kp = = 1\n":
-        assert text == f"{path}: not a TOML file (Invalid value (at line 1, column 6))"  # the parser's words
+        assert text == f"{path}: not valid TOML (Invalid value (at line 1, column 6))"  # the parser's words
 
 
 def test_load_gains_of_a_folder(tmp_path):

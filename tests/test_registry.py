@@ -116,7 +116,7 @@ def test_controllers_command_lists_every_controller(capsys):
     ("kq = 1.0\n", "'kq' is not a parameter of controller 'pi'"),
     ("kp = -1.0\n", "'kp' = -1.0 is outside [0, 100]"),
     ("kp = 'x'\n", "'kp' must be a number"),
-    ("kp = \n", "not a TOML file"),
+    ("kp = \n", "not valid TOML"),
 ])
 def test_a_bad_controller_file_is_one_line(tmp_path, capsys, gains, needle):
     f = tmp_path / "gains.toml"

@@ -65,6 +65,8 @@ def number(name: str, lo: float = 0.0, hi: float = math.inf, inclusive_lo: bool 
 def parse_set(items: list[str]) -> dict[str, object]:
     import tomllib
 
+    from smajoint_mj.core.files import unreadable
+
     out: dict[str, object] = {}
     for item in items:
         if "=" not in item:
@@ -74,6 +76,8 @@ def parse_set(items: list[str]) -> dict[str, object]:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text  # a bare word: a string
+        except (RecursionError, ValueError, MemoryError) as err:  # e.g. thousands of brackets
+            raise UserError(f"--set {key.strip()}: cannot read the value ({unreadable(err)})") from None
         out[key.strip()] = value
     return out
 

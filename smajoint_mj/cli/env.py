@@ -58,13 +58,12 @@ def parse_randomize(items: list[str]) -> dict:
 def load_policy_params(path: Path | None) -> dict | None:
     if path is None:
         return None
-    import tomllib
+    from smajoint_mj.core.files import read_toml
 
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise UserError(f"{path}: cannot read policy parameters ({str(err).splitlines()[0]})") from None
+    data = read_toml(path, "policy parameter file", UserError)
     data = data.get("policy", data)
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: 'policy' must be a table of {', '.join(POLICY_KEYS)}")
     bad = [k for k in data if k not in POLICY_KEYS or isinstance(data[k], bool) or not isinstance(data[k], (int, float))]
     if bad:
         raise UserError(f"{path}: '{bad[0]}' is not a number among {', '.join(POLICY_KEYS)}")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import reprlib
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -244,16 +243,10 @@ class JointParams:
 
     @classmethod
     def from_toml(cls, path: str | Path, base: JointParams | None = None) -> JointParams:
-        from smajoint_mj.core.files import read_text
+        from smajoint_mj.core.files import read_toml
 
         path = Path(path)
-        text = read_text(path, "parameter file", ParamError)
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ParamError(f"{path}: not valid TOML ({err})") from None
-        except RecursionError:
-            raise ParamError(f"{path}: not a parameter file (nested too deeply)") from None
+        data = read_toml(path, "parameter file", ParamError)
         if "preset" in data:
             preset = data.pop("preset")
             if not isinstance(preset, str) or preset not in PRESETS:

@@ -9,11 +9,12 @@ are used, on the board's time base (see :func:`read_log`).
 """
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from smajoint_mj.core.files import read_csv, unreadable
 
 REQUIRED = ("time_s", "theta_deg", "duty_left", "duty_right")
 BOARD_FLAG_FAN = 32  # hardware/protocol.py F_FAN: the sample's flags say the fan pin is on
@@ -44,18 +45,7 @@ class Log:
 
 
 def _columns(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with open(path, newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if not header:
-                raise LogError(f"{path}: empty file, not a run's CSV")
-            rows = list(reader)
-    except OSError as err:
-        raise LogError(f"{path}: cannot read ({err.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as err:
-        raise LogError(f"{path}: not a CSV file ({err})") from None
-    header = [h.strip() for h in header]
+    header, rows = read_csv(path, "run's CSV", LogError)
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise LogError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
@@ -68,7 +58,7 @@ def _columns(path: Path) -> dict[str, np.ndarray]:
         try:
             out[name] = np.array([float(r[j]) if j < len(r) and r[j].strip() else np.nan for r in rows])
         except ValueError as err:
-            raise LogError(f"{path}: column {name} holds a value that is not a number ({err})") from None
+            raise LogError(f"{path}: column {name} holds a value that is not a number ({unreadable(err)})") from None
     return out
 
 
@@ -82,7 +72,7 @@ def read_log(path: str | Path) -> Log:
     for name in (*REQUIRED, "fan"):
         if name in c and not np.isfinite(c[name]).all():
             k = int(np.nonzero(~np.isfinite(c[name]))[0][0])
-            raise LogError(f"{path}: row {k + 2} has no number (NaN) in {name}")
+            raise LogError(f"{path}: row {k + 2} has no finite number in {name} ({c[name][k]:g})")
     dt = np.diff(c["time_s"])
     if (dt <= 0).any():
         k = int(np.nonzero(dt <= 0)[0][0])
