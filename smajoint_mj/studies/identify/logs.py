@@ -72,7 +72,8 @@ def read_log(path: str | Path) -> Log:
     for name in (*REQUIRED, "fan"):
         if name in c and not np.isfinite(c[name]).all():
             k = int(np.nonzero(~np.isfinite(c[name]))[0][0])
-            raise LogError(f"{path}: row {k + 2} has no finite number in {name} ({c[name][k]:g})")
+            what = "NaN" if np.isnan(c[name][k]) else f"{c[name][k]:g}"
+            raise LogError(f"{path}: row {k + 2} has no finite number in {name} ({what})")
     dt = np.diff(c["time_s"])
     if (dt <= 0).any():
         k = int(np.nonzero(dt <= 0)[0][0])
