@@ -508,7 +508,7 @@ def learning_and_cluster(quick: bool, log) -> dict:
     variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(32 if quick else 128)]
     dur = 1.0 if quick else 3.0
     # `smajoint tune`: generations x population candidates of the PI on a 0.1 Hz sine, each
-    # generation one map_chunks call (2 batches on 2 workers), as `tune --jobs 2 [--ray]` runs it
+    # generation one map of the executor (2 batches on 2 workers), as `tune --jobs 2 [--ray]` runs it
     gens, pop = 2, (8 if quick else 16)
 
     def tune_run(ray_address=None):
