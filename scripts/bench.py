@@ -180,9 +180,15 @@ def sweep_bench(duration: float, log) -> dict:
             w2 = min(w2, timed(lambda: run_sweep("step", variants, duration=duration, executor=two))[1])
             # a pool of its own for this one sweep (forked, torn down after): what a pool per call costs
             w2_fresh = min(w2_fresh, timed(lambda: run_sweep("step", variants, duration=duration, jobs=cores))[1])
+        # the machine's own ceiling: a fixed loop of pure arithmetic, 2 tasks on 1 process and on 2
+        c1 = c2 = math.inf
+        for _ in range(3):
+            c1 = min(c1, timed(lambda: one.map(_spin, [3_000_000] * 2))[1])
+            c2 = min(c2, timed(lambda: two.map(_spin, [3_000_000] * 2))[1])
     r["sweep_wall_1core_s"], r["sweep_wall_2core_s"] = w1, w2
     r["two_core_speedup"] = w1 / w2
     r["two_core_speedup_pool_per_sweep"] = w1 / w2_fresh
+    r["two_core_speedup_arithmetic"] = c1 / c2
 
     def command(jobs):  # `smajoint sweep` as a whole process: imports, the pool's start, the files
         def once():
@@ -197,10 +203,19 @@ def sweep_bench(duration: float, log) -> dict:
     r["sweep_command_1core_s"], r["sweep_command_2core_s"] = c1, c2
     r["two_core_speedup_command"] = c1 / c2
     log(f"sweep of 128 variants: {w1:.2f} s on 1 core, {w2:.2f} s on {cores} -> {r['two_core_speedup']:.2f}x "
-        f"({r['two_core_speedup_pool_per_sweep']:.2f}x with a pool of its own; the pool's start "
+        f"(pure arithmetic: {r['two_core_speedup_arithmetic']:.2f}x; "
+        f"{r['two_core_speedup_pool_per_sweep']:.2f}x with a pool of its own; the pool's start "
         f"{r['sweep_pool_start_s']:.2f} s, once per command); `smajoint sweep` as a whole "
         f"process: {c1:.2f} s on 1, {c2:.2f} s on {cores} -> {r['two_core_speedup_command']:.2f}x")
     return r
+
+
+def _spin(n: int) -> int:
+    """A fixed amount of arithmetic (no memory traffic): what 2 cores give at best."""
+    x = 0
+    for i in range(n):
+        x = (x * 31 + i) & 0xFFFF
+    return x
 
 
 SWEEP_ROWS = [
@@ -209,6 +224,7 @@ SWEEP_ROWS = [
     ("2 cores / 1 core (sweep)", "two_core_speedup", ">= 1.8"),
     ("  the pool's start (once per command), s", "sweep_pool_start_s", ""),
     ("  the same with a pool started for the sweep", "two_core_speedup_pool_per_sweep", ""),
+    ("  pure arithmetic on 2 cores / 1 (the machine's ceiling)", "two_core_speedup_arithmetic", ""),
     ("2 cores / 1 core (`smajoint sweep`, whole process)", "two_core_speedup_command", ""),
 ]
 
