@@ -152,15 +152,14 @@ class Executor:
 
     # --- in this process ----------------------------------------------------------------------
     def _map_here(self, fn, tasks, progress, out: Results) -> None:
-        for i, t in enumerate(tasks):
-            try:
+        try:
+            for i, t in enumerate(tasks):
                 out[i] = fn(t)
                 signals.release()  # a signal noted while that task wrote its results: stop here
-            except KeyboardInterrupt as err:  # this process's own signal (no worker between)
-                out.stopped_by = _signal_name(err)
-                return
-            if progress:
-                progress(i)
+                if progress:
+                    progress(i)
+        except KeyboardInterrupt as err:  # this process's own signal (no worker between)
+            out.stopped_by = _signal_name(err)
 
     # --- local worker processes ---------------------------------------------------------------
     def _start_pool(self) -> ProcessPoolExecutor:
@@ -176,9 +175,13 @@ class Executor:
         if self._stop.value:  # an earlier map of this command was stopped: nothing more runs
             out.stopped_by = signal.Signals(self._stop.value).name
             return
-        futures = {pool.submit(_call, fn, t): i for i, t in enumerate(tasks)}
-        remaining = set(futures)  # not yet taken into ``out``
+        futures: dict = {}
+        remaining: set = set()  # submitted, not yet taken into ``out``
         try:
+            for i, t in enumerate(tasks):
+                f = pool.submit(_call, fn, t)
+                futures[f] = i
+                remaining.add(f)
             while remaining:
                 done, _ = wait(remaining, return_when=FIRST_COMPLETED)
                 for f in done:
@@ -218,9 +221,11 @@ class Executor:
         # Ray's own retries stay off (max_retries=0): a dead worker surfaces here, where the task
         # is resubmitted and counted, and its result can only be taken once.
         remote = ray.remote(max_retries=0)(fn)
-        refs = {remote.remote(t): i for i, t in enumerate(tasks)}
+        refs: dict = {}
         attempts = [0] * len(tasks)
         try:
+            for i, t in enumerate(tasks):
+                refs[remote.remote(t)] = i
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1, timeout=RAY_POLL_S)
                 for ref in done:
