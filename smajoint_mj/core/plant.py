@@ -21,7 +21,7 @@ def duty_level(duty, levels: int = 255):
     The one rule for every plant: a NaN from a broken controller heats nothing (an infinite
     duty is a number, clipped like any other). Takes a float or an array (many joints)."""
     if isinstance(duty, np.ndarray):
-        d = np.clip(np.where(np.isnan(duty), 0.0, duty), 0.0, 1.0)
+        d = np.fmax(np.minimum(duty, 1.0), 0.0)  # NaN -> 0: fmax takes the number (two ufuncs, not np.clip)
         return np.round(d * levels)
     if duty != duty:  # NaN
         return 0

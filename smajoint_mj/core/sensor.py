@@ -38,7 +38,8 @@ class Encoder:
     def counts(self, volts: float) -> int:
         """What ``analogRead`` returns: floor(V * 2^bits / Vref), clipped to the ADC's range."""
         if isinstance(volts, np.ndarray):
-            return np.clip(np.floor(volts * self.full_scale / self.p.adc_vref_v), 0, self.full_scale - 1)
+            c = np.floor(volts * self.full_scale / self.p.adc_vref_v)  # ufuncs, not np.clip: a tick's cost
+            return np.minimum(np.maximum(c, 0), self.full_scale - 1)
         c = math.floor(volts * self.full_scale / self.p.adc_vref_v)
         return min(max(c, 0), self.full_scale - 1)
 

@@ -3,7 +3,7 @@ observation, the reward and the safety check, over arrays of N sub-environments 
 
 Only the plant differs between the two: :class:`~smajoint_mj.envs.env.JointEnv` steps a
 :class:`~smajoint_mj.sim.plant.SimPlant`, :class:`~smajoint_mj.envs.vector.JointVectorEnv` a
-:class:`~smajoint_mj.sim.batch.BatchJoint` (N joints in one MuJoCo model). Everything an episode
+:class:`~smajoint_mj.sim.plant.BatchPlant` (N joints in one world), both without actuation delay. Everything an episode
 draws (parameters, reference, sensor noise) comes from the sub-environment's own generator in
 one fixed order, so the same seed gives the same episode in either.
 

@@ -1,9 +1,12 @@
 """``smajoint/Joint-v0``: one simulated joint as a gymnasium environment.
 
-One step is one control period: the two duties (and, with ``fan_action=True``, the fan) are
-quantised to the UNO's 8-bit PWM, held for the period's physics steps, and the angle is read
-through the encoder and 10-bit ADC model, exactly as the experiments' loop does
-(:mod:`smajoint_mj.experiments.loop`). What is observed, rewarded and randomised: :mod:`.core`.
+One step is one control period, one tick of the experiments' plant (:class:`~smajoint_mj.sim.plant.SimPlant`:
+``write``, ``wait_until``, ``read``, as :mod:`smajoint_mj.experiments.loop` runs it): the two duties
+(and, with ``fan_action=True``, the fan) are quantised to the UNO's 8-bit PWM, held for the
+period's physics steps, and the angle is read through the encoder and 10-bit ADC model. One
+difference, by design: an action acts at once, without the board's sample-to-pin latency
+(``control.actuation_delay_s`` is 0 here, whatever the parameters say), so the observation an
+action is computed from is the state it acts on. What is observed, rewarded and randomised: :mod:`.core`.
 
     import gymnasium as gym
     import smajoint_mj.envs  # registers smajoint/Joint-v0 (gymnasium 1.x loads no plugins itself)
@@ -66,7 +69,6 @@ class JointEnv(gym.Env):
         self.params = self.cfg.params
         self._models: dict = {}
         self._theta_deg = 0.0
-        self._substeps = 1
         self._rows: list[dict] = []
         self._episode = -1
         self._return = 0.0
@@ -81,11 +83,9 @@ class JointEnv(gym.Env):
         if key not in self._models:  # a new geometry: compile it once (~5 ms), reuse it after
             self._models = {key: load_model(params)}
         self.params = params
-        # The env steps the joint itself (one period per action, as the vector env): an action acts
-        # at once, without the board's control.actuation_delay_s that SimPlant.write would add.
+        # An action acts at once (one period per action, as the vector env): no actuation delay.
         self.plant = SimPlant(params, SimJoint(params, model=self._models[key]), actuation_delay_s=0.0)
         self.plant.encoder._rng = np.random.default_rng(noise_seed)  # noise from the episode's seed
-        self._substeps = self.cfg.substeps(params)
         self._theta_deg = math.degrees(self.plant.read().theta_rad)
         self.episodes.start(0, self._theta_deg)
         self._episode += 1
@@ -101,9 +101,9 @@ class JointEnv(gym.Env):
         if self.rrd is not None:
             self._record(a, fan)
         plant.write(float(a[0]), float(a[1]), fan)  # clipped to [0, 1] and quantised to 8 bits
-        duties = joint.wires.duty.copy()
+        duties = joint.wires.duty.copy()  # applied at once (no actuation delay)
         energy = float(bundle_power_w(joint.wires.constants.array, duties).sum() * ep.period[0])
-        joint.run(self._substeps)
+        plant.wait_until(joint.time_s + ep.period[0])  # one period: whole physics steps
         theta_prev = self._theta_deg
         self._theta_deg = math.degrees(plant.read().theta_rad)
         ep.advance(np.array([True]), np.array([theta_prev]), duties[None, :])

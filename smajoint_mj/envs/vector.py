@@ -5,8 +5,10 @@
 Sub-environment ``i`` behaves as ``JointEnv`` would with seed ``seed + i`` (gymnasium's
 convention for an int seed), and autoresets on the step after its episode ended (gymnasium's
 default ``NEXT_STEP`` mode), so its rollout equals a ``SyncVectorEnv`` of N single envs
-(tests/test_env.py checks it). All N step together in one :class:`~smajoint_mj.sim.batch.BatchJoint`:
-one compiled call per control period for all of them. A sub-environment that resets alone
+(tests/test_env.py checks it). All N step together through one batched plant
+(:class:`~smajoint_mj.sim.plant.BatchPlant`, ``write``, ``wait_until``, ``read``: the experiments' tick),
+one compiled call per control period for all of them. As in ``JointEnv``, an action acts at once:
+no actuation delay (``control.actuation_delay_s`` is 0 here). A sub-environment that resets alone
 gets its joint's coordinates and its wires' constants and state rewritten in place; what all
 share (the model's geometry, the time step, the sensor, the control period:
 :data:`.core.SHARED_SECTIONS`) cannot be randomised here (a one-line ParamError).
@@ -19,10 +21,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from smajoint_mj.core.params import ZERO_C_K
-from smajoint_mj.core.plant import quantize_duty
 from smajoint_mj.core.sensor import Encoder
 from smajoint_mj.envs.core import EnvConfig, Episodes, bundle_power_w, observation_names
-from smajoint_mj.sim.batch import BatchJoint
+from smajoint_mj.sim.plant import BatchPlant
 
 
 class JointVectorEnv(VectorEnv):
@@ -41,11 +42,11 @@ class JointVectorEnv(VectorEnv):
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
         base = self.cfg.params
-        self.joint = BatchJoint([base] * n)
-        self._substeps = self.cfg.substeps(base)
-        self._levels = base.drive.pwm_levels
-        self._encoders = [Encoder(base.sensor) for _ in range(n)]
-        self._batched_encoder = Encoder(base.sensor) if base.sensor.noise_v_rms == 0 else None
+        self._encoders = [Encoder(base.sensor) for _ in range(n)]  # each sub-env's noise stream
+        # without noise one encoder measures all at once; with noise each its own (one per episode)
+        encoder = Encoder(base.sensor) if base.sensor.noise_v_rms == 0 else self._encoders
+        self.plant = BatchPlant([base] * n, actuation_delay_s=0.0, encoder=encoder)  # acts at once
+        self.joint = self.plant.joint
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self._autoreset = np.zeros(n, dtype=bool)
         self._theta_deg = np.zeros(n)
@@ -73,15 +74,16 @@ class JointVectorEnv(VectorEnv):
         resetting = self._autoreset.copy()
         stepping = ~resetting
         fan = (a[:, 2] >= 0.5) if self.cfg.fan_action else np.ones(n, dtype=bool)
-        duties = quantize_duty(np.clip(a[:, :2], 0.0, 1.0), self._levels)
-        duties[resetting] = 0.0  # a sub-env that resets this step is not driven
-        joint.set_drive(duties[:, 0], duties[:, 1], fan.astype(float))
+        commands = a[:, :2].copy()
+        commands[resetting] = 0.0  # a sub-env that resets this step is not driven
+        self.plant.write(commands[:, 0], commands[:, 1], fan.astype(float))  # clipped, 8 bits, at once
+        duties = joint.wires.duty.reshape(n, 2).copy()
         power = bundle_power_w(joint.wires.constants.array, joint.wires.duty).reshape(n, 2).sum(axis=1)
         energy = power * ep.period
-        joint.run(self._substeps)
+        self.plant.wait_until(joint.time_s + ep.period[0])  # one period: whole physics steps, all alike
         theta_prev = self._theta_deg.copy()
         theta_true = joint.theta_rad
-        self._theta_deg = np.degrees(self._measure(theta_true))
+        self._theta_deg = np.degrees(self.plant.read().theta_rad)
         ep.advance(stepping, theta_prev, duties)
         temps = joint.wires.state.temp.reshape(n, 2) - ZERO_C_K
         r, term, trunc, err = ep.outcome(stepping, self._theta_deg, energy, temps, np.degrees(theta_true))
@@ -94,7 +96,7 @@ class JointVectorEnv(VectorEnv):
         return self._observe(), r, term, trunc, infos
 
     def close_extras(self, **kwargs) -> None:
-        self.joint.set_drive(0.0, 0.0, True)  # zero duty
+        self.plant.close()  # zero duty
 
     # --- helpers ---------------------------------------------------------------------------
     def _reset_envs(self, mask: np.ndarray, options: dict) -> dict:
@@ -108,16 +110,11 @@ class JointVectorEnv(VectorEnv):
             self._encoders[i]._rng = np.random.default_rng(noise_seed)
             kinds[i] = ep.kinds[i]
         joint.forward()  # positions of the sub-envs just reset
-        theta = self._measure(joint.theta_rad)
+        theta = self.plant.read().theta_rad
         for i in idx:
             self._theta_deg[i] = np.degrees(theta[i])
             ep.start(i, self._theta_deg[i])
         return {"reference": kinds, "_reference": mask.copy()}
-
-    def _measure(self, theta_rad: np.ndarray) -> np.ndarray:
-        if self._batched_encoder is not None:  # no noise: one call for all
-            return self._batched_encoder.measure(theta_rad)
-        return np.array([e.measure(float(t)) for e, t in zip(self._encoders, theta_rad)])
 
     def _observe(self) -> np.ndarray:
         priv = None

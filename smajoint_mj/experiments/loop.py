@@ -40,7 +40,11 @@ def fan_command(controller, default: bool) -> bool:
 
 @dataclass
 class Recording:
-    """Columns of equal length, one row per control tick; ``interrupted`` if the run was cut short."""
+    """Columns of equal length, one row per control tick; ``interrupted`` if the run was cut short.
+
+    A batched run (a plant over N variants) has a column of shape (ticks, N) for every quantity
+    that differs between the variants and one of (ticks,) for what they share (time, reference,
+    a controller's one value for all); :meth:`variant` is variant ``i``'s own recording."""
 
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     interrupted: bool = False
@@ -54,6 +58,11 @@ class Recording:
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
+
+    def variant(self, i: int) -> Recording:
+        """Variant ``i`` of a batched run: its own columns, the shared ones as they are."""
+        cols = {k: v[:, i].copy() if v.ndim == 2 else v for k, v in self.columns.items()}
+        return Recording(cols, self.interrupted, self.error, self.traceback, self.stopped_by, self.planned_ticks)
 
 
 def tick_count(duration_s: float, period_s: float) -> int:
@@ -69,6 +78,8 @@ def run_loop(
     period_s: float,
     fan: bool = True,
     on_tick: Callable[[int, dict[str, float]], None] | None = None,
+    times=None,
+    keep_partial: bool = True,
 ) -> Recording:
     """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
 
@@ -78,19 +89,27 @@ def run_loop(
     SIGHUP do the same under the CLI (:mod:`smajoint_mj.core.signals`); from the end of the loop on, a
     signal waits until the results are written. A tick whose state is not finite ends the run with
     an error naming the quantity (:class:`NonFiniteState`); the rows before it are kept.
+
+    A plant over N variants (:class:`~smajoint_mj.sim.plant.BatchPlant`) reads arrays of N and the
+    controller answers arrays (or one value for all): the same tick, recorded in columns of
+    (ticks, N) (:meth:`Recording.variant`). There a variant whose values turn non-finite keeps them in
+    its own columns and the others go on (each moves as it would alone).
+
+    ``times`` (optional) are the tick instants, s, instead of k * ``period_s`` (a log's own time base);
+    the controller still gets ``period_s`` as its ``dt``. ``keep_partial=False`` (a study's batched
+    run, which has no partial result to write) lets a signal or an error propagate, once the plant
+    is closed, and holds no signal.
     """
-    n_ticks = tick_count(duration_s, period_s)
-    # Columns of float64 (8 bytes a value), not a dict per row (~3 kB a tick): a long hil run's
-    # memory stays small. A key that appears late is NaN before it appears, and after it stops.
-    cols: dict[str, array] = {}
-    n_rows = 0
+    n_ticks = tick_count(duration_s, period_s) if times is None else len(times)
+    rows: _Rows | _BatchRows | None = None
     rec = Recording(planned_ticks=n_ticks)
     try:
         for k in range(n_ticks):
-            t = k * period_s
+            t = k * period_s if times is None else float(times[k])
             plant.wait_until(t)
             sample = plant.read()
-            theta_deg = math.degrees(sample.theta_rad)
+            theta = sample.theta_rad
+            theta_deg = np.degrees(theta) if isinstance(theta, np.ndarray) else math.degrees(theta)
             ref = reference(t)
             duty_left, duty_right = controller.update(ref, theta_deg, period_s)
             fan_on = fan_command(controller, fan)
@@ -101,35 +120,98 @@ def run_loop(
                 "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan_on),
                 **controller.terms(), **plant.telemetry(),
             }
-            bad = first_non_finite(row)
-            if bad is not None:
-                raise NonFiniteState(f"the state became non-finite at t = {t:.3f} s: {bad} = {row[bad]}")
-            for name, value in row.items():
-                col = cols.get(name)
-                if col is None:
-                    col = cols[name] = array("d", [math.nan]) * n_rows
-                col.append(value)
-            n_rows += 1
-            if len(cols) != len(row):
-                for col in cols.values():
-                    if len(col) < n_rows:
-                        col.append(math.nan)
+            if rows is None:
+                rows = _BatchRows(n_ticks) if isinstance(theta, np.ndarray) else _Rows()
+            rows.add(t, row)
             if on_tick is not None:
                 on_tick(k, row)
     except KeyboardInterrupt as err:
+        if not keep_partial:
+            raise
         rec.interrupted = True
         rec.stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
+        if not keep_partial:
+            raise
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
     except Exception as err:  # a bug: keep the data recorded so far, and the traceback for a report
+        if not keep_partial:
+            raise
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
         rec.traceback = traceback.format_exc()
     finally:
-        signals.hold()  # from here until the results are written, a signal only is noted
+        if keep_partial:
+            signals.hold()  # from here until the results are written, a signal only is noted
         plant.close()
-    # A tick cut mid-way (a Ctrl-C between two appends) is dropped: every column gets n_rows.
-    rec.columns = {name: _fit(col, n_rows) for name, col in cols.items()}
+    rec.columns = rows.columns() if rows is not None else {}
     return rec
+
+
+class _Rows:
+    """One plant's ticks: columns of float64 (8 bytes a value), not a dict per row (~3 kB a tick), so
+    that a long hil run's memory stays small. A key that appears late is NaN before it appears, and
+    after it stops. A tick whose state is not finite raises :class:`NonFiniteState`."""
+
+    def __init__(self) -> None:
+        self.cols: dict[str, array] = {}
+        self.n_rows = 0
+
+    def add(self, t: float, row: dict) -> None:
+        bad = first_non_finite(row)
+        if bad is not None:
+            raise NonFiniteState(f"the state became non-finite at t = {t:.3f} s: {bad} = {row[bad]}")
+        cols, n_rows = self.cols, self.n_rows
+        for name, value in row.items():
+            col = cols.get(name)
+            if col is None:
+                col = cols[name] = array("d", [math.nan]) * n_rows
+            col.append(value)
+        self.n_rows = n_rows = n_rows + 1
+        if len(cols) != len(row):
+            for col in cols.values():
+                if len(col) < n_rows:
+                    col.append(math.nan)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        # A tick cut mid-way (a Ctrl-C between two appends) is dropped: every column gets n_rows.
+        return {name: _fit(col, self.n_rows) for name, col in self.cols.items()}
+
+
+class _BatchRows:
+    """N variants' ticks: a column of (ticks, N) per quantity, or of (ticks,) for a value shared by
+    all; made when the quantity first appears (NaN before), widened if it later differs by variant."""
+
+    def __init__(self, n_ticks: int) -> None:
+        self.n_ticks = n_ticks
+        self.cols: dict[str, np.ndarray] = {}
+        self.n_rows = 0
+        self._keys = None  # the last row's keys and their columns in its order: the common case
+        self._order: list[np.ndarray] = []
+
+    def add(self, t: float, row: dict) -> None:
+        cols, k = self.cols, self.n_rows
+        if row.keys() == self._keys:  # the same quantities as the last tick: no look-ups
+            try:
+                for col, value in zip(self._order, row.values()):
+                    col[k] = value
+                self.n_rows = k + 1
+                return
+            except ValueError:  # a column to widen: the general path below
+                pass
+        for name, value in row.items():
+            col = cols.get(name)
+            if col is None:
+                col = cols[name] = np.full((self.n_ticks, *np.shape(value)), np.nan)
+            try:
+                col[k] = value
+            except ValueError:  # one value for all so far, one per variant now
+                col = cols[name] = np.repeat(col[:, None], np.size(value), axis=1)
+                col[k] = value
+        self._keys, self._order = row.keys(), [cols[name] for name in row]
+        self.n_rows = k + 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {name: col[:self.n_rows] for name, col in self.cols.items()}
 
 
 def _fit(col: array, n: int) -> np.ndarray:

@@ -18,8 +18,8 @@ import math
 import mujoco
 import numpy as np
 
-from smajoint_mj.core.params import JointParams, ParamError
-from smajoint_mj.core.sma import S_STRESS, WireConstants, WireState
+from smajoint_mj.core.params import ZERO_C_K, JointParams, ParamError
+from smajoint_mj.core.sma import S_STRAIN, S_STRESS, S_TEMP, S_XI, WireConstants, WireState
 from smajoint_mj.sim.joint import SmaTendons, check_timestep
 from smajoint_mj.sim.model import SIDES, load_spec
 
@@ -55,7 +55,9 @@ def build_batch_model(variants: list[JointParams]) -> mujoco.MjModel:
 
 
 class BatchJoint:
-    """N joints: ``set_drive`` with arrays of duties, ``run(n_steps)``, ``theta_rad`` as an array."""
+    """N joints: ``set_drive`` with arrays of duties, ``run(n_steps)``, ``theta_rad`` as an array.
+
+    A :class:`~smajoint_mj.sim.drive.WireDrive` whose readings are arrays of N."""
 
     def __init__(self, variants: list[JointParams]) -> None:
         if not variants:
@@ -71,6 +73,7 @@ class BatchJoint:
         self.n = len(variants)
         self.compiled = sim.stepping == "compiled"
         self.dt = sim.timestep_s
+        self.scheme = sim.scheme
         if sim.scheme == "slaved":
             from smajoint_mj.sim.slaved import SlavedJoints
 
@@ -83,19 +86,24 @@ class BatchJoint:
         names = [f"j{i}_sma_{side}" for i in range(self.n) for side in SIDES]
         sis = [p.si() for p in variants for _ in SIDES]
         self.wires = SmaTendons(m, self.data, names, names, sis)
-        self.hinge_qpos = np.array([
-            m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_pulley_hinge")]
-            for i in range(self.n)])
+        self.pose_qpos = np.array([[  # (3, N): hinge, pulley 1 slide, pulley 2 slide of every joint
+            m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_{name}")] for i in range(self.n)]
+            for name in ("pulley_hinge", "pulley_1_slide", "pulley_2_slide")])
+        self.hinge_qpos = self.pose_qpos[0]
         self.dt = m.opt.timestep
 
     def set_drive(self, duty_left, duty_right, fan) -> None:
-        duty = self.wires.duty.reshape(self.n, 2)
-        np.clip(duty_left, 0.0, 1.0, out=duty[:, 0])
-        np.clip(duty_right, 0.0, 1.0, out=duty[:, 1])
-        if np.ndim(fan) == 0:  # one fan command for all (the common case: no per-call array work)
-            self.wires.fan[:] = float(fan)
-        else:
+        """Duties (an array of N, or one value for all) clipped to [0, 1]; the fan likewise (on: true)."""
+        duty = self.wires.duty
+        for side, d in ((0, duty_left), (1, duty_right)):
+            if isinstance(d, np.ndarray):  # two ufuncs: np.clip costs several times as much on small arrays
+                np.minimum(np.maximum(d, 0.0), 1.0, out=duty[side::2])
+            else:  # one duty for all
+                duty[side::2] = min(max(d, 0.0), 1.0)
+        if isinstance(fan, np.ndarray) and fan.ndim:
             self.wires.fan.reshape(self.n, 2)[:] = np.asarray(fan, float)[:, None]
+        else:  # one fan command for all (the common case: no per-call array work)
+            self.wires.fan[:] = float(fan)
 
     def run(self, n_steps: int) -> None:
         self.wires.run(n_steps, self.compiled)
@@ -114,6 +122,7 @@ class BatchJoint:
         w.tension[cols] = c.n_wires * c.area * np.maximum(w.state.array[S_STRESS, cols], 0.0)
         if self.data is None:  # slaved scheme: the joint's own coordinate
             w.theta[i] = w.omega[i] = 0.0
+            w._qpos[w.qadr[:, i]] = w._qvel[w.qadr[:, i]] = 0.0
             return
         m, d = self.model, self.data
         if not hasattr(self, "_coords"):
@@ -140,3 +149,21 @@ class BatchJoint:
         if self.data is None:
             return self.wires.time_s
         return float(self.data.time)
+
+    def pose(self) -> np.ndarray:
+        """(3, N): every joint's hinge angle (rad) and both movable pulleys' slides (m)."""
+        if self.data is None:
+            return self.wires.pose()
+        return self.data.qpos[self.pose_qpos]
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        """Both bundles' state of every joint (arrays of N), under :meth:`SimJoint.telemetry`'s keys."""
+        s = self.wires.state.array
+        temp, stress = s[S_TEMP] - ZERO_C_K, np.maximum(s[S_STRESS], 0.0) * 1e-6  # the wire carries max(s, 0)
+        xi, strain, tension = s[S_XI].copy(), s[S_STRAIN].copy(), self.wires.tension.copy()
+        return {
+            "temp_left_c": temp[0::2], "temp_right_c": temp[1::2], "xi_left": xi[0::2], "xi_right": xi[1::2],
+            "stress_left_mpa": stress[0::2], "stress_right_mpa": stress[1::2],
+            "strain_left": strain[0::2], "strain_right": strain[1::2],
+            "tension_left_n": tension[0::2], "tension_right_n": tension[1::2],
+        }

@@ -112,7 +112,11 @@ class SmaTendons:
 
 
 class SimJoint:
-    """One joint: ``advance(duration, duty_left, duty_right, fan)`` steps the physics with duties held."""
+    """One joint: ``advance(duration, duty_left, duty_right, fan)`` steps the physics with duties held.
+
+    A :class:`~smajoint_mj.sim.drive.WireDrive` of ``n = 1``: its readings are floats."""
+
+    n = 1
 
     def __init__(self, params: JointParams | None = None, model: mujoco.MjModel | None = None,
                  check: bool = True) -> None:
@@ -192,6 +196,10 @@ class SimJoint:
     @property
     def omega_rad_s(self) -> float:
         return float(self.data.qvel[self.hinge_dof])
+
+    def pose(self) -> list[float]:
+        """[hinge angle rad, movable pulley 1 m, movable pulley 2 m]: the model's first coordinates."""
+        return self.data.qpos[:3].tolist()
 
     def telemetry(self) -> dict[str, float]:
         """Both bundles' state, in the units of the output files."""

@@ -215,7 +215,8 @@ class SlavedJoints:
 
     ``state``, ``constants``, ``duty``, ``fan``, ``tension`` have one entry per bundle (joint j's
     left and right are 2j and 2j + 1); ``theta``/``omega`` one per joint. With ``model``/``data``
-    (a single joint's MuJoCo model), the slaved pose is written into ``data`` after every call.
+    (a single joint's MuJoCo model), the slaved pose is written into ``data`` after every call;
+    without, into arrays of its own (:meth:`pose`).
     """
 
     def __init__(self, variants: list[JointParams], dt: float, model=None, data=None) -> None:
@@ -256,9 +257,9 @@ class SlavedJoints:
                 raise ValueError("the slaved scheme expects qpos and qvel addresses to agree (hinge and slides)")
             self._qpos, self._qvel = data.qpos, data.qvel
             self.clock[0] = data.time
-        else:
-            self.qadr = np.zeros((3, 0), dtype=np.int64)
-            self._qpos = self._qvel = np.zeros(0)
+        else:  # no MuJoCo data: the pose goes to arrays of its own, hinges then slides 1 then slides 2
+            self.qadr = np.arange(3 * n, dtype=np.int64).reshape(3, n)
+            self._qpos, self._qvel = np.zeros(3 * n), np.zeros(3 * n)
 
     def run(self, n_steps: int, compiled: bool = True) -> None:
         """``n_steps`` steps with the drive held: one compiled call, or the same code as plain Python."""
@@ -276,6 +277,11 @@ class SlavedJoints:
     @property
     def time_s(self) -> float:
         return float(self.clock[0])
+
+    def pose(self) -> np.ndarray:
+        """(3, n): every joint's hinge angle (rad) and both pulley slides (m) after the last call
+        (joints without MuJoCo data: the slaved joint's own copy, written by the kernel)."""
+        return self._qpos[self.qadr]
 
     def pulley_slides(self) -> np.ndarray:
         """z of both movable pulleys of every joint (n, 2), m, from the table at the current angle."""

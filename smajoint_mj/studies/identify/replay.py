@@ -1,8 +1,11 @@
 """Replaying a log: its duties in, open loop, through many parameter variants at once; angles out.
 
-Each variant of a chunk is a joint of one batched MuJoCo model (:class:`~smajoint_mj.sim.batch.BatchJoint`),
-driven tick by tick with the log's duties, quantised as the plant quantises them (a board's applied
-duties already are). The angle compared with the measurement is the twin's exact hinge angle: the
+A chunk's variants are one batched plant (:class:`~smajoint_mj.sim.plant.BatchPlant`) run by the one
+loop (:func:`~smajoint_mj.experiments.loop.run_loop`) on the log's own time base, with a controller
+that plays the log's duties back tick by tick (:class:`controllers.open_loop.RecordedDuties`). The
+plant quantises them as it quantises any command (a board's applied duties already are, so they go
+in as they are) and holds each for ``control.actuation_delay_s``, as in a run. The angle compared
+with the measurement is the twin's exact hinge angle (an encoder without quantiser or noise): the
 encoder's quantiser would make the fit's objective piecewise constant in the parameters (a
 finite-difference Jacobian of zeros), and the exact angle is its expectation to within the
 quantiser's bias, which the encoder model puts at zero (theta = 0 in the middle of a count).
@@ -11,38 +14,32 @@ quantiser's bias, which the encoder model puts at zero (theta = 0 in the middle 
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from controllers.open_loop import RecordedDuties
 from smajoint_mj.core.params import JointParams
-from smajoint_mj.core.plant import delay_steps, quantize_duty
-from smajoint_mj.sim.batch import BatchJoint
+from smajoint_mj.core.sensor import Encoder
+from smajoint_mj.experiments.loop import run_loop
+from smajoint_mj.sim.plant import BatchPlant
 from smajoint_mj.studies.identify.logs import Log
+
+
+def _no_reference(t: float) -> float:
+    return 0.0
 
 
 def replay_chunk(variants: list[JointParams], log: Log) -> np.ndarray:
     """Angles (deg), shape (len(variants), len(log)): each variant driven by the log's duties."""
-    joint = BatchJoint(variants)
-    levels = variants[0].drive.pwm_levels
-    left, right = log.duty_left, log.duty_right
-    if log.source == "commanded":  # the simulated plant applies round(duty * 255) / 255
-        left, right = quantize_duty(left, levels), quantize_duty(right, levels)
-    out = np.empty((joint.n, len(log)))
-    dt = joint.dt
-    delay = delay_steps(variants[0].control.actuation_delay_s, dt)  # row k's drive acts this long after its sample
-    steps_done = 0
-    for k in range(len(log)):
-        target = round(log.time_s[k] / dt)  # whole physics steps, whatever the time step is
-        joint.run(target - steps_done)
-        steps_done = max(target, steps_done)
-        out[:, k] = joint.theta_rad
-        joint.run(delay)
-        steps_done += delay
-        joint.set_drive(left[k], right[k], log.fan[k])
-    return np.degrees(out)
+    exact = Encoder(dataclasses.replace(variants[0].sensor, quantize=False, noise_v_rms=0.0))
+    plant = BatchPlant(variants, encoder=exact, quantize=log.source == "commanded", state_telemetry=False)
+    rec = run_loop(plant, RecordedDuties(log.duty_left, log.duty_right, log.fan), _no_reference, log.duration_s,
+                   variants[0].control.period_s, times=log.time_s, keep_partial=False)
+    return np.ascontiguousarray(rec["theta_deg"].T)
 
 
 def _task(args):
