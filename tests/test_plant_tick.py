@@ -199,3 +199,13 @@ def test_both_stepping_schemes_are_the_wire_drive(overrides):
     tel = many.telemetry()
     for key, value in one.telemetry().items():
         assert tel[key][0] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_the_batched_quantiser_and_encoder_are_the_single_ones():
+    """What makes a batched variant move as it does alone: the 8-bit duty and the ADC reading over an
+    array are, value by value, the scalar path's (half-levels, out of range, NaN included)."""
+    duty = np.r_[np.linspace(-0.1, 1.1, 20001), (np.arange(256) + 0.5) / 255, np.nan, np.inf, -np.inf]
+    assert np.array_equal(quantize_duty(duty), [quantize_duty(float(d)) for d in duty])
+    enc = Encoder(JointParams().sensor)
+    theta = np.r_[np.linspace(-4.0, 4.0, 20001), (np.arange(-60, 60) + 0.5) * enc.resolution_rad]
+    assert np.array_equal(enc.measure(theta), [enc.measure(float(x)) for x in theta])

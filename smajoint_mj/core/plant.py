@@ -22,7 +22,7 @@ def duty_level(duty, levels: int = 255):
     duty is a number, clipped like any other). Takes a float or an array (many joints)."""
     if isinstance(duty, np.ndarray):
         d = np.fmax(np.minimum(duty, 1.0), 0.0)  # NaN -> 0: fmax takes the number (two ufuncs, not np.clip)
-        return np.round(d * levels)
+        return np.rint(d * levels)  # half to even, as round(); rint is np.round's own kernel, without its wrapper
     if duty != duty:  # NaN
         return 0
     return round(min(max(duty, 0.0), 1.0) * levels)

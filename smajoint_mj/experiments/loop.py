@@ -190,7 +190,8 @@ class _BatchRows:
 
     def add(self, t: float, row: dict) -> None:
         cols, k = self.cols, self.n_rows
-        if row.keys() == self._keys:  # the same quantities as the last tick: no look-ups
+        keys = tuple(row)
+        if keys == self._keys:  # the same quantities in the same order as the last tick: no look-ups
             try:
                 for col, value in zip(self._order, row.values()):
                     col[k] = value
@@ -207,7 +208,7 @@ class _BatchRows:
             except ValueError:  # one value for all so far, one per variant now
                 col = cols[name] = np.repeat(col[:, None], np.size(value), axis=1)
                 col[k] = value
-        self._keys, self._order = row.keys(), [cols[name] for name in row]
+        self._keys, self._order = keys, [cols[name] for name in keys]
         self.n_rows = k + 1
 
     def columns(self) -> dict[str, np.ndarray]:

@@ -161,7 +161,7 @@ class BatchJoint:
         s = self.wires.state.array
         temp, stress = s[S_TEMP] - ZERO_C_K, np.maximum(s[S_STRESS], 0.0) * 1e-6  # the wire carries max(s, 0)
         xi, strain, tension = s[S_XI].copy(), s[S_STRAIN].copy(), self.wires.tension.copy()
-        return {
+        return {  # joint j's left and right bundles are 2j and 2j + 1
             "temp_left_c": temp[0::2], "temp_right_c": temp[1::2], "xi_left": xi[0::2], "xi_right": xi[1::2],
             "stress_left_mpa": stress[0::2], "stress_right_mpa": stress[1::2],
             "strain_left": strain[0::2], "strain_right": strain[1::2],
