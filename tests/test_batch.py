@@ -22,10 +22,13 @@ def test_batch_equals_single_runs(name):
     batch = run_batch(name, VARIANTS, duration=6.0)
     for p, b in zip(VARIANTS, batch):
         single = run_experiment(name, SimPlant(p), p, duration=6.0)
-        np.testing.assert_allclose(b.recording["theta_true_deg"], single.recording["theta_true_deg"], atol=1e-6)
-        np.testing.assert_allclose(b.recording["temp_left_c"], single.recording["temp_left_c"], atol=1e-6)
+        # every column the single run records (the controller's terms and the plant's telemetry
+        # included), to the last digits: the same tick on arrays
+        assert set(b.recording.columns) == set(single.recording.columns)
+        for key, col in single.recording.columns.items():
+            np.testing.assert_allclose(b.recording[key], col, rtol=1e-12, atol=1e-12, err_msg=key)
         for key, value in single.metrics.items():
-            assert b.metrics[key] == pytest.approx(value, abs=1e-6, nan_ok=True), key
+            assert b.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-12, nan_ok=True), key
     # and the variants really differ (a batch that ran one variant N times would pass the above)
     theta = [b.recording["theta_true_deg"] for b in batch]
     assert np.max(np.abs(theta[1] - theta[0])) > 0.5 and np.max(np.abs(theta[2] - theta[0])) > 0.5

@@ -1,8 +1,9 @@
 """The plant interface the controllers see (ros2_control's split).
 
 A controller loop only ever calls :meth:`Plant.read`, :meth:`Plant.write` and
-:meth:`Plant.wait_until`. The MuJoCo plant (:mod:`smajoint_mj.sim.plant`) and the
-serial plant (:mod:`hardware.serial_plant`) are two implementations of it.
+:meth:`Plant.wait_until`. The simulated plant (:mod:`smajoint_mj.sim.plant`: one joint, or N
+variants at once with arrays of N in place of the floats) and the serial plant
+(:mod:`hardware.serial_plant`) are its implementations.
 
 Units are SI: seconds, radians. Duties are fractions in [0, 1].
 """

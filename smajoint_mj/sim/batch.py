@@ -30,12 +30,6 @@ def _joint_coordinates(m: mujoco.MjModel, i: int) -> tuple[np.ndarray, np.ndarra
     return (np.array([m.jnt_qposadr[j] for j in ids], dtype=int), np.array([m.jnt_dofadr[j] for j in ids], dtype=int))
 
 
-def per_variant(x, n: int) -> np.ndarray:
-    """A controller output as an array of n floats (it may return one value for all)."""
-    x = np.asarray(x, dtype=float)
-    return x if x.shape == (n,) else np.full(n, x)
-
-
 SPACING_M = 0.1  # variants sit 10 cm apart on a grid (only for looking at the model)
 
 
