@@ -1,8 +1,9 @@
 """The plant interface the controllers see (ros2_control's split).
 
 A controller loop only ever calls :meth:`Plant.read`, :meth:`Plant.write` and
-:meth:`Plant.wait_until`. The MuJoCo plant (:mod:`smajoint_mj.sim.plant`) and the
-serial plant (:mod:`hardware.serial_plant`) are two implementations of it.
+:meth:`Plant.wait_until`. The simulated plant (:mod:`smajoint_mj.sim.plant`: one joint, or N
+variants at once with arrays of N in place of the floats) and the serial plant
+(:mod:`hardware.serial_plant`) are its implementations.
 
 Units are SI: seconds, radians. Duties are fractions in [0, 1].
 """
@@ -21,8 +22,8 @@ def duty_level(duty, levels: int = 255):
     The one rule for every plant: a NaN from a broken controller heats nothing (an infinite
     duty is a number, clipped like any other). Takes a float or an array (many joints)."""
     if isinstance(duty, np.ndarray):
-        d = np.clip(np.where(np.isnan(duty), 0.0, duty), 0.0, 1.0)
-        return np.round(d * levels)
+        d = np.fmax(np.minimum(duty, 1.0), 0.0)  # NaN -> 0: fmax takes the number (two ufuncs, not np.clip)
+        return np.rint(d * levels)  # half to even, as round(); rint is np.round's own kernel, without its wrapper
     if duty != duty:  # NaN
         return 0
     return round(min(max(duty, 0.0), 1.0) * levels)
