@@ -343,9 +343,22 @@ def test_energy_from_duties_by_hand():
     p = JointParams()
     t = grid(3.0)
     left = np.where(t < 2.0 - 1e-9, 1.0, 0.0)  # the open-loop pulse: full duty for 2 s
-    right = np.full_like(t, 0.5)
+    right = np.full_like(t, 0.5)  # the pins carry analogWrite(128): 128/255
     e = M.electrical_energy_j(t, left, right, p)
-    assert e == pytest.approx((1.0 * 2.0 + 0.5**2 * 3.0) * FULL_SIDE_W, rel=1e-9)  # Eq. 19: duty^2
+    assert e == pytest.approx((1.0 * 2.0 + (128 / 255) ** 2 * 3.0) * FULL_SIDE_W, rel=1e-9)  # Eq. 19: duty^2
+
+
+def test_energy_counts_the_duty_the_pins_carry():
+    """A commanded duty between two PWM levels heats like the level the plant applies."""
+    p = JointParams()
+    t = grid(1.0)
+    commanded = np.full_like(t, 0.3)  # between 76/255 and 77/255
+    applied = np.full_like(t, round(0.3 * 255) / 255)
+    zero = np.zeros_like(t)
+    assert M.electrical_energy_j(t, commanded, zero, p) == M.electrical_energy_j(t, applied, zero, p)
+    coarse = p.with_overrides({"drive.pwm_levels": 3})  # 0.3 -> level 1 of 3
+    assert M.electrical_energy_j(t, commanded, zero, coarse) == pytest.approx(
+        (1 / 3) ** 2 * FULL_SIDE_W * (t[-1] - t[0]), rel=1e-9)
 
 
 def test_energy_holds_each_duty_until_the_next_sample():
@@ -359,15 +372,15 @@ def test_energy_holds_each_duty_until_the_next_sample():
 def test_energy_follows_the_drive_parameters_and_wiring():
     base = JointParams()
     t = grid(1.0)
-    d = np.full_like(t, 0.5)
+    d = np.full_like(t, 0.6)  # a PWM level: analogWrite(153)
     e_series = M.electrical_energy_j(t, d, d, base)
-    assert e_series == pytest.approx(2 * 0.25 * FULL_SIDE_W, rel=1e-9)
+    assert e_series == pytest.approx(2 * 0.36 * FULL_SIDE_W, rel=1e-9)
     parallel = base.with_overrides({"wire.wiring": "parallel"})  # each wire sees all 4.5 V
     assert M.electrical_energy_j(t, d, d, parallel) == pytest.approx(4 * e_series)
     hot = base.with_overrides({"drive.supply_voltage_v": 9.0})
     assert M.electrical_energy_j(t, d, d, hot) == pytest.approx(4 * e_series)
     pwm = base.with_overrides({"drive.power_model": "pwm"})  # duty V^2 / R instead of (duty V)^2 / R
-    assert M.electrical_energy_j(t, d, d, pwm) == pytest.approx(2 * e_series)
+    assert M.electrical_energy_j(t, d, d, pwm) == pytest.approx(e_series / 0.6)
     lossy = base.with_overrides({"drive.efficiency": 0.8})
     assert M.electrical_energy_j(t, d, d, lossy) == pytest.approx(0.8 * e_series, rel=1e-12)
     assert M.electrical_energy_j(t, d * 3, -d, base) == pytest.approx(FULL_SIDE_W * 1.0)  # 1.5 -> 1, -0.5 -> 0, 1 s
@@ -508,7 +521,7 @@ def test_energy_clips_each_side_and_needs_two_samples():
     t = np.array([0.0, 1.0])
     assert M.electrical_energy_j(t, [1.0, 1.0], [0.0, 0.0], p) == pytest.approx(full)  # two samples: 1 s
     assert M.electrical_energy_j(t, [-1.0, 0.0], [2.0, 0.0], p) == pytest.approx(full)  # -1 -> 0, 2 -> 1
-    assert M.electrical_energy_j(t, [0.5, 0.0], [-3.0, 0.0], p) == pytest.approx(0.5 * full)
+    assert M.electrical_energy_j(t, [0.6, 0.0], [-3.0, 0.0], p) == pytest.approx(0.6 * full)
 
 
 # --- the staircase's control metrics: overshoot max, settling to the reference, hold ripple ---
@@ -735,8 +748,9 @@ def test_tracking_and_wire_metrics_of_a_built_run():
     assert w["peak_stress_mpa"] == 100.0  # the left bundle's, the higher
     peak_right = np.where(t == 3.0, 320.0, 50.0)
     assert M.wire_metrics(_record(t, err, hot_left, hot_left, stress_right=peak_right), p)["peak_stress_mpa"] == 320.0
-    # series, 2.25 V per wire at duty 0.5 on the left only, held 4.00 s (the last sample adds nothing)
-    assert w["energy_j"] == pytest.approx(2 * (0.5 * 2.25) ** 2 / R_WIRE * 4.0, rel=1e-9)
+    # series, 2.25 V per wire at duty 0.5 (the pins carry 128/255) on the left only, held 4.00 s
+    # (the last sample adds nothing)
+    assert w["energy_j"] == pytest.approx(2 * (128 / 255 * 2.25) ** 2 / R_WIRE * 4.0, rel=1e-9)
     assert set(m).isdisjoint(w)
 
 

@@ -42,6 +42,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from smajoint_mj.core.plant import quantize_duty
 from smajoint_mj.core.power import wire_power
 
 SETTLE_WINDOW_S = 0.5
@@ -231,14 +232,18 @@ def electrical_energy_j(t, duty_left, duty_right, params) -> float:
     (wire_power(d_left) + wire_power(d_right)) (t[k+1] - t[k]).
 
     :func:`smajoint_mj.core.power.wire_power` (Eq. 9, 19; the drive's efficiency included) is
-    the power the wire model heats with. Each duty is held from its sample to the next (as the
-    loop writes it); the last sample, which nothing follows (the loop ends at zero duty), adds
-    nothing.
+    the power the wire model heats with, at the duty the pins carry: a recorded duty (commanded
+    or applied) is quantised to the drive's PWM levels first, as every plant does. Each duty is
+    held from its sample to the next (as the loop writes it); the last sample, which nothing
+    follows (the loop ends at zero duty), adds nothing.
     """
     t = np.asarray(t, float)
     if t.size < 2:
         return 0.0
-    power = wire_power(duty_left, params) + wire_power(duty_right, params)
+    levels = params.drive.pwm_levels
+    left = quantize_duty(np.asarray(duty_left, float), levels)
+    right = quantize_duty(np.asarray(duty_right, float), levels)
+    power = wire_power(left, params) + wire_power(right, params)
     return float(np.sum(power[:-1] * np.diff(t)))
 
 
