@@ -96,3 +96,56 @@ def test_every_module_has_a_layer_and_imports_only_downwards():
     assert "smajoint_mj.studies.sweep" in mods and imports_of("smajoint_mj.studies.sweep",
                                                               mods["smajoint_mj.studies.sweep"], mods)
     assert not upward, "imports that point up a layer:\n" + "\n".join(upward)
+
+
+def _top_level_names(path: Path) -> set[str]:
+    """Names a module defines or imports at its top level (what ``from it import name`` can take)."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            out.add(node.id)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            out.update((a.asname or a.name).split(".")[0] for a in node.names)
+    return out
+
+
+def unresolved_imports(files: list[Path], mods: dict[str, Path]) -> list[str]:
+    """Imports of the project's packages that name no module and no name in one (a stale path)."""
+    names = {m: _top_level_names(p) for m, p in mods.items()}
+    by_path = {p: m for m, p in mods.items()}
+    bad = []
+    for f in files:
+        name = by_path.get(f, "")
+        package = name.split(".") if f.name == "__init__.py" else name.split(".")[:-1]
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                bad += [f"{f.name}:{node.lineno} import {a.name}" for a in node.names
+                        if a.name.split(".")[0] in PACKAGES and a.name not in mods]
+            elif isinstance(node, ast.ImportFrom):
+                base = package[:len(package) - node.level + 1] if node.level else []
+                module = ".".join(base + ([node.module] if node.module else []))
+                if module.split(".")[0] not in PACKAGES:
+                    continue
+                if module not in mods:
+                    bad.append(f"{f.name}:{node.lineno} from {module}")
+                    continue
+                bad += [f"{f.name}:{node.lineno} from {module} import {a.name}" for a in node.names
+                        if a.name != "*" and f"{module}.{a.name}" not in mods and a.name not in names[module]]
+    return bad
+
+
+def test_the_resolver_finds_a_stale_import(tmp_path):
+    stale = tmp_path / "stale.py"
+    stale.write_text("def f():\n    from smajoint_mj import fast\n    from smajoint_mj.core.params import Nope\n")
+    mods = project_modules()
+    assert unresolved_imports([stale], mods) == ["stale.py:2 from smajoint_mj import fast",
+                                                 "stale.py:3 from smajoint_mj.core.params import Nope"]
+
+
+def test_every_import_of_the_project_resolves():
+    """A moved module leaves no import of its old path behind (in functions, tests and scripts too)."""
+    mods = project_modules()
+    files = [*mods.values(), *sorted((ROOT / "tests").glob("*.py")), *sorted((ROOT / "scripts").glob("*.py"))]
+    assert unresolved_imports(files, mods) == []
