@@ -30,18 +30,22 @@ def _no_reference(t: float) -> float:
     return 0.0
 
 
-def replay_chunk(variants: list[JointParams], log: Log) -> np.ndarray:
-    """Angles (deg), shape (len(variants), len(log)): each variant driven by the log's duties."""
+def replay_chunk(variants: list[JointParams], log: Log, on_tick=None) -> np.ndarray:
+    """Angles (deg), shape (len(variants), len(log)): each variant driven by the log's duties
+    (``on_tick(k, row)`` after every tick: a worker checks its stop flag there)."""
     exact = Encoder(dataclasses.replace(variants[0].sensor, quantize=False, noise_v_rms=0.0))
     plant = BatchPlant(variants, encoder=exact, quantize=log.source == "commanded", state_telemetry=False)
     rec = run_loop(plant, RecordedDuties(log.duty_left, log.duty_right, log.fan), _no_reference, log.duration_s,
-                   variants[0].control.period_s, times=log.time_s, keep_partial=False)
+                   variants[0].control.period_s, times=log.time_s, keep_partial=False,
+                   on_tick=on_tick)
     return np.ascontiguousarray(rec["theta_deg"].T)
 
 
 def _task(args):
+    from smajoint_mj.core import signals
+
     variants, log = args
-    return replay_chunk(variants, log)
+    return replay_chunk(variants, log, on_tick=lambda k, row: signals.check_stop())
 
 
 def replay(variants: list[JointParams], logs: list[Log], executor=None) -> list[np.ndarray]:
