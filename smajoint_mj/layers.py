@@ -19,7 +19,7 @@ LAYERS: tuple[tuple[tuple[str, tuple[str, ...]], ...], ...] = (
     (("hardware", ("hardware",)),),
     (("experiments", ("smajoint_mj.experiments",)),),
     (("io", ("smajoint_mj.io",)),),
-    (("studies", ("smajoint_mj.studies",)), ("envs", ("smajoint_mj.envs", "smajoint_mj.gym_hook"))),
+    (("studies", ("smajoint_mj.studies",)), ("envs", ("smajoint_mj.envs",))),
     (("cli", ("smajoint_mj.cli", "smajoint_mj.__main__")),),
 )
 

@@ -3,9 +3,6 @@ the vector env against N single envs."""
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
-import tomllib
 from pathlib import Path
 
 import gymnasium as gym
@@ -241,19 +238,6 @@ def test_rrd_recording(tmp_path):
         pass
     env.close()
     assert (tmp_path / "env-000.rrd").stat().st_size > 10_000
-
-
-def test_registered_through_the_entry_point():
-    """pyproject's gymnasium.envs entry point names a function that registers the env (gymnasium 1.x
-    does not call it by itself: a fresh interpreter makes the env through it, and by module:id)."""
-    hook = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]["gymnasium.envs"]
-    module, func = hook["smajoint"].split(":")
-    code = (f"import gymnasium, importlib; getattr(importlib.import_module('{module}'), '{func}')(); "
-            f"e = gymnasium.make('{ENV_ID}'); print(e.observation_space.shape); "
-            "e2 = gymnasium.make('smajoint_mj.envs:smajoint/Joint-v0'); print(e2.spec.id)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["(14,)", ENV_ID]
 
 
 def test_env_command(tmp_path, capsys):

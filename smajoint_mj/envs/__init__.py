@@ -1,29 +1,40 @@
 """Gymnasium environments of the SMA joint: ``smajoint/Joint-v0`` and its vectorised form.
 
-After ``pip install`` (``-e`` or a wheel) nothing needs importing first: the installed startup
-hook ``smajoint_gym_hook.pth`` (:mod:`smajoint_mj.gym_hook`) registers the id, with string entry
-points, as soon as gymnasium is imported (gymnasium 1.x loads no plugin entry points itself).
-``SMAJOINT_NO_GYM_HOOK=1`` turns the hook off; then ``import smajoint_mj.envs`` (this package
-registers the id on import) or the id ``"smajoint_mj.envs:smajoint/Joint-v0"`` does it. The
-``gymnasium.envs`` entry point in pyproject.toml names :func:`register_envs` for tools, and
-gymnasium < 1.0, that load them::
+Importing this package registers the id, as gymnasium's own third-party environments do
+(gymnasium 1.x loads no plugins: an environment is registered by importing its module)::
 
     import gymnasium as gym
+    import smajoint_mj.envs
+
+    gym.register_envs(smajoint_mj.envs)  # a no-op that tells linters and IDEs the import is used
     env = gym.make("smajoint/Joint-v0", reference="sine-0.1")
     envs = gym.make_vec("smajoint/Joint-v0", num_envs=64, vectorization_mode="vector_entry_point")
+
+With nothing imported, the id ``"smajoint_mj.envs:smajoint/Joint-v0"`` makes gymnasium import
+this package first (``gymnasium.make`` and ``gymnasium.make_vec`` split an id at ``:`` and import
+the module on its left). The entry points are strings, so registering imports nothing of numpy,
+MuJoCo or the simulation: they load when an environment is made.
 """
 from __future__ import annotations
 
-from smajoint_mj.gym_hook import ENV_ID, register
+import gymnasium
 
-__all__ = ["ENV_ID", "register_envs"]
+ENV_ID = "smajoint/Joint-v0"
 
-
-def register_envs() -> None:
-    """Register ``smajoint/Joint-v0`` with gymnasium (idempotent; the hook's own registration)."""
-    import gymnasium
-
-    register(gymnasium)
+__all__ = ["ENV_ID", "register"]
 
 
-register_envs()
+def register() -> None:
+    """Register :data:`ENV_ID` with gymnasium (idempotent: a second call changes nothing)."""
+    if ENV_ID in gymnasium.registry:
+        return
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="smajoint_mj.envs.env:JointEnv",
+        vector_entry_point="smajoint_mj.envs.vector:JointVectorEnv",
+        # no max_episode_steps: the env truncates at its reference's length itself
+        disable_env_checker=False,
+    )
+
+
+register()

@@ -7,6 +7,8 @@ through the encoder and 10-bit ADC model, exactly as the experiments' loop does
 
     import gymnasium as gym
     import smajoint_mj.envs  # registers smajoint/Joint-v0 (gymnasium 1.x loads no plugins itself)
+
+    gym.register_envs(smajoint_mj.envs)
     env = gym.make("smajoint/Joint-v0", reference="staircase", randomize=True)
     obs, info = env.reset(seed=0)
 """
@@ -42,11 +44,81 @@ def rrd_path(pattern: str | Path, episode: int) -> Path:
 
 
 class JointEnv(gym.Env):
-    """The SMA joint under a learned (or any) policy. Keyword arguments: see :class:`.core.EnvConfig`.
+    """``smajoint/Joint-v0``: the SMA joint of Zhu et al. (2024) under a learned (or any) policy.
 
-    ``render_mode="rgb_array"``: ``render()`` returns a (240, 320, 3) uint8 frame from MuJoCo's
-    offscreen renderer (EGL or OSMesa, headless). ``rrd="runs/env.rrd"`` writes every episode as a
-    rerun recording (``runs/env-000.rrd``, ...), the same recording as ``smajoint step --rrd``.
+    .. rubric:: Description
+
+    The digital twin of the paper's bionic joint: two antagonistic bundles of NiTi wires turn a
+    double-diameter pulley; heating one bundle (a PWM duty on its MOSFET) contracts it and turns
+    the joint its way. The task is to track a reference angle, as the paper's PI does in
+    Section 4.3-4.4, without overheating the wires. One step is one control period (10 ms,
+    ``control.period_s``): the duties are quantised to the UNO's 8-bit PWM and held for the
+    period's physics steps, and the angle is read through the encoder and 10-bit ADC model, the
+    plant of ``smajoint step`` (a test runs the paper's PI through the env and gets the same
+    angle trace). The action acts at once: the env has no actuation delay (the board's 6 ms from
+    the sample to the pins, ``control.actuation_delay_s``, which ``smajoint step`` models), so
+    that an action is the drive of the step it is taken in.
+
+    .. rubric:: Action Space
+
+    ``Box(0, 1, (2,), float32)``: the left and right duties (clipped to [0, 1]). With
+    ``fan_action=True`` a third entry switches the fan (on at >= 0.5); otherwise the fan is
+    always on, as in Section 4.
+
+    .. rubric:: Observation Space
+
+    ``Box(float32)`` with the names in ``env.unwrapped.observation_names``
+    (:func:`~smajoint_mj.envs.core.observation_names`): the measured (quantised) angle, the
+    reference, the last ``history`` (4) measured angles and the last ``history`` duty pairs, in
+    deg and duty; 14 entries by default. ``privileged=True`` appends the true wire temperatures,
+    phase fractions, stresses and angle: simulation only, not measurable on the hardware (for
+    asymmetric actor-critic training).
+
+    .. rubric:: Rewards
+
+    ``r = -(0.01/deg^2 e^2 + 1.0/J E + 0.1/degC sum max(0, T - 110 degC))`` per step, with e the
+    measured tracking error at the end of the step, E the electrical energy both bundles drew
+    during it and T the wire temperatures (:func:`~smajoint_mj.envs.core.reward`; weights and
+    limit in ``weights=``, :class:`~smajoint_mj.envs.core.RewardWeights`).
+
+    .. rubric:: Starting State
+
+    The joint at rest at 0 deg with both wires at ambient temperature, martensite, under the
+    pre-stress (the paper's cold start); the reference and any randomised parameters are drawn
+    from the seed at ``reset`` (same seed, same plant, same reference, same episode).
+
+    .. rubric:: Episode End
+
+    *Terminated*: a safety violation, a wire above 150 degC or the joint beyond +-90 deg (true
+    angle; ``safety=``, :class:`~smajoint_mj.envs.core.SafetyLimits`); it also costs 2 per
+    remaining step, so ending early never pays. *Truncated*: at the episode length
+    (``episode_s``, default the reference's own: the 60 s staircase, two periods of a sine,
+    20 s for a random reference).
+
+    .. rubric:: Arguments
+
+    The keyword arguments of ``gymnasium.make("smajoint/Joint-v0", ...)``
+    (:class:`~smajoint_mj.envs.core.EnvConfig`):
+
+    * ``reference``: ``"staircase"`` (Fig. 9), ``"sine-<Hz>"`` (Fig. 10-11), ``"random-steps"``,
+      ``"random-sines"``, ``"random-smooth"`` or ``"random"`` (one of the three, the default);
+      ``reset(options={"reference": ...})`` changes it for one episode.
+    * ``randomize``: ``{"wire.prestress_mpa": (40, 60), ...}``, any numeric parameter of
+      ``smajoint params`` drawn uniformly per episode; ``True`` takes
+      :data:`~smajoint_mj.envs.core.DEFAULT_RANDOMIZATION` (ambient 15-30 degC, h_0 60-100,
+      pre-stress 40-60 MPa, R_0 +-10 %, supply 4.3-4.7 V, A_s 77-83 degC). Both ends of every
+      range are checked like a ``--set``: one line on error.
+    * ``params`` (a :class:`~smajoint_mj.core.params.JointParams` or a mapping of overrides),
+      ``episode_s``, ``history``, ``privileged``, ``fan_action``, ``amp_deg`` (random references
+      stay within +-amp, default 30 deg), ``weights``, ``safety``.
+    * ``render_mode="rgb_array"``: ``render()`` returns a (240, 320, 3) uint8 frame from
+      MuJoCo's offscreen renderer (EGL or OSMesa, headless).
+    * ``rrd="runs/env.rrd"`` writes every episode as a rerun recording (``runs/env-000.rrd``,
+      ...), the same recording as ``smajoint step --rrd``; ``rrd_video=True`` adds camera frames.
+
+    .. rubric:: Version History
+
+    * v0: the first version.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}

@@ -26,6 +26,50 @@ from smajoint_mj.sim.batch import BatchJoint
 
 
 class JointVectorEnv(VectorEnv):
+    """N ``smajoint/Joint-v0`` joints stepping together in one batched MuJoCo model.
+
+    .. rubric:: Description
+
+    The vector form of :class:`~smajoint_mj.envs.env.JointEnv`, made by
+    ``gymnasium.make_vec("smajoint/Joint-v0", num_envs=N, vectorization_mode="vector_entry_point")``.
+    Sub-environment ``i`` is ``JointEnv`` seeded ``seed + i``; all N advance in one
+    :class:`~smajoint_mj.sim.batch.BatchJoint`, one compiled call per control period (a test
+    compares a rollout with a ``SyncVectorEnv`` of N single envs, randomisation and autoresets
+    included). As in ``JointEnv``, an action acts at once (no actuation delay).
+
+    .. rubric:: Action Space
+
+    ``Box(0, 1, (N, 2), float32)`` (``(N, 3)`` with ``fan_action=True``): each sub-env's duties.
+
+    .. rubric:: Observation Space
+
+    ``Box(float32)`` of shape ``(N, dim)``: each row ``JointEnv``'s observation.
+
+    .. rubric:: Rewards
+
+    Each sub-env's ``JointEnv`` reward (:func:`~smajoint_mj.envs.core.reward`).
+
+    .. rubric:: Starting State
+
+    As ``JointEnv``, per sub-env from its own seed.
+
+    .. rubric:: Episode End
+
+    As ``JointEnv``, per sub-env; a sub-env whose episode ended resets on its next step
+    (gymnasium's ``NEXT_STEP`` autoreset: that step's action is ignored and it is not driven).
+
+    .. rubric:: Arguments
+
+    ``num_envs`` and ``JointEnv``'s keyword arguments except the rendering ones (frames come from
+    ``JointEnv``). Parameters that shape the shared model (geometry, wire length, time step,
+    sensor, control period: :data:`~smajoint_mj.envs.core.SHARED_SECTIONS`) cannot be
+    randomised per sub-env here (a one-line ``ParamError``); ``JointEnv`` can.
+
+    .. rubric:: Version History
+
+    * v0: the first version.
+    """
+
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 8, **config) -> None:
