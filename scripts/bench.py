@@ -2,7 +2,8 @@
 """Speed and accuracy of the simulation, measured in one run on this machine.
 
     python scripts/bench.py            # the table
-    python scripts/bench.py --json     # one JSON object (the keys of issue 5)
+    python scripts/bench.py --json     # one JSON object
+    python scripts/bench.py --docs docs/results/speed.md   # the table, also as the docs' results page
     python scripts/bench.py --quick    # shorter runs, for a smoke test
     python scripts/bench.py --only learning   # only the gymnasium env, and sweep and tune with / without Ray
     python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
@@ -11,7 +12,7 @@
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
 
-The default stepping is the slaved scheme (issue 12); "full" is the 3-DOF MuJoCo model it is
+The default stepping is the slaved scheme; "full" is the 3-DOF MuJoCo model it is
 checked against, and "bare mj_step" is MuJoCo's own step on that full model at its 0.2 ms:
 the cost of the literal model with no work of ours. Throughput is in joint-seconds simulated per
 wall-second; one process is one core.
@@ -237,6 +238,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
+    ap.add_argument("--docs", type=Path, metavar="PAGE.md",
+                    help="also write the table as a docs results page (docs/results/speed.md, or "
+                         "control.md etc. with --only), stamped with the commit and the date")
     ap.add_argument("--only", choices=("all", "learning", "identify", "control"), default="all",
                     help="'learning': only the environment and Ray figures (section 8); "
                          "'identify': only the identification (section 9); "
@@ -404,11 +408,21 @@ def report(r: dict, args, rows) -> int:
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
+    lines = [f"{'measure':52s} {'value':>10s}  target"]
+    lines += [f"{name:52s} {r[key]:10.3f}  {target}" for name, key, target in rows if key in r]
     print()
-    print(f"{'measure':52s} {'value':>10s}  target")
-    for name, key, target in rows:
-        if key in r:
-            print(f"{name:52s} {r[key]:10.3f}  {target}")
+    print("\n".join(lines))
+    if args.docs is not None:
+        from smajoint_mj.io.results_page import code, write_page
+
+        flags = [f for f, on in (("--quick", args.quick), (f"--only {args.only}", args.only != "all")) if on]
+        command = " ".join(["python scripts/bench.py", *flags, f"--docs {args.docs}"])
+        write_page(args.docs, "Speed and accuracy", command,
+                   "One run of the bench on one machine: absolute rates depend on that machine and on what else "
+                   "it ran at the time; the ratios (against bare `mj_step` of the full model, N = 64 against "
+                   "N = 1, two cores against one) are between numbers of the same run and move much less. What "
+                   "each row measures: the bench's docstring and [simulation](../simulation.md#speed).",
+                   code("\n".join(lines)))
     return 0
 
 

@@ -1,8 +1,9 @@
-"""Mutation testing of the core modules with mutmut (issue 14), module by module, and the score.
+"""Mutation testing of the core modules with mutmut, module by module, and the score.
 
     python scripts/mutation.py                      # every core module (tens of minutes)
     python scripts/mutation.py metrics experiments  # some of them
     python scripts/mutation.py --report             # only print the score of the last run
+    python scripts/mutation.py --report --docs docs/results/mutation.md   # and write the docs page
 
 mutmut's configuration (which files, which tests) is ``[tool.mutmut]`` in pyproject.toml; the
 mutants and their results live in ``mutants/`` (git-ignored; ``mutants-slaved/`` for slaved.py, see
@@ -109,15 +110,17 @@ def equivalents() -> dict[str, str]:
     return tomllib.loads(path.read_text()).get("equivalent", {}) if path.exists() else {}
 
 
-def report(modules: list[str]) -> int:
+def report(modules: list[str], docs: Path | None = None, command: str = "") -> int:
     eq = equivalents()
-    print(f"{'module':26s} {'mutants':>7s} {'killed':>6s} {'equiv':>5s} {'survived':>8s} {'unrun':>5s} {'score':>6s}")
+    lines: list[str] = []
+    say = lines.append  # every line goes to stdout and, with --docs, to the page
+    say(f"{'module':26s} {'mutants':>7s} {'killed':>6s} {'equiv':>5s} {'survived':>8s} {'unrun':>5s} {'score':>6s}")
     total = [0, 0, 0, 0]
     surviving = []
     for short in modules:
         codes = results(MODULES[short])
         if not codes:
-            print(f"{MODULES[short]:26s} {'(not run)':>7s}")
+            say(f"{MODULES[short]:26s} {'(not run)':>7s}")
             continue
         killed = sum(1 for c in codes.values() if c in KILLED or c in TIMEOUT)
         n_eq = sum(1 for k, c in codes.items() if k in eq and c is not None and c not in KILLED | TIMEOUT)
@@ -126,17 +129,28 @@ def report(modules: list[str]) -> int:
         surviving += alive
         denom = len(codes) - n_eq
         score = 100.0 * killed / denom if denom else 100.0
-        print(f"{MODULES[short]:26s} {len(codes):7d} {killed:6d} {n_eq:5d} {len(alive):8d} {unrun:5d} {score:5.1f}%")
+        say(f"{MODULES[short]:26s} {len(codes):7d} {killed:6d} {n_eq:5d} {len(alive):8d} {unrun:5d} {score:5.1f}%")
         total = [total[0] + len(codes), total[1] + killed, total[2] + n_eq, total[3] + unrun]
     if total[0]:
         denom = total[0] - total[2]
-        print(f"{'all':26s} {total[0]:7d} {total[1]:6d} {total[2]:5d} {len(surviving):8d} {total[3]:5d} "
+        say(f"{'all':26s} {total[0]:7d} {total[1]:6d} {total[2]:5d} {len(surviving):8d} {total[3]:5d} "
               f"{100.0 * total[1] / denom:5.1f}%")
     for name in surviving:
-        print(f"  survived (neither killed nor listed as equivalent): {name}")
+        say(f"  survived (neither killed nor listed as equivalent): {name}")
     stale = [k for short in modules for k, c in results(MODULES[short]).items() if k in eq and c in KILLED]
     for name in stale:
-        print(f"  listed as equivalent but killed (renumbered? update the list): {name}")
+        say(f"  listed as equivalent but killed (renumbered? update the list): {name}")
+    print("\n".join(lines))
+    if docs is not None:
+        sys.path.insert(0, str(ROOT))
+        from smajoint_mj.io.results_page import code, write_page
+
+        write_page(docs, "Mutation scores", command,
+                   "Score = killed / (mutants - listed equivalents), per module, of the last `mutmut` run "
+                   "(`[tool.mutmut]` in pyproject.toml names the modules and the tests that score them; the "
+                   "equivalent mutants and why each cannot change behaviour are in "
+                   "`scripts/mutation_equivalent.toml`). How to run it: [contributing](../contributing.md).",
+                   code("\n".join(lines)))
     return 0
 
 
@@ -147,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", action="store_true", help="print the last run's score, run nothing")
     ap.add_argument("--jobs", type=int, default=2, help="mutmut worker processes (default 2)")
     ap.add_argument("--nice", type=int, default=15, help="niceness of the run (default 15)")
+    ap.add_argument("--docs", type=Path, metavar="PAGE.md",
+                    help="also write the scores as a docs results page (docs/results/mutation.md)")
     args = ap.parse_args(argv)
     modules = args.modules or list(MODULES)
     unknown = [m for m in modules if m not in MODULES]
@@ -173,7 +189,9 @@ def main(argv: list[str] | None = None) -> int:
             if proc.returncode != 0:
                 print(f"mutmut failed (exit {proc.returncode}); see {log}", file=sys.stderr)
                 return 1
-    return report(modules)
+    command = "python scripts/mutation.py " + " ".join([*(args.modules or []), "--report" if args.report else "",
+                                                        f"--docs {args.docs}"]).strip()
+    return report(modules, args.docs, " ".join(command.split()))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from controllers.registry import CONTROLLERS, ControllerParamError, load_controller_file
-from smajoint_mj.cli.checks import CheckError, check_out_dir, check_viewer, path_arg
+from smajoint_mj.cli.checks import CheckError, check_out_dir, check_out_file, check_viewer, path_arg
 from smajoint_mj.core import signals
 from smajoint_mj.core.params import PRESETS, JointParams, ParamError
 from smajoint_mj.experiments.paper import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
@@ -118,6 +118,29 @@ def add_ray(p: argparse.ArgumentParser, what: str = "chunks") -> None:
     p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
                    help=f"run the {what} as Ray tasks: alone, on a local Ray runtime; with ADDRESS (HOST:PORT or "
                         "auto), on a running cluster")
+
+
+def add_docs(p: argparse.ArgumentParser, what: str) -> None:
+    """--docs PAGE.md: also write the results page of the docs site (:mod:`smajoint_mj.io.results_page`)."""
+    p.add_argument("--docs", type=path_arg("--docs"), metavar="PAGE.md",
+                   help=f"also write {what} as a docs results page (e.g. docs/results/NAME.md), "
+                        "stamped with the commit and the date")
+
+
+def docs_page(args) -> Path | None:
+    """``--docs``, checked writable before any work (None if not given)."""
+    return check_out_file(args.docs, "--docs") if getattr(args, "docs", None) is not None else None
+
+
+def command_line(name: str, args) -> str:
+    """The command that reproduces a results page: ``name`` with the parameter options given."""
+    parts = [f"smajoint {name}"]
+    if getattr(args, "preset", None):
+        parts.append(f"--preset {args.preset}")
+    if getattr(args, "params", None):
+        parts.append(f"--params {args.params}")
+    parts += [f"--set {s}" for s in getattr(args, "set", None) or ()]
+    return " ".join(parts + [f"--docs {args.docs}"])
 
 
 def add_viewer(p: argparse.ArgumentParser) -> None:
@@ -272,15 +295,32 @@ def print_metrics(run, file=None) -> None:
         print(f"  {k:32s} {ours} {p}", file=file)
 
 
+def paper_table_rows(runs) -> list[tuple[str, str, float, float, str]]:
+    """(run, metric, ours, paper, source) for every number the paper reports, in the runs' order."""
+    return [(run.paper_key, key, run.metrics.get(key, math.nan), value, source.split(":")[0])
+            for run in runs for key, (value, source) in PAPER_VALUES.get(run.paper_key, {}).items()]
+
+
 def print_paper_table(runs, file=None) -> None:
     file = file or sys.stdout
     header = f"{'experiment':14s} {'metric':28s} {'ours':>9s} {'paper':>9s}  source"
     print(header, file=file)
     print("-" * len(header), file=file)
-    for run in runs:
-        for key, (value, source) in PAPER_VALUES.get(run.paper_key, {}).items():
-            ours = run.metrics.get(key, math.nan)
-            print(f"{run.paper_key:14s} {key:28s} {ours:9.2f} {value:9.2f}  {source.split(':')[0]}", file=file)
+    for run_key, key, ours, value, source in paper_table_rows(runs):
+        print(f"{run_key:14s} {key:28s} {ours:9.2f} {value:9.2f}  {source}", file=file)
+
+
+def write_paper_page(path: Path, runs, command: str) -> None:
+    """docs/results/paper.md: the paper table, as ``smajoint paper`` prints it."""
+    from smajoint_mj.io.results_page import table, write_page
+
+    rows = [(r, f"`{k}`", f"{ours:.2f}", f"{value:.2f}", source) for r, k, ours, value, source in paper_table_rows(runs)]
+    write_page(path, "The paper's numbers: ours against the paper", command,
+               "Every number Zhu et al. (2024) report, beside the twin's value for the same run (Table 2 "
+               "taken literally unless the command names a preset or parameters). What each metric measures: "
+               "[the experiments](../experiments.md); why the open-loop peak is twice Fig. 8's: "
+               "[parameters](../parameters.md#fidelity).",
+               table(("experiment", "metric", "ours", "paper", "source"), rows))
 
 
 def exit_status(run) -> int:

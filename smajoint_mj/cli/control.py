@@ -14,10 +14,13 @@ from pathlib import Path
 
 from smajoint_mj.cli.common import (
     UserError,
+    add_docs,
     add_jobs,
     add_param_options,
     add_ray,
     command_group,
+    command_line,
+    docs_page,
     load_params,
     number,
     out_dir,
@@ -66,6 +69,7 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
     add_param_options(p)
+    add_docs(p, "the tables")
     p.set_defaults(handler=cmd_compare)
 
 
@@ -185,6 +189,7 @@ def cmd_compare(args) -> int:
         if "nominal" not in which:
             which = ["nominal"] + which  # the ratios need it
     entries = _entries(args, runs)
+    docs = docs_page(args)
     out = out_dir(args, "compare-controllers")
     out.mkdir(parents=True, exist_ok=True)
     n_tasks = len(entries) * len(runs)
@@ -210,12 +215,27 @@ def cmd_compare(args) -> int:
         "wall_s": wall}, indent=2, default=lambda v: None) + "\n")
     if not args.no_figure:
         plot(result, out / "compare.png")
+    nominal, robust = nominal_table(rows), robustness_table(rows, result["plants"])
+    timing = "\n".join(f"  {label:10s} {t['median_us']:8.1f} / {t['max_us']:8.1f} us"
+                       for label, t in result["timing"].items())
     print("nominal plant (10-bit ADC, cold start):")
-    print(nominal_table(rows))
+    print(nominal)
     print("\nRMSE (deg) on every plant ('*': more than twice the nominal; '~': limit cycle in a hold):")
-    print(robustness_table(rows, result["plants"]))
+    print(robust)
     print("\nupdate time per control tick (this PC, median / worst of a replayed 0.1 Hz sine):")
-    for label, t in result["timing"].items():
-        print(f"  {label:10s} {t['median_us']:8.1f} / {t['max_us']:8.1f} us")
+    print(timing)
+    if docs is not None:
+        from smajoint_mj.io.results_page import code, write_page
+
+        write_page(docs, "The controller benchmark", command_line("compare-controllers", args),
+                   "Every controller row on the staircase and both sines, on the nominal plant and on the plants "
+                   "moved away from the design model; what the rows and columns are: "
+                   "[controllers](../controllers.md#the-benchmark).",
+                   "## Nominal plant (10-bit ADC, cold start)", code(nominal),
+                   "## RMSE (deg) on every plant\n\n'*': more than twice the nominal RMSE; '~': a limit cycle in a hold.",
+                   code(robust),
+                   "## Update time per control tick\n\nMedian / worst of a replayed 0.1 Hz sine, on the machine "
+                   "that ran the command (the times depend on it; their ratio to the 10 ms period is what matters).",
+                   code(timing))
     print(f"\n{n_tasks} runs x {len(result['plants'])} plants in {wall:.1f} s; wrote {out}/", file=sys.stdout)
     return 0

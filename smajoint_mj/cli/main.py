@@ -23,13 +23,16 @@ from smajoint_mj.cli.common import (
     MAX_DURATION_S,
     UserError,
     add_common,
+    add_docs,
     add_jobs,
     add_param_options,
     add_ray,
     add_run_options,
     check_run_length,
     command_group,
+    command_line,
     controller_from_args,
+    docs_page,
     finish,
     load_params,
     make_sink,
@@ -39,6 +42,7 @@ from smajoint_mj.cli.common import (
     run_main,
     run_options,
     run_with_progress,
+    write_paper_page,
 )
 from smajoint_mj.core import signals
 from smajoint_mj.core.params import JointParams, param_table
@@ -58,6 +62,7 @@ def register(sub) -> None:
     p = sub.add_parser("paper", help="all the paper's experiments and the comparison with the paper")
     add_common(p, duration=False)
     add_jobs(p, default="one per core, at most 4")
+    add_docs(p, "the comparison table")
     p.set_defaults(handler=cmd_paper)
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=list(EXPERIMENTS))
@@ -150,6 +155,7 @@ def cmd_paper(args) -> int:
         raise UserError(f"--rrd {args.rrd}: paper writes the recording into each experiment's folder; "
                         f"give a file name (e.g. run.rrd), not a path")
     check_viewer(args, rrd=Path(args.rrd.name) if args.rrd else None)
+    docs = docs_page(args)
     out = out_dir(args, "paper")
     t0 = time.perf_counter()
     tasks = []
@@ -203,7 +209,10 @@ def cmd_paper(args) -> int:
         print(f"smajoint: interrupted; the data so far is in {out}/", file=sys.stderr)
         return 130
     print_paper_table(runs)
-    print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/")
+    if docs is not None:
+        write_paper_page(docs, runs, command_line("paper", args))
+    print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/"
+          + (f" and {docs}" if docs is not None else ""))
     return 0
 
 
