@@ -136,7 +136,7 @@ class ThermalCascade:
         """The quasi-static inverse of the nominal model at ``theta_deg``: (stress, K above A_s).
 
         The other wire is cold martensite stretched elastically (E_M) by the joint's strain change
-        a = (r1 - r2)/2 |theta| / l (Eq. 10-12), so both carry sigma = sigma_0 + E_M a; the
+        a = (r1 - r2)/2 abs(theta) / l (Eq. 10-12), so both carry sigma = sigma_0 + E_M a; the
         contracting wire has shortened by a at that stress, so its martensite fraction is
         xi = 1 - (a + (sigma - sigma_0) / E_A) / eps_L (Eq. 4); Eq. 8 on the major heating branch
         gives its reduced temperature A_s + (A_f - A_s) acos(2 xi - 1) / pi. Returned: sigma (Pa)
@@ -213,7 +213,7 @@ class SafeBiasPI(ThermalCascade):
     faster than the model short (18 deg RMSE on h0 x2 for BiasedPI) and does not protect one that
     cools slower; with one signed integrator the peak temperature is bounded by the loop itself.
 
-    Inside the window the heating rate is bounded by the error: at most ``window_gain`` |e| K/s
+    Inside the window the heating rate is bounded by the error: at most ``window_gain * abs(e)`` K/s
     (between 20 and ``window_rate_kps``) once the observer puts a wire within 2 K of its
     stress-shifted A_s (A_s + sigma_est / C_A). Through the dead zone a wire gets full power
     (159 K/s); inside the window the joint moves ~2 deg per kelvin (the static inverse mid-range,

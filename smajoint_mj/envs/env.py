@@ -3,7 +3,7 @@
 One step is one control period: the two duties (and, with ``fan_action=True``, the fan) are
 quantised to the UNO's 8-bit PWM, held for the period's physics steps, and the angle is read
 through the encoder and 10-bit ADC model, exactly as the experiments' loop does
-(:mod:`smajoint_mj.experiments.loop`). What is observed, rewarded and randomised: :mod:`.core`.
+(:mod:`smajoint_mj.experiments.loop`). What is observed, rewarded and randomised: :mod:`smajoint_mj.envs.core`.
 
     import gymnasium as gym
     import smajoint_mj.envs  # registers smajoint/Joint-v0 (gymnasium 1.x loads no plugins itself)

@@ -1,15 +1,15 @@
 """The references an episode tracks: the paper's, and random ones drawn from the episode's seed.
 
-==================  ==========================================================  ==============
-name                what                                                        default length
-==================  ==========================================================  ==============
-``staircase``       Fig. 9: 0 -> 30 -> -30 -> 0 deg, 10 deg every 5 s (Sec. 4.3) 60 s
-``sine-<f>``        Fig. 10-11: 30 deg sinusoid at f Hz (Section 4.4)           two periods
-``random-steps``    levels uniform in [-amp, amp], held 2-6 s each              20 s
-``random-sines``    one sinusoid, amplitude 10 deg-amp, 0.03-0.2 Hz, either sign 20 s
-``random-smooth``   a C1 curve through random knots every 3 s (cosine blend)    20 s
-``random``          one of the three random kinds, chosen from the seed          20 s
-==================  ==========================================================  ==============
+==================  ============================================================  ==============
+name                what                                                          default length
+==================  ============================================================  ==============
+``staircase``       Fig. 9: 0 -> 30 -> -30 -> 0 deg, 10 deg every 5 s (Sec. 4.3)  60 s
+``sine-<f>``        Fig. 10-11: 30 deg sinusoid at f Hz (Section 4.4)             two periods
+``random-steps``    levels uniform in [-amp, amp], held 2-6 s each                20 s
+``random-sines``    one sinusoid, amplitude 10 deg-amp, 0.03-0.2 Hz, either sign  20 s
+``random-smooth``   a C1 curve through random knots every 3 s (cosine blend)      20 s
+``random``          one of the three random kinds, chosen from the seed           20 s
+==================  ============================================================  ==============
 
 Every reference starts at 0 deg (the joint starts at rest at 0), and every random one stays
 within +-``amp`` (default 30 deg, the paper's tracking amplitude). A reference is a plain

@@ -1,13 +1,13 @@
 """The paper's experiments (Section 4), each runnable on any plant.
 
-=============  =========  ====================================================
-name           figure     what runs
-=============  =========  ====================================================
-open-loop      Fig. 8     left side at 4.5 V (full duty) for 2 s, 15 s in all
-step           Fig. 9     staircase 0 -> 30 -> -30 -> 0 deg, 10 deg every 5 s
-sine           Fig. 10-11 30 deg sinusoid, any frequency (paper: 0.05, 0.1 Hz)
-design-sweep   Fig. 3     rotation vs wire length and radius difference, 2 %
-=============  =========  ====================================================
+=============  ==========  ====================================================
+name           figure      what runs
+=============  ==========  ====================================================
+open-loop      Fig. 8      left side at 4.5 V (full duty) for 2 s, 15 s in all
+step           Fig. 9      staircase 0 -> 30 -> -30 -> 0 deg, 10 deg every 5 s
+sine           Fig. 10-11  30 deg sinusoid, any frequency (paper: 0.05, 0.1 Hz)
+design-sweep   Fig. 3      rotation vs wire length and radius difference, 2 %
+=============  ==========  ====================================================
 
 All runs have the fan on, as in Section 4 (4.2 does not say; 4.3 and 4.4 do).
 """

@@ -9,7 +9,7 @@ evaluations for six parameters and gives no covariance. The Jacobian is computed
 scipy: each evaluation runs the point and its k forward-difference neighbours as k + 1 variants
 of one batched model (and over all cores), so a Jacobian costs one batched run.
 
-Parameters are fitted as z = (x - x_start) / scale (scale = |x_start|, or a quarter of the
+Parameters are fitted as z = (x - x_start) / scale (scale = abs(x_start), or a quarter of the
 bounds' width where the start is 0), so one step size and one tolerance fit them all.
 """
 from __future__ import annotations
