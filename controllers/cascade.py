@@ -222,7 +222,7 @@ class SafeBiasPI(ThermalCascade):
     ``control.actuation_delay_s``) and snap past the reference (0.1 Hz peak error after 2 s
     5.08 deg, staircase overshoot 7.8 deg, without the bound). With the bound proportional to the
     error the joint approaches a level with a time constant of ~1 / (window_gain x 2 deg/K):
-    23 ms at 20 K/(s deg). README ("Entering the window") gives the settings tried and why these.
+    23 ms at 20 K/(s deg). docs/controllers.md ("Entering the window") gives the settings tried and why these.
 
     ``preheat_deg`` > 0 gives the wire the reference is heading for the full (unsafe) bias while the
     reference is within that many degrees of 0, so it meets the crossing at the edge of its window

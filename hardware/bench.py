@@ -2,8 +2,8 @@
 
 :class:`BenchClock` is a lockstep clock like :class:`~hardware.cosim.CoSimClock` but
 with a voltage you set by hand instead of a simulated joint, for firmware tests
-(ADC, PWM, watchdog, limits). ``python -m hardware.bench`` prints the numbers quoted
-in hardware/README.md: firmware size, emulation speed, watchdog latency.
+(ADC, PWM, watchdog, limits). ``python -m hardware.bench`` prints the numbers docs/hardware.md
+describes: firmware size, emulation speed, watchdog latency.
 """
 from __future__ import annotations
 
@@ -152,7 +152,7 @@ def hil_memory(at_s: tuple[float, ...] = (60.0, 300.0), experiment: str = "step"
 
     The run is the CLI itself in a subprocess (``--no-figure``), watched through the rows it
     streams to ``<experiment>.partial.csv`` (flushed every 0.5 s of emulated time).
-    Issue 13 item 10: the RSS at 60 s and at 300 s must differ by less than 10 %.
+    The RSS at 60 s and at 300 s must differ by less than 10 %.
     """
     import subprocess
     import tempfile

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The step-size study behind the default time step of the slaved scheme (issue 12).
+"""The step-size study behind the default time step of the slaved scheme.
 
     python scripts/step_study.py            # the table (the full-model references take ~1-2 min)
 

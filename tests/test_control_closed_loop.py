@@ -2,7 +2,7 @@
 paper's PI, and the same controller through the emulated board.
 
 Tolerances come from measured runs (the measurements are in the comments), with margins for the
-last-digit sensitivity of a relay-like loop behind a quantiser (README: 'How the simulation is put
+last-digit sensitivity of a relay-like loop behind a quantiser (docs/simulation.md: 'How the simulation is put
 together').
 """
 from __future__ import annotations
@@ -56,7 +56,7 @@ def test_model_based_controllers_track_the_fast_sine_better_than_the_pis():
 
 def test_bias_pi_steps_fast_without_a_limit_cycle():
     # measured (10 s, two steps): response 0.31 s, overshoot 2.15 deg, hold ripple 0.35 deg (one count),
-    # T_peak 94.7 C. (The cascade's staircase gains ring: ripple 1.4 deg, response 1.5 s; see the README.)
+    # T_peak 94.7 C. (The cascade's staircase gains ring: ripple 1.4 deg, response 1.5 s; see docs/controllers.md.)
     for label in ("bias-pi",):
         run, m = _run("step", _tuned(label, "step"), 10.0)
         print(f"staircase 10 s, {label}: response {run.metrics['response_time_mean_s']:.3f} s, overshoot "

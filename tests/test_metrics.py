@@ -75,7 +75,7 @@ def test_rmse_of_a_sine_error_is_amplitude_over_root_two():
 
 
 def test_cold_start_window_is_the_first_two_seconds():
-    # README / Section 4.4 table note: peak error "after the first 2 s", while the wires heat to A_s.
+    # docs/parameters.md / Section 4.4 table note: peak error "after the first 2 s", while the wires heat to A_s.
     assert M.COLD_START_S == 2.0
     t = grid(6.0)
     err = np.full_like(t, 0.5)

@@ -1,6 +1,6 @@
 """`safe-bias-pi` on the twin: one gain set (the registry's) that stays within twice its nominal RMSE
 and below 120 C on plants the design model does not know, where the other model-based rows and the
-tuned PI run away (README: the controller comparison)."""
+tuned PI run away (docs/controllers.md: the benchmark)."""
 from __future__ import annotations
 
 import pytest

@@ -110,7 +110,7 @@ def test_staircase_rmse_matches_full_model():
     """The 60 s staircase's RMSE within 0.05 deg of the full model's, at today's 0.2 ms and at 20 us.
 
     Measured: 2.764 (slaved, 0.5 ms) vs 2.763 (full, 0.2 ms) vs 2.773 deg (full, 10 us); the angle
-    itself differs by 0.26 deg RMS: a relay-like race behind an 8-bit PWM (README, step-size study).
+    itself differs by 0.26 deg RMS: a relay-like race behind an 8-bit PWM (docs/simulation.md, step-size study).
     """
     ours = run_experiment("step", SimPlant(JointParams()), JointParams())
     today = run_experiment("step", SimPlant(full(2e-4)), full(2e-4))

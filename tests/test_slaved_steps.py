@@ -197,7 +197,7 @@ def test_the_wire_mode_and_the_stable_step_of_table_2():
     assert slaved.mode_omega(P) == pytest.approx(omega, rel=1e-12)
     assert omega / (2 * math.pi) == pytest.approx(70, rel=0.05)  # the docstring's ~70 Hz
     assert slaved.max_stable_timestep(P) == pytest.approx(1.6 / omega, rel=1e-12)
-    assert slaved.max_stable_timestep(P) == pytest.approx(3.6e-3, abs=0.05e-3)  # the README's 3.6 ms
+    assert slaved.max_stable_timestep(P) == pytest.approx(3.6e-3, abs=0.05e-3)  # docs/simulation.md's 3.6 ms
     heavy = P.with_overrides({"sim.pulley_mass_scale": 100.0})
     assert slaved.mode_omega(heavy) < omega  # a heavier reflected pulley lowers the mode
 

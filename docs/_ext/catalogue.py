@@ -94,8 +94,8 @@ def controllers() -> str:
 
     parts = []
     for name, spec in CONTROLLERS.items():
-        loop = "closed loop" if spec.closed_loop else "open loop"
-        head = f"### `{name}`\n\n{_cell(spec.summary)} ({loop}).\n\n"
+        loop = "Closed loop" if spec.closed_loop else "Open loop"
+        head = f"### `{name}`\n\n{_cell(spec.summary)}. {loop}.\n\n"
         if not spec.gains:
             parts.append(head + "No parameters.\n")
             continue

@@ -21,7 +21,7 @@ from smajoint_mj.core.params import PRESETS, JointParams, ParamError
 from smajoint_mj.experiments.paper import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
 from smajoint_mj.studies.executor import ClusterError
 
-# --- reliability bounds (issue 13): a run never outgrows memory or time unasked -------------
+# --- reliability bounds: a run never outgrows memory or time unasked -------------
 MAX_DURATION_S = 3600.0  # --duration: an hour of simulated or board time
 MAX_TICKS = 360_000  # control ticks of one run (an hour at the 10 ms period); every tick is kept in memory
 MAX_JOBS = 64  # worker processes

@@ -58,7 +58,7 @@ def register(sub) -> None:
     p = sub.add_parser("compare-controllers",
                        help="every controller on the staircase and the sines, nominal and perturbed plants")
     p.add_argument("--runs", default="step,sine-0.05,sine-0.1", help="runs (default: step,sine-0.05,sine-0.1)")
-    p.add_argument("--plants", help="plants, comma-separated (default: all; see the README)")
+    p.add_argument("--plants", help="plants, comma-separated (default: all; see docs/controllers.md)")
     p.add_argument("--add", action="append", default=[], metavar="LABEL=NAME[:FILE.toml]",
                    help="another controller row (repeatable)")
     p.add_argument("--only", help="only these rows, comma-separated labels")

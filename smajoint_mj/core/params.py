@@ -169,7 +169,7 @@ class SimParams:
 
     timestep_s: float = _p(
         5e-4,
-        "model choice from the step-size study (README, scripts/step_study.py): on the slaved scheme 0.5 ms "
+        "model choice from the step-size study (docs/simulation.md, scripts/step_study.py): on the slaved scheme 0.5 ms "
         "keeps the open-loop angle within 0.02 deg RMS of the full model at 10 us (1 ms: 0.045 deg) and "
         "the staircase RMSE within 0.01 deg; stable to 3.6 ms. The full scheme needs <= 0.21 ms",
         ">0", bounds=(1e-6, 1e-2),
@@ -190,7 +190,7 @@ class SimParams:
     )
     scheme: str = _p(
         "slaved",
-        "model choice (issue 12): 'slaved' steps the hinge alone with the movable pulleys slaved to it "
+        "model choice: 'slaved' steps the hinge alone with the movable pulleys slaved to it "
         "through MuJoCo's force-wire geometry (Eq. 11) and their inertia reflected (Eq. 15), removing the "
         "pulley's ~7.6 krad/s mode that caps 'full' at 0.21 ms; 'full' is the 3-DOF MuJoCo model with "
         "the force wires' soft equality constraints, kept as the reference (set sim.timestep_s = 0.0002)",
@@ -488,7 +488,7 @@ PRESET_DIR = Path(__file__).with_name("presets")
 PRESET_FILES = {
     "paper-fit": (
         "fitted by `smajoint identify --targets paper` to the paper's reported numbers (Fig. 8-11) as a "
-        "weighted objective; the residual of every number is in the README (\"Fitting the twin to the paper\")"
+        "weighted objective; the residual of every number is in docs/identification.md"
     ),
 }
 for _name, _note in PRESET_FILES.items():

@@ -23,7 +23,7 @@ Euler with the wire damping implicit (as MuJoCo's implicitfast treats damping). 
 wire pushes nothing: the kernel's tension is n A max(s, 0), as in the full model. The
 largest stable step is now set by the joint's own ~70 Hz mode on both bundles (omega dt < 2
 for this integrator; 1.6 is kept as margin): 3.6 ms for Table 2, so the time step follows
-from accuracy (the step-size study in the README).
+from accuracy (the step-size study in docs/simulation.md).
 
 The MuJoCo model and data stay the joint's: after every call the slaved state is written to
 ``data.qpos`` / ``qvel`` / ``time`` (hinge and both slides), so the scene, the rerun replay

@@ -36,7 +36,7 @@ TEMP_LIMIT_C = 110.0  # default: 10 K below the 120 C the wires must never reach
 # raises the transformation temperatures (Eq. 5-8), which asks for more heat. Holding 30 deg needs
 # ~200 MPa by the geometry alone (the antagonist stretched elastically, E_M a); gains that go well
 # past it on the nominal twin are the ones that ratchet to 350-380 C on a plant that keeps more heat
-# or under one count of ADC noise (README: the controller comparison). NiTi actuator wire is
+# or under one count of ADC noise (docs/controllers.md: the benchmark). NiTi actuator wire is
 # usually rated for ~170 MPa for long cycle life, so 300 MPa is a loose ceiling, not a design point.
 STRESS_LIMIT_MPA = 300.0
 STRESS_WEIGHT = 0.01  # deg of objective per MPa above the limit (100 MPa over costs 1 deg)

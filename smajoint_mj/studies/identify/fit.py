@@ -24,7 +24,7 @@ import numpy as np
 
 from smajoint_mj.core.params import SECTIONS, JointParams, ParamError
 
-# The default set: what an angle log of `smajoint excite` determines (README "Fitting the twin").
+# The default set: what an angle log of `smajoint excite` determines (docs/identification.md).
 # key: (lower, upper) bound, in the key's own unit.
 DEFAULT_FIT: dict[str, tuple[float, float]] = {
     "wire.max_recoverable_strain": (0.004, 0.05),  # eps_L: the settled angles
