@@ -60,6 +60,7 @@ def code(text: str) -> str:
 def write_page(path: str | Path, title: str, command: str, *sections: str) -> Path:
     """Write ``path``: the title, the generated-by line, then ``sections`` (Markdown), atomically."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     body = "\n\n".join(s.strip() for s in sections if s.strip())
     write_text_atomic(path, f"# {title}\n\n{stamp(command)}\n\n{body}\n")
     return path
