@@ -310,12 +310,13 @@ def print_paper_table(runs, file=None) -> None:
         print(f"{run_key:14s} {key:28s} {ours:9.2f} {value:9.2f}  {source}", file=file)
 
 
-def write_paper_page(path: Path, runs, command: str) -> None:
+def write_paper_page(path: Path, runs, command: str, preset: str | None = None) -> None:
     """docs/results/paper.md: the paper table, as ``smajoint paper`` prints it."""
     from smajoint_mj.io.results_page import table, write_page
 
     rows = [(r, f"`{k}`", f"{ours:.2f}", f"{value:.2f}", source) for r, k, ours, value, source in paper_table_rows(runs)]
-    write_page(path, "The paper's numbers: ours against the paper", command,
+    title = "The paper's numbers: ours against the paper" + (f" (preset {preset})" if preset else "")
+    write_page(path, title, command,
                "Every number Zhu et al. (2024) report, beside the twin's value for the same run (Table 2 "
                "taken literally unless the command names a preset or parameters). What each metric measures: "
                "[the experiments](../experiments.md); why the open-loop peak is twice Fig. 8's: "

@@ -210,7 +210,7 @@ def cmd_paper(args) -> int:
         return 130
     print_paper_table(runs)
     if docs is not None:
-        write_paper_page(docs, runs, command_line("paper", args))
+        write_paper_page(docs, runs, command_line("paper", args), args.preset)
     print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/"
           + (f" and {docs}" if docs is not None else ""))
     return 0
