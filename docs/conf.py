@@ -30,7 +30,7 @@ extensions = [
     "catalogue",
 ]
 source_suffix = {".md": "markdown"}
-exclude_patterns = ["_build", "_generated/include", "README.md"]
+exclude_patterns = ["_build", "_generated/include"]
 myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3  # [text](page.md#a-heading) links
 autodoc_member_order = "bysource"
