@@ -132,9 +132,10 @@ def docs_page(args) -> Path | None:
     return check_out_file(args.docs, "--docs") if getattr(args, "docs", None) is not None else None
 
 
-def command_line(name: str, args) -> str:
-    """The command that reproduces a results page: ``name`` with the parameter options given."""
-    parts = [f"smajoint {name}"]
+def command_line(name: str, args, *options: str) -> str:
+    """The command that reproduces a results page: ``name``, the command's own ``options`` that
+    were given, and the parameter options."""
+    parts = [f"smajoint {name}", *options]
     if getattr(args, "preset", None):
         parts.append(f"--preset {args.preset}")
     if getattr(args, "params", None):

@@ -227,7 +227,12 @@ def cmd_compare(args) -> int:
     if docs is not None:
         from smajoint_mj.io.results_page import code, write_page
 
-        write_page(docs, "The controller benchmark", command_line("compare-controllers", args),
+        given = [f"--runs {args.runs}" if args.runs != "step,sine-0.05,sine-0.1" else "",
+                 f"--plants {args.plants}" if args.plants else "", *(f"--add {a}" for a in args.add),
+                 f"--only {args.only}" if args.only else "",
+                 f"--design-params {args.design_params}" if args.design_params else "",
+                 f"--duration {args.duration:g}" if args.duration is not None else ""]
+        write_page(docs, "The controller benchmark", command_line("compare-controllers", args, *filter(None, given)),
                    "Every controller row on the staircase and both sines, on the nominal plant and on the plants "
                    "moved away from the design model; what the rows and columns are: "
                    "[controllers](../controllers.md#the-benchmark).",
