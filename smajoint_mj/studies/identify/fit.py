@@ -9,7 +9,7 @@ evaluations for six parameters and gives no covariance. The Jacobian is computed
 scipy: each evaluation runs the point and its k forward-difference neighbours as k + 1 variants
 of one batched model (and over all cores), so a Jacobian costs one batched run.
 
-Parameters are fitted as z = (x - x_start) / scale (scale = |x_start|, or a quarter of the
+Parameters are fitted as z = (x - x_start) / scale (scale = abs(x_start), or a quarter of the
 bounds' width where the start is 0), so one step size and one tolerance fit them all.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from smajoint_mj.core.params import SECTIONS, JointParams, ParamError
 
-# The default set: what an angle log of `smajoint excite` determines (README "Fitting the twin").
+# The default set: what an angle log of `smajoint excite` determines (docs/identification.md).
 # key: (lower, upper) bound, in the key's own unit.
 DEFAULT_FIT: dict[str, tuple[float, float]] = {
     "wire.max_recoverable_strain": (0.004, 0.05),  # eps_L: the settled angles
