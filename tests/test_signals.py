@@ -3,7 +3,9 @@
 Each run is a real ``smajoint`` process whose stderr is a pseudo-terminal, so that its tqdm
 progress bar is on and says how far the run is (a signal "mid-run" is sent once the bar shows
 that many ticks). "final-write" sends the signal while a result file is being written (its
-temporary name is in the folder). Afterwards every file under its final name must be whole and
+temporary name is in the folder). The other moments are the ones the process names itself
+(``SMAJOINT_MOMENTS``, ``SMAJOINT_PAUSE_AT``: it waits at that moment until the signal comes), so
+no test guesses from a delay where the process is. Afterwards every file under its final name must be whole and
 parseable, the summary must say the run was interrupted, by which signal, and what was cut, and the
 CSV must have exactly the rows the summary says.
 """
@@ -32,40 +34,53 @@ PNG_END = b"IEND\xaeB`\x82"
 
 
 class Run:
-    """``smajoint ARGV`` with stderr on a pty (its progress bar on), read as it comes."""
+    """``smajoint ARGV`` with stderr on a pty (its progress bar on), read as it comes; the process
+    marks its moments on stderr, and waits at ``pause_at`` until it gets a signal."""
 
-    def __init__(self, argv: list[str], cwd: Path) -> None:
+    def __init__(self, argv: list[str], cwd: Path, pause_at: str | None = None) -> None:
         master, slave = pty.openpty()
         # a pty starts 0 x 0, and tqdm draws nothing in 0 columns
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 200, 0, 0))
-        env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", "SMAJOINT_MOMENTS": "1"}
+        if pause_at:
+            env["SMAJOINT_PAUSE_AT"] = pause_at
         self.stdout = open(cwd / "stdout.txt", "w")  # noqa: SIM115 - closed in finish()
         self.proc = subprocess.Popen([sys.executable, "-m", "smajoint_mj", *argv], cwd=cwd, env=env,
                                      stdin=subprocess.DEVNULL, stdout=self.stdout, stderr=slave)
         os.close(slave)
         self.master, self.text = master, ""
-        threading.Thread(target=self._read, daemon=True).start()
+        self.changed = threading.Condition()
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
 
     def _read(self) -> None:
         while True:
             try:
                 data = os.read(self.master, 4096)
             except OSError:
-                return
+                data = b""
+            with self.changed:
+                self.text += data.decode(errors="replace")
+                self.changed.notify_all()
             if not data:
                 return
-            self.text += data.decode(errors="replace")
 
     def ticks(self) -> int:
         """The largest tick count any progress bar has shown."""
         return max((int(n) for n in re.findall(r"(\d+)/\d+ \[", self.text)), default=0)
 
     def wait_for(self, condition, timeout: float = 300.0, what: str = "") -> None:
-        t0 = time.monotonic()
-        while not condition():
-            assert self.proc.poll() is None, f"ended (exit {self.proc.returncode}) before {what}: {self.text[-500:]}"
-            assert time.monotonic() - t0 < timeout, f"no {what} within {timeout:g} s"
-            time.sleep(0.001)
+        """Until ``condition()`` holds: looked at again at every byte the process writes, and at least
+        every millisecond (a file it writes); the timeout only bounds a hung process."""
+        deadline = time.monotonic() + timeout
+        with self.changed:
+            while not condition():
+                assert self.proc.poll() is None, f"ended (exit {self.proc.returncode}) before {what}: {self.text[-500:]}"
+                assert time.monotonic() < deadline, f"no {what} within {timeout:g} s"
+                self.changed.wait(0.001)
+
+    def at(self, moment: str) -> bool:
+        return f"smajoint: moment {moment}" in self.text
 
     def finish(self, timeout: float = 120.0) -> int:
         try:
@@ -74,7 +89,7 @@ class Run:
             if self.proc.poll() is None:
                 self.proc.kill()
             self.stdout.close()
-            time.sleep(0.05)
+            self.reader.join(timeout=10)  # the pty reports EIO once the process's side is closed
             os.close(self.master)
 
 
@@ -88,6 +103,8 @@ def signal_at(run: Run, sig: str, moment: str, folder: Path, ticks: int = 0) -> 
     elif moment == "final-write":  # a CSV or PNG under its temporary name: the write is going on
         run.wait_for(lambda: any(p.suffix in (".csv", ".png") for p in _temporaries(folder)),
                      what="a result file being written")
+    else:  # a moment the process names (and waits at)
+        run.wait_for(lambda: run.at(moment), what=f"the moment '{moment}'")
     run.proc.send_signal(getattr(signal, sig))
 
 
@@ -136,38 +153,58 @@ def test_step_keeps_whole_files_on_every_signal(tmp_path, sig, moment, ticks):
     code = run.finish()
     assert code == 130, run.text[-800:]
     assert "interrupted" in run.text and "Traceback" not in run.text
-    summary = check_folder(folder, "step", sig, complete=(moment == "final-write"))
+    # the bar shows at least that many ticks done; the run may have gone on to its end meanwhile
+    summary = check_folder(folder, "step", sig, complete=True if moment == "final-write" else None)
     assert summary["interrupted"]
-    if moment != "final-write":  # it was cut where the bar said: at or after the ticks it showed
+    if not summary["cut"].startswith("nothing"):  # it was cut where the bar said: at or after its ticks
         assert summary["cut"].startswith(tuple(str(n) for n in range(ticks, 6001))), summary["cut"]
 
 
 @pytest.mark.parametrize("sig", SIGNALS)
 def test_a_signal_while_the_modules_load_ends_quietly(tmp_path, sig):
-    """0.4 s in, numba and MuJoCo are still being imported: exit 130, no traceback, no folder."""
+    """At the entry point's first moment (numba and MuJoCo not yet imported): exit 130, one line, no folder."""
     folder = tmp_path / "out"
-    run = Run(["step", "--duration", "20", "--out", str(folder)], tmp_path)
-    time.sleep(0.4)
-    run.proc.send_signal(getattr(signal, sig))
+    run = Run(["step", "--duration", "20", "--out", str(folder)], tmp_path, pause_at="start")
+    signal_at(run, sig, "start", folder)
     code = run.finish()
     assert code == 130 and "Traceback" not in run.text and "KeyboardInterrupt" not in run.text, run.text[-500:]
+    assert f"smajoint: interrupted ({sig}) while starting; nothing was written" in run.text
     assert not folder.exists()
 
 
 @pytest.mark.parametrize("sig", SIGNALS)
-def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig):
-    """While the model is built (no tick yet): exit 130 and either no folder or a whole one."""
+@pytest.mark.parametrize("moment", ["command", "run"])
+def test_a_signal_before_the_run_leaves_nothing_half_written(tmp_path, sig, moment):
+    """Before the command line is read ("command": nothing written), or with the model built and
+    no tick yet ("run": a whole folder of 0 rows that says so); exit 130 either way."""
     folder = tmp_path / "out"
-    run = Run(["step", "--duration", "20", "--out", str(folder)], tmp_path)
-    time.sleep(1.5)
-    run.proc.send_signal(getattr(signal, sig))
+    run = Run(["step", "--duration", "20", "--out", str(folder)], tmp_path, pause_at=moment)
+    signal_at(run, sig, moment, folder)
     code = run.finish()
-    # before run_main installs the policy, the entry point's own handler ends the process with 130
     assert code == 130 and "Traceback" not in run.text, run.text[-500:]
-    if (folder / "summary.json").exists():
-        check_folder(folder, "step", sig)
+    if moment == "command":
+        assert f"smajoint: interrupted ({sig}); nothing was written" in run.text, run.text[-500:]
+        assert not folder.exists()
     else:
-        assert not _temporaries(folder)
+        summary = check_folder(folder, "step", sig, complete=False)
+        assert summary["cut"].startswith("0 of 2001 ticks recorded before the first tick"), summary["cut"]
+
+
+@pytest.mark.parametrize("sig", SIGNALS)
+@pytest.mark.parametrize("moment", ["written", "exit"])
+def test_a_signal_after_the_results_says_they_are_complete(tmp_path, sig, moment):
+    """Once every file is written ("written"), or while the interpreter shuts down ("exit", where
+    Python would restore the default disposition): exit 130, the line saying the results are complete."""
+    folder = tmp_path / "out"
+    run = Run(["step", "--duration", "1", "--out", str(folder)], tmp_path, pause_at=moment)
+    signal_at(run, sig, moment, folder)
+    code = run.finish()
+    assert code == 130 and "Traceback" not in run.text, run.text[-500:]
+    said = [line for line in run.text.splitlines() if line.startswith(f"smajoint: interrupted ({sig})")]
+    assert len(said) == 1 and said[0].rstrip().endswith("complete"), run.text[-500:]
+    summary = check_folder(folder, "step", sig)  # not interrupted: every planned row
+    assert not summary["interrupted"]  # the summary was written before the signal: the run was whole
+    assert (folder / "step.png").exists()
 
 
 @pytest.mark.slow
@@ -191,10 +228,8 @@ def test_sweep_keeps_whole_files_on_every_signal(tmp_path, sig, moment):
     folder = tmp_path / "out"
     run = Run(["sweep", "step", "--duration", "3" if moment == "final-write" else "30", "--jobs", "2",
                "--vary", "wire.length_mm=70,80,90", "--out", str(folder)], tmp_path)
-    if moment == "mid-run":  # a sweep's bar moves only when a batch ends: signal once it is drawn
-        run.wait_for(lambda: "0/3 [" in run.text, what="the sweep's progress bar")
-        time.sleep(1.0)
-        run.proc.send_signal(getattr(signal, sig))
+    if moment == "mid-run":  # a sweep's bar moves only when a batch ends: signal once a worker's batch runs
+        signal_at(run, sig, "run", folder)
     else:
         signal_at(run, sig, "final-write", folder)
     code = run.finish()

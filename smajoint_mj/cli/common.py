@@ -287,18 +287,25 @@ def exit_status(run) -> int:
     """0, or say on stderr why the run ended early (its data is written either way)."""
     if run.recording.error:
         where = " (traceback in error.txt beside the data)" if run.recording.traceback else ""
-        print(f"smajoint: error: run stopped early: {run.recording.error}{where}", file=sys.stderr)
+        say(f"smajoint: error: run stopped early: {run.recording.error}{where}")
         return 1
     if run.recording.interrupted:
         by = f" ({run.recording.stopped_by})" if run.recording.stopped_by else ""
-        print(f"smajoint: interrupted{by}; the data up to the interruption was written", file=sys.stderr)
+        say(f"smajoint: interrupted{by}; the data up to the interruption was written")
         return 130
     late = signals.take_pending()
     if late:
-        print(f"smajoint: interrupted ({late}) after the run, while its results were written; they are complete",
-              file=sys.stderr)
+        say(f"smajoint: interrupted ({late}) after the run, while its results were written; they are complete")
         return 130
     return 0
+
+
+def say(line: str) -> None:
+    """One line on stderr; a terminal closed under the run (SIGHUP, then EIO) does not change its status."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 def finish(run, out: Path, params, args) -> int:
@@ -306,8 +313,15 @@ def finish(run, out: Path, params, args) -> int:
     from smajoint_mj.io.output import write_run
 
     write_run(run, out, params, figure=not args.no_figure)
-    print_metrics(run)
-    print(f"wrote {out}/")
+    signals.moment("written")
+    try:
+        print_metrics(run)
+        print(f"wrote {out}/", flush=True)
+    except OSError:
+        # the terminal went away (SIGHUP, and printing fails with EIO): the files are written; the
+        # status is the run's (130 if it was interrupted or a signal is pending), not an output error
+        if not (run.recording.interrupted or signals.pending()):
+            raise
     return exit_status(run)
 
 
@@ -343,26 +357,38 @@ def run_main(argv: list[str] | None, description: str) -> int:
         signals.uninstall()
 
 
+def _interrupted(name: str | None) -> int:
+    """The line of a signal that reached the top: what was written by then."""
+    by = f" ({name})" if name else ""
+    if signals.wrote_anything():
+        say(f"smajoint: interrupted{by}; every file written so far is whole")
+    else:
+        say(f"smajoint: interrupted{by}; nothing was written")
+    return 130
+
+
 def _run(argv: list[str] | None, description: str) -> int:
     try:
+        signals.moment("command")  # the policy is on; the command line is next
         args = build_parser(description).parse_args(argv)
         code = args.handler(args)
         late = signals.take_pending()
         if late and code == 0:
-            print(f"smajoint: interrupted ({late}); the results were written whole", file=sys.stderr)
+            say(f"smajoint: interrupted ({late}); the results were written whole")
             return 130
         return code
     except (UserError, ParamError, ControllerParamError, CheckError, ClusterError) as err:
-        print(f"smajoint: error: {err}", file=sys.stderr, flush=True)
+        say(f"smajoint: error: {err}")
         return getattr(err, "code", 2)
-    except OSError as err:  # e.g. an output folder that cannot be written
-        where = f" '{err.filename}'" if err.filename else ""
-        print(f"smajoint: error: {err.strerror or err}{where}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt as err:
-        by = f" ({err})" if str(err).startswith("SIG") else ""
-        print(f"smajoint: interrupted{by}", file=sys.stderr)
-        return 130
+        return _interrupted(str(err) if str(err).startswith("SIG") else None)
+    except OSError as err:  # e.g. an output folder that cannot be written
+        late = signals.take_pending()
+        if late:  # an output error after a signal (a closed terminal): the signal's status
+            return _interrupted(late)
+        where = f" '{err.filename}'" if err.filename else ""
+        say(f"smajoint: error: {err.strerror or err}{where}")
+        return 2
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
@@ -370,5 +396,4 @@ def _run(argv: list[str] | None, description: str) -> int:
         by = signals.caused_by_signal(err)
         if by is None:
             raise
-        print(f"smajoint: interrupted ({by})", file=sys.stderr)
-        return 130
+        return _interrupted(by)

@@ -11,12 +11,19 @@ same way (as Ctrl-C does), and never while its results are being written.
 
 The policy is active only while :func:`installed` (``run_main`` installs it; worker processes
 through ``install`` as their pool initializer); elsewhere (a test calling ``run_loop``) the
-functions are harmless no-ops apart from their bookkeeping.
+functions are harmless no-ops apart from their bookkeeping. Before ``run_main`` and after it, the
+entry point (``smajoint_mj/__main__.py``) has its own handlers, to the process's last step.
+
+:func:`moment` names the moments of a run's life (``SMAJOINT_MOMENTS``: a marker line on stderr at
+each; ``SMAJOINT_PAUSE_AT``: wait there for a signal), so that a test can signal a process at a
+named moment instead of after a guessed delay (docs/errors-signals.md).
 """
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import time
 
 SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
 
@@ -25,6 +32,7 @@ _state = {"hold": False, "depth": 0, "pending": None, "previous": None}
 
 def _handler(signum, frame) -> None:
     name = signal.Signals(signum).name
+    _life["signals"] += 1
     if _state["hold"] or _state["depth"] > 0:
         _state["pending"] = _state["pending"] or name  # the first one is what the summary names
         return
@@ -39,6 +47,7 @@ def install() -> None:
     if _state["previous"] is None:
         _state["previous"] = previous
     _state.update(hold=False, depth=0, pending=None)
+    _life["installs"] += 1
 
 
 def uninstall() -> None:
@@ -75,6 +84,7 @@ def hold() -> None:
 def deferred():
     """A block that a signal does not cut (a writer); a signal inside it is noted."""
     _state["depth"] += 1
+    _life["wrote"] = True
     try:
         yield
     finally:
@@ -141,3 +151,41 @@ def check_stop() -> None:
     """In a worker: end the run (``KeyboardInterrupt``) if the pool was asked to stop."""
     if _stop is not None and _stop.value:
         raise KeyboardInterrupt(signal.Signals(_stop.value).name)
+
+
+# --- the moments of a run's life, and what the entry point needs to know ---------------------
+MOMENTS_ENV = "SMAJOINT_MOMENTS"  # set (to anything): a line "smajoint: moment NAME" on stderr at each
+PAUSE_ENV = "SMAJOINT_PAUSE_AT"  # NAME[,NAME]: at that moment, also wait until a signal arrives
+PAUSE_LIMIT_S = 120.0  # a pause nobody ends (a test that failed to signal) lets the run go on
+MOMENTS = ("start", "command", "run", "written", "exit")  # in the order a run passes them
+
+_life = {"installs": 0, "signals": 0, "wrote": False}
+
+
+def moment(name: str) -> None:
+    """The run has reached moment ``name`` (one of :data:`MOMENTS`); nothing unless asked by the
+    environment. A pause ends when any handler of this module has seen a signal: one that
+    raises, raises here, so the signal lands exactly at that moment."""
+    if not os.environ.get(MOMENTS_ENV) and not os.environ.get(PAUSE_ENV):
+        return
+    with contextlib.suppress(OSError):
+        os.write(2, f"smajoint: moment {name}\n".encode())
+    if name in os.environ.get(PAUSE_ENV, "").split(",") and not in_worker():  # a worker only marks it
+        seen, until = _life["signals"], time.monotonic() + PAUSE_LIMIT_S
+        while _life["signals"] == seen and time.monotonic() < until:
+            time.sleep(0.002)
+
+
+def count_signal() -> None:
+    """A handler outside this module (the entry point's) saw a signal: it ends a :func:`moment`'s pause."""
+    _life["signals"] += 1
+
+
+def ever_installed() -> bool:
+    """Whether :func:`install` has run in this process (the command has begun)."""
+    return _life["installs"] > 0
+
+
+def wrote_anything() -> bool:
+    """Whether any writer (a :func:`deferred` block) has begun in this process."""
+    return _life["wrote"]

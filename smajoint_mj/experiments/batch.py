@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from smajoint_mj.core import signals
 from smajoint_mj.core.params import ZERO_C_K, JointParams
 from smajoint_mj.core.plant import delay_steps, quantize_duty
 from smajoint_mj.core.sensor import Encoder
@@ -53,6 +54,7 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     # per-side views of the wire state (updated in place by every step), made once
     temp, xi, stress, eps = (s.array[row].reshape(n, 2) for row in (S_TEMP, S_XI, S_STRESS, S_STRAIN))
     pending = None  # the drive on its way to the pins (as SimPlant: it acts `delay` steps after its sample)
+    signals.moment("run")  # the batched plant is built, the first tick is next
     for k in range(n_ticks):
         t = k * period
         if pending is not None:

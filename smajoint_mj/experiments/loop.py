@@ -86,6 +86,7 @@ def run_loop(
     n_rows = 0
     rec = Recording(planned_ticks=n_ticks)
     try:
+        signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
             t = k * period_s
             plant.wait_until(t)

@@ -102,7 +102,7 @@ class SmaTendons:
 
     def run(self, n_steps: int, compiled: bool = True) -> None:
         """``n_steps`` steps with the drive held: in one compiled call, or one Python call per step."""
-        from smajoint_mj import fast  # numba + ctypes on libmujoco: only the full scheme needs it
+        from smajoint_mj.sim import fast  # numba + ctypes on libmujoco: only the full scheme needs it
 
         if compiled and fast.AVAILABLE:
             fast.run_steps(self, n_steps)
