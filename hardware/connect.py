@@ -92,6 +92,8 @@ def hil_summary(plant: SerialPlant, onboard: bool) -> dict:
         "safety": dataclasses.asdict(plant.applied_safety) if plant.applied_safety else None,
         "calibration": dataclasses.asdict(plant.calibration),
         "link": stats,
+        # every time the link was lost mid-run and re-established (the board restarted: a gap in the data)
+        "reconnects": list(plant.link.reconnect_reasons),
     }
 
 

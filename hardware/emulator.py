@@ -244,7 +244,9 @@ class Emulator:
                 self._dead = EmulatorError(f"interrupted while waiting for the reply to '{what}'")
                 raise self._dead
             left = min(deadline - time.monotonic(), 0.05)  # short waits: see a held-back Ctrl-C soon
-            ready = select.select([fd], [], [], left)[0] if left > 0 else []
+            # a deadline that passed while this process was not running (stopped, starved) is
+            # polled once more (timeout 0): a reply waiting in the pipe is not a stalled emulator
+            ready = select.select([fd], [], [], max(left, 0.0))[0]
             if not ready and time.monotonic() < deadline:
                 continue
             if not ready:

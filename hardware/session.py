@@ -95,6 +95,7 @@ class Session:
         self._rng = random.Random(session_seed)
 
         self.stats = LinkStats()
+        self.reconnect_reasons: list[str] = []  # one per link lost mid-run: when (plant time) and why
         self.pacer = CommandPacer(board.window_bytes, ack_timeout_s=ack_timeout_s, expire_s=timeout_s)
         self.samples: deque[SampleRecord] = deque(maxlen=keep_samples)
         self.sample_sink: Callable[[SampleRecord], None] | None = None
@@ -200,7 +201,7 @@ class Session:
             deadline = self.clock.now() + timeout_s
             while seq not in self._replies:
                 self.transport.raise_if_lost()
-                if self.clock.now() >= deadline:
+                if self.clock.now() >= deadline and not self._looked_again(seq):
                     raise ProtocolError(f"{self.transport.port}: no reply to {P.TYPE_NAMES[type_]} "
                                         f"within {timeout_s:g} s")
                 self.advance_ms()
@@ -229,6 +230,7 @@ class Session:
             until = self.clock.now() + 0.05
             while self.clock.now() < until and seq not in self._replies:
                 self.advance_ms()
+            self._looked_again(seq)
             self._pending = frozenset()
             reply = self._replies.pop(seq, None)
             if reply is not None and reply.type == P.ERROR:
@@ -278,6 +280,8 @@ class Session:
         deadline = self.clock.now() + self.timeout_s
         while self._session_first_ms is None:
             if self.clock.now() > deadline:
+                self.transport.pump()  # one more look, without waiting, before the deadline counts
+            if self.clock.now() > deadline and self._session_first_ms is None:
                 raise ProtocolError(f"{self.transport.port}: connected, but no sample within {self.timeout_s:g} s")
             self.advance_ms()
         self.clock.advance(self.clock.now() + self.read_margin_s, self.transport)
@@ -290,6 +294,7 @@ class Session:
     def reconnect(self) -> None:
         t = self.transport
         reason = one_line(t.lost) if t.lost is not None else f"no data for {self.timeout_s:g} s"
+        self.reconnect_reasons.append(f"t = {self.clock.now() - self.t0:.3f} s: {reason}")
         for attempt in range(1, self.max_reconnects + 1):
             self.stats.reconnects += 1
             self.log(f"reconnecting to {t.port} ({reason}), attempt {attempt}")
@@ -303,8 +308,17 @@ class Session:
                 self.clock.advance(self.clock.now() + 0.2, t)
         raise serial.SerialException(f"{t.port}: link lost and {self.max_reconnects} reconnects failed: {reason}")
 
+    def _looked_again(self, seq: int) -> bool:
+        """Whether the reply to ``seq`` came after all: a deadline that passed while the host was
+        not running (stopped, starved) gets one more read of what is waiting, without waiting."""
+        if seq not in self._replies:
+            self.transport.pump()
+        return seq in self._replies
+
     def check_link(self) -> None:
         t = self.transport
+        if t.lost is None and self.clock.now() - t.last_rx_s > self.timeout_s:
+            t.pump()  # one more look, without waiting, before the silence counts
         if t.lost is not None or self.clock.now() - t.last_rx_s > self.timeout_s:
             self.reconnect()
         self.stats.rx_sync_timeouts = t.rx_sync_timeouts

@@ -6,9 +6,18 @@ It knows bytes and frames, not the protocol's meaning: everything it decodes goe
 bounded: the port's own timeout (50 ms) and at most ~1 s waiting for bytes the emulator
 said it wrote. A failing port is not raised at the caller: it is remembered in ``lost``
 (and logged once) for the session to reconnect or give up.
+
+Time the host did not run (a stopped or starved process) is not a fault of the port: a write
+counts the bytes that went out, and a deadline that has passed gets one more look (a poll with
+no wait) before it counts. pyserial 3.5's ``write`` raises ``SerialTimeoutException`` after every
+byte was written when its timeout ran out meanwhile, so a port with a file descriptor is written
+here with ``os.write`` and ``select``.
 """
 from __future__ import annotations
 
+import os
+import select
+import time
 from collections.abc import Callable
 
 import serial
@@ -106,9 +115,38 @@ class SerialTransport:
         if not self.usable:
             return
         try:
-            self.ser.write(data)
-            self.tx_bytes += len(data)
-            if self.tx_tap is not None:
-                self.tx_tap += data
+            fd = getattr(self.ser, "fd", None)
+            if isinstance(fd, int) and not os.get_blocking(fd):  # pyserial's posix port: O_NONBLOCK
+                self._write_fd(fd, data)
+            else:  # a pyserial URL handler (no descriptor), a blocking descriptor: its own write
+                self.ser.write(data)
+                self._wrote(data)
         except (serial.SerialException, OSError) as err:
             self.mark_lost(err)
+
+    def _wrote(self, data) -> None:
+        self.tx_bytes += len(data)
+        if self.tx_tap is not None:
+            self.tx_tap += data
+
+    def _write_fd(self, fd: int, data: bytes) -> None:
+        """Every byte of ``data``, or SerialTimeoutException once no byte could go out for
+        WRITE_TIMEOUT_S; the bytes that did go out are counted either way."""
+        view = memoryview(data)
+        deadline = time.monotonic() + WRITE_TIMEOUT_S
+        while view:
+            try:
+                n = os.write(fd, view)
+            except BlockingIOError:
+                n = 0
+            if n:
+                self._wrote(view[:n])
+                view = view[n:]
+                deadline = time.monotonic() + WRITE_TIMEOUT_S  # a reader that takes bytes is alive
+                continue
+            # nothing went out: wait until the port takes bytes; a deadline that passed while the host
+            # was not running is polled once more (timeout 0) before it counts
+            left = max(0.0, deadline - time.monotonic())
+            if not select.select([], [fd], [], left)[1] and time.monotonic() >= deadline:
+                raise serial.SerialTimeoutException(
+                    f"Write timeout ({len(data) - len(view)} of {len(data)} bytes went out)")

@@ -287,7 +287,8 @@ def exit_status(run) -> int:
     """0, or say on stderr why the run ended early (its data is written either way)."""
     if run.recording.error:
         where = " (traceback in error.txt beside the data)" if run.recording.traceback else ""
-        say(f"smajoint: error: run stopped early: {run.recording.error}{where}")
+        if not run.recording.error_reported:  # one line per event: a stalled emulator said so already
+            say(f"smajoint: error: run stopped early: {run.recording.error}{where}")
         return 1
     if run.recording.interrupted:
         by = f" ({run.recording.stopped_by})" if run.recording.stopped_by else ""

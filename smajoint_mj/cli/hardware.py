@@ -32,11 +32,16 @@ from smajoint_mj.cli.common import (
     print_metrics,
     run_options,
     run_with_progress,
+    say,
 )
+from smajoint_mj.core import signals
 from smajoint_mj.experiments.paper import EXPERIMENTS
 
 JOG_MAX_SECONDS = 2.0
 JOG_MAX_DUTY = 1.0
+# `hil`'s status when the run is complete but the link was lost and re-established meanwhile: the
+# board restarted (its DTR reset), so the data has a gap (docs/errors-signals.md)
+RECONNECTED = 3
 
 
 def _fail(message: str, code: int = 2):
@@ -192,10 +197,20 @@ def cmd_hil(args) -> int:
     write_samples(plant, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
     write_run(run, out, params, figure=not args.no_figure)
     stream.path.unlink(missing_ok=True)  # the complete CSV is written
-    print_metrics(run)
-    print(_link_line(plant))
-    print(f"wrote {out}/", flush=True)
-    return exit_status(run)
+    try:
+        print_metrics(run)
+        print(_link_line(plant))
+        print(f"wrote {out}/", flush=True)
+    except OSError:  # a terminal closed under the run (SIGHUP, then EIO): the run's status, not an output error
+        if not (run.recording.interrupted or signals.pending()):
+            raise
+    code = exit_status(run)
+    reasons = plant.link.reconnect_reasons
+    if code == 0 and reasons:
+        say(f"smajoint: the run is complete but the link was re-established {len(reasons)} time(s) "
+            f"(first at {reasons[0]}); the board restarted each time (summary.json: hil.reconnects)")
+        return RECONNECTED
+    return code
 
 
 def cmd_firmware_build(args) -> int:

@@ -48,6 +48,7 @@ class Recording:
     traceback: str = ""  # for an unexpected error: written beside the data, not shown to the user
     stopped_by: str = ""  # the signal that interrupted the run ("SIGINT", "SIGTERM", "SIGHUP")
     planned_ticks: int = 0  # the ticks the run was to have (0: not a timed run)
+    error_reported: bool = False  # the error was said in one line when it happened (a stalled emulator)
 
     def __len__(self) -> int:
         return len(self.columns.get("time_s", ()))
@@ -122,6 +123,7 @@ def run_loop(
         rec.stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
+        rec.error_reported = bool(getattr(err, "reported", False))
     except Exception as err:  # a bug: keep the data recorded so far, and the traceback for a report
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
         rec.traceback = traceback.format_exc()
