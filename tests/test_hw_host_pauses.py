@@ -26,10 +26,10 @@ from pathlib import Path
 
 import pytest
 import serial
+from hw_support import requires_avr
 
 from hardware import transport as T
 from hardware.transport import SerialTransport
-from hw_support import requires_avr
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -93,7 +93,7 @@ def _kill_first_chunk_worker(stop: threading.Event, killed: list) -> None:
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
                 return
-        time.sleep(0.01)
+        stop.wait(0.01)  # look at the process table again (or end as soon as the sweep is done)
 
 
 @pytest.mark.slow

@@ -410,6 +410,16 @@ def test_generic_model_geoms_become_primitives():
                      "mesh": "Mesh3D", "cyl": "Cylinders3D"}
 
 
+def _server_running(server: subprocess.Popen, look_again_s: float) -> None:
+    """Wait for the server to end, at most ``look_again_s`` (then the caller looks again at what it
+    has done); the server must still be running."""
+    try:
+        server.wait(timeout=look_again_s)
+    except subprocess.TimeoutExpired:
+        return
+    raise AssertionError(f"the rerun server exited (code {server.returncode})")
+
+
 @pytest.mark.slow
 def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
     """--connect, for real: a headless rerun server (``rerun --save``) receives every row live."""
@@ -430,7 +440,7 @@ def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
             with socket.socket() as s:
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
-            time.sleep(0.2)
+            _server_running(server, 0.2)
         out = tmp_path / "out"
         assert main(["step", "--duration", "1", "--no-figure", "--out", str(out),
                      "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
@@ -443,7 +453,7 @@ def test_connect_streams_the_run_to_a_rerun_server(tmp_path):
                         break
                 except (KeyError, OSError, ValueError, RuntimeError):  # a frame the server is still writing
                     pass
-            time.sleep(0.5)
+            _server_running(server, 0.5)
     finally:
         os.killpg(server.pid, signal.SIGTERM)  # the server's own session: the wrapper and the viewer binary
         server.wait(timeout=30)
