@@ -129,10 +129,25 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
             cpu = cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
             return wall, r.stderr, cpu
 
+    def bare():  # the floor: a Python that imports MuJoCo and numpy, and nothing of ours
+        cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import mujoco, numpy"], capture_output=True, cwd=ROOT, env=env,
+                       check=True)
+        wall = time.perf_counter() - t0
+        cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return wall, cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
+
     once()  # the numba cache exists after one run (a fresh install's first run writes it)
-    runs = [once() for _ in range(repeat)]
+    runs, floor = [], []
+    for _ in range(repeat):  # interleaved: both see the same moments of a loaded machine
+        runs.append(once())
+        floor.append(bare())
     # the CPU time of the process is less disturbed by other load on the machine than its wall time
-    out = {"startup_step_0p5_s": min(w for w, _, _ in runs), "startup_step_0p5_cpu_s": min(c for _, _, c in runs)}
+    out = {"startup_step_0p5_s": min(w for w, _, _ in runs), "startup_step_0p5_cpu_s": min(c for _, _, c in runs),
+           "startup_bare_import_s": min(w for w, _ in floor), "startup_bare_import_cpu_s": min(c for _, c in floor)}
+    out["startup_vs_bare_import"] = out["startup_step_0p5_s"] / out["startup_bare_import_s"]
+    out["startup_vs_bare_import_cpu"] = out["startup_step_0p5_cpu_s"] / out["startup_bare_import_cpu_s"]
     # import share: the sum of the top-level imports' cumulative times (python -X importtime); it
     # includes the modules numba imports while it loads the cached kernel, so it overlaps the next
     _, err, _ = once("-X", "importtime")
@@ -150,6 +165,14 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
                                                         text=True, cwd=ROOT, env=env, check=True).stdout)
                                    for _ in range(repeat))
     return out
+
+
+def log_startup(r: dict, log) -> None:
+    log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s wall, {r['startup_step_0p5_cpu_s']:.2f} s CPU "
+        f"(imports {r['startup_import_s']:.2f} s, numba cache load {r['startup_compile_s']:.2f} s); "
+        f"bare 'import mujoco, numpy' {r['startup_bare_import_s']:.2f} s wall, "
+        f"{r['startup_bare_import_cpu_s']:.2f} s CPU -> {r['startup_vs_bare_import']:.1f}x wall, "
+        f"{r['startup_vs_bare_import_cpu']:.1f}x CPU")
 
 
 def reduced_plant(p, dt, k):
@@ -237,10 +260,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test, less precise)")
-    ap.add_argument("--only", choices=("all", "learning", "identify", "control"), default="all",
+    ap.add_argument("--only", choices=("all", "learning", "identify", "control", "startup"), default="all",
                     help="'learning': only the environment and Ray figures (section 8); "
                          "'identify': only the identification (section 9); "
-                         "'control': only the controllers' update time (section 10)")
+                         "'control': only the controllers' update time (section 10); "
+                         "'startup': only the whole-process start-up (section 7, beside the bare import)")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
@@ -258,6 +282,10 @@ def main() -> int:
     if args.only == "control":
         r.update(control_bench(log))
         return report(r, args, rows=control_rows())
+    if args.only == "startup":
+        r.update(startup())
+        log_startup(r, log)
+        return report(r, args, rows=[row for row in MAIN_ROWS if row[1].startswith("startup_")])
 
     # 1. the limit of the literal full model: bare mj_step
     n_bare = 20_000 if quick else 200_000
@@ -369,8 +397,7 @@ def main() -> int:
 
     # 7. start-up and smajoint paper as whole processes (imports, compilation, figures, files)
     r.update(startup())
-    log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s wall, {r['startup_step_0p5_cpu_s']:.2f} s CPU "
-        f"(imports {r['startup_import_s']:.2f} s, numba cache load {r['startup_compile_s']:.2f} s)")
+    log_startup(r, log)
 
     def paper(*extra):
         def once():
@@ -519,6 +546,10 @@ MAIN_ROWS = [
     ("  the same, CPU s", "startup_step_0p5_cpu_s", ""),
     ("  imports (incl. numba's during its cache load), s", "startup_import_s", ""),
     ("  numba cache load (first call - second), s", "startup_compile_s", ""),
+    ("  bare python -c 'import mujoco, numpy', s", "startup_bare_import_s", ""),
+    ("  the same, CPU s", "startup_bare_import_cpu_s", ""),
+    ("  step / bare import, wall", "startup_vs_bare_import", ""),
+    ("  step / bare import, CPU", "startup_vs_bare_import_cpu", ""),
     ("smajoint paper, wall s (2 cores)", "paper_wall_s", "<= 3"),
     ("smajoint paper --jobs 1, wall s", "paper_wall_1core_s", "<= 5"),
     ("smajoint paper --preset full, wall s", "paper_full_model_wall_s", ""),

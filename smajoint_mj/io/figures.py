@@ -1,17 +1,38 @@
-"""Figures with the panels of the paper's figures (matplotlib, headless)."""
+"""Figures with the panels of the paper's figures (matplotlib, headless).
+
+A run's figure is drawn on a bare :class:`matplotlib.figure.Figure` with the Agg canvas, without
+pyplot (its import and figure manager cost a run ~0.15 s of CPU), and with fixed margins in
+inches instead of ``tight_layout`` (which draws the whole figure once more, ~0.3 s).
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from smajoint_mj.core.columns import CATALOGUE
+from smajoint_mj.experiments.paper import EXPERIMENTS, RunResult
+from smajoint_mj.experiments.spec import RunOptions
 
-from smajoint_mj.core.columns import CATALOGUE  # noqa: E402
-from smajoint_mj.experiments.paper import EXPERIMENTS, RunResult  # noqa: E402
-from smajoint_mj.experiments.spec import RunOptions  # noqa: E402
+# the margins around the panels, inches: room for the tick labels and the axis labels (the wire
+# panel's twin axis on the right), the title above, the time axis below
+MARGINS_IN = {"left": 0.85, "right": 0.8, "top": 0.4, "bottom": 0.55, "between": 0.3}
+
+
+def _figure(width_in: float, height_in: float) -> Figure:
+    fig = Figure(figsize=(width_in, height_in))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _fixed_margins(fig: Figure, rows: int) -> None:
+    w, h = fig.get_size_inches()
+    m = MARGINS_IN
+    panel_h = (h - m["top"] - m["bottom"] - m["between"] * (rows - 1)) / rows
+    fig.subplots_adjust(left=m["left"] / w, right=1 - m["right"] / w, top=1 - m["top"] / h,
+                        bottom=m["bottom"] / h, hspace=m["between"] / panel_h)
 
 
 def _colour(name: str):
@@ -86,7 +107,8 @@ PANELS = {
 
 def _plot_design_sweep(run: RunResult):
     c = run.recording.columns
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig = _figure(8, 5)
+    ax = fig.subplots()
     for length in np.unique(c["length_mm"]):
         sel = c["length_mm"] == length
         line, = ax.plot(c["dr_mm"][sel], c["angle_model_deg"][sel], label=f"l = {length:g} mm")
@@ -96,6 +118,7 @@ def _plot_design_sweep(run: RunResult):
     ax.set_title("Rotation for a 2 % stroke: MJCF model (solid), Eq. 12 (dotted) (cf. Fig. 3)")
     ax.set_ylim(0, 300)
     ax.legend(fontsize=8, ncol=2)
+    _fixed_margins(fig, 1)
     return fig
 
 
@@ -107,9 +130,8 @@ def plot_run(run: RunResult, path: Path) -> None:
         exp = EXPERIMENTS[run.name]
         c = run.recording.columns
         panels = exp.panels
-        fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.25 * len(panels) + 0.5 * (len(panels) < 3) * 1.5),
-                                 sharex=True, squeeze=False)
-        axes = axes[:, 0]
+        fig = _figure(8, 2.25 * len(panels) + 0.5 * (len(panels) < 3) * 1.5)
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
         for ax, panel in zip(axes, panels):
             PANELS[panel](ax, c, run)
         axes[0].set_title(exp.title(exp.resolve(RunOptions(freq_hz=run.meta.get("freq_hz"),
@@ -118,6 +140,5 @@ def plot_run(run: RunResult, path: Path) -> None:
             for ax, letter in zip(axes, "abcdefgh"):
                 ax.text(-0.08, 1.0, f"({letter})", transform=ax.transAxes, fontsize=10)
         axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        _fixed_margins(fig, len(panels))
+    fig.savefig(path, dpi=110, format="png")
