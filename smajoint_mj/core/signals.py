@@ -168,10 +168,11 @@ def moment(name: str) -> None:
     raises, raises here, so the signal lands exactly at that moment."""
     if not os.environ.get(MOMENTS_ENV) and not os.environ.get(PAUSE_ENV):
         return
+    seen = _life["signals"]  # before the marker: a signal sent on seeing it is always counted after
     with contextlib.suppress(OSError):
         os.write(2, f"smajoint: moment {name}\n".encode())
     if name in os.environ.get(PAUSE_ENV, "").split(",") and not in_worker():  # a worker only marks it
-        seen, until = _life["signals"], time.monotonic() + PAUSE_LIMIT_S
+        until = time.monotonic() + PAUSE_LIMIT_S
         while _life["signals"] == seen and time.monotonic() < until:
             time.sleep(0.002)
 
