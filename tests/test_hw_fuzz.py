@@ -194,7 +194,7 @@ def test_python_parser_on_corrupted_firmware_stream_over_a_pty(device_stream, da
 # ---- lost ports ---------------------------------------------------------------------------------
 def test_port_closed_mid_run_reconnects_and_keeps_counting():
     from controllers.pi import AntagonisticPI
-    from hardware.connect import open_serial_plant
+    from hardware.connect import hil_summary, open_serial_plant
     from smajoint_mj.core.params import JointParams
     from smajoint_mj.experiments.loop import run_loop
 
@@ -217,8 +217,11 @@ def test_port_closed_mid_run_reconnects_and_keeps_counting():
         rec = run_loop(plant, Unplug(), lambda t: 10.0, 2.5, 0.01)
         stats = plant.stats
         sessions = sorted({r.session for r in plant.samples})
+        summary = hil_summary(plant, onboard=False)
     assert not rec.interrupted and rec.error == ""
     assert stats.reconnects == 1 and len(sessions) == 2
+    # the run says it reconnected: when (plant time: the tick of the unplugging, 0.99 s) and why, once (what `hil` exits 3 on)
+    assert len(summary["reconnects"]) == 1 and summary["reconnects"][0].startswith("t = 0.990 s: "), summary["reconnects"]
     # Within each session no sample was lost; the outage shows as late reads, not silence.
     for sess in sessions:
         seqs = [r.seq for r in plant.samples if r.session == sess]
