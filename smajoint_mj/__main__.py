@@ -64,12 +64,19 @@ def _last_exit_handler() -> None:
         woke = os.read(r, 64)
     except BlockingIOError:
         woke = b""
-    late = _exit["late"] or (signal.Signals(woke[0]).name if woke else None)
+    ours = [signal.Signals(n).name for n in woke if n in set(signals.SIGNALS)]
+    late = _exit["late"] or (ours[0] if ours else None)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):  # a closed terminal: the status stays what the command said
             pass
+    try:  # and C's stdio (a library's printf), which os._exit would not flush
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
     code = _exit["code"]
     if late and code in (0, 130):
         if code == 0:
