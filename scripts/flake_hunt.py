@@ -25,6 +25,7 @@ from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+MESSAGE_CHARS = 2000  # of each failure's message and traceback, kept in the JSON report
 
 
 def _burn(stop) -> None:  # a pure CPU burner
@@ -34,18 +35,21 @@ def _burn(stop) -> None:  # a pure CPU burner
             x = (x * 1103515245 + 12345) & 0xFFFFFFFF
 
 
-def failed_tests(junit: Path) -> tuple[list[str], int]:
-    """(the ids of the tests that failed or errored, the number of tests) of one JUnit XML report."""
+def failed_tests(junit: Path) -> tuple[dict[str, str], int]:
+    """({id: the first lines of its message} of the tests that failed or errored, the number of
+    tests) of one JUnit XML report."""
     root = ET.parse(junit).getroot()
-    failed, total = [], 0
+    failed, total = {}, 0
     for case in root.iter("testcase"):
         total += 1
-        if case.find("failure") is not None or case.find("error") is not None:
-            failed.append(f"{case.get('classname', '')}::{case.get('name', '')}")
+        bad = case.find("failure") if case.find("failure") is not None else case.find("error")
+        if bad is not None:
+            text = (bad.get("message") or "") + "\n" + (bad.text or "")
+            failed[f"{case.get('classname', '')}::{case.get('name', '')}"] = text.strip()[:MESSAGE_CHARS]
     return failed, total
 
 
-def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, list[str], int, float]:
+def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, dict[str, str], int, float]:
     """One run of the suite: (pytest's status, the failed tests, the number of tests, wall s)."""
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / "junit.xml"
@@ -56,7 +60,7 @@ def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, list[str], int, f
         code = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
         wall = time.perf_counter() - t0
         if not junit.exists():  # pytest did not get as far as a report (a collection error)
-            return code, [f"(no report: pytest exit {code})"], 0, wall
+            return code, {f"(no report: pytest exit {code})": ""}, 0, wall
         failed, total = failed_tests(junit)
         return code, failed, total, wall
 
@@ -81,7 +85,7 @@ def main() -> int:
     try:
         for i in range(args.runs):
             code, failed, total, wall = run_suite(args.pytest_args, args.jobs)
-            failures.update(failed)
+            failures.update(failed.keys())
             runs.append({"run": i + 1, "exit": code, "tests": total, "failed": failed, "wall_s": round(wall, 1)})
             print(f"run {i + 1}/{args.runs}: {total} tests, {len(failed)} failed, exit {code}, {wall:.0f} s"
                   f"{' (busy: ' + str(args.busy) + ')' if args.busy else ''}", flush=True)
