@@ -27,12 +27,16 @@ FIRMWARE_DIR = HARDWARE_DIR / "firmware"
 HARNESS_DIR = HARDWARE_DIR / "harness"
 FIRMWARE_ELF = FIRMWARE_DIR / "build" / "smajoint_fw.elf"
 HARNESS_BIN = HARNESS_DIR / "build" / "smajoint-avr-harness"
-# A 1 ms step takes well under a millisecond of wall time; a second without a reply is a
-# harness that is stopped or hung (reported within the 2 s the user may wait).
+# A 1 ms step takes well under a millisecond of wall time; a second without a reply, the harness
+# not runnable (stopped, or waiting for nothing), is a harness that is stopped or hung (reported
+# within the 2 s the user may wait); one the machine starves gets its deadline renewed.
 REPLY_TIMEOUT_S = 1.0
 STARTUP_TIMEOUT_S = 10.0
 QUIT_TIMEOUT_S = 1.0
 STALLED_QUIT_TIMEOUT_S = 0.3
+# A harness that is runnable at its deadline (state R: the machine has not given it the CPU, or it
+# is computing) is starved, not hung: its deadline is renewed, at most this many times.
+STARVED_RENEWALS = 10
 INTERRUPT_GRACE_S = 0.2  # a Ctrl-C during an exchange waits at most this long for the reply
 
 
@@ -239,6 +243,7 @@ class Emulator:
             raise self._dead
         fd = self._proc.stdout.fileno()
         deadline = time.monotonic() + timeout_s
+        renewals = 0
         while b"\n" not in self._buf:
             if interrupts and time.monotonic() > interrupts[0][2] + INTERRUPT_GRACE_S:
                 self._dead = EmulatorError(f"interrupted while waiting for the reply to '{what}'")
@@ -248,6 +253,10 @@ class Emulator:
             # polled once more (timeout 0): a reply waiting in the pipe is not a stalled emulator
             ready = select.select([fd], [], [], max(left, 0.0))[0]
             if not ready and time.monotonic() < deadline:
+                continue
+            if not ready and renewals < STARVED_RENEWALS and self._harness_state() == "R":
+                renewals += 1  # starved by a loaded machine, not stopped nor hung: time it did not run
+                deadline = time.monotonic() + timeout_s
                 continue
             if not ready:
                 self._dead = EmulatorStalled(f"the emulator stopped answering: no reply to '{what}' "
@@ -262,6 +271,13 @@ class Emulator:
         line, _, rest = self._buf.partition(b"\n")
         self._buf = bytearray(rest)
         return line.decode()
+
+    def _harness_state(self) -> str:
+        """The harness's process state (R running or runnable, S sleeping, T stopped, ...), "" if gone."""
+        try:
+            return Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return ""
 
     def _send(self, line: str) -> None:
         if self._dead is not None:
