@@ -52,6 +52,7 @@ class Recording:
     traceback: str = ""  # for an unexpected error: written beside the data, not shown to the user
     stopped_by: str = ""  # the signal that interrupted the run ("SIGINT", "SIGTERM", "SIGHUP")
     planned_ticks: int = 0  # the ticks the run was to have (0: not a timed run)
+    error_reported: bool = False  # the error was said in one line when it happened (a stalled emulator)
 
     def __len__(self) -> int:
         return len(self.columns.get("time_s", ()))
@@ -104,6 +105,7 @@ def run_loop(
     rows: _Rows | _BatchRows | None = None
     rec = Recording(planned_ticks=n_ticks)
     try:
+        signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
             t = k * period_s if times is None else float(times[k])
             plant.wait_until(t)
@@ -134,6 +136,7 @@ def run_loop(
         if not keep_partial:
             raise
         rec.interrupted, rec.error = True, f"{type(err).__name__}: {err}"
+        rec.error_reported = bool(getattr(err, "reported", False))
     except Exception as err:  # a bug: keep the data recorded so far, and the traceback for a report
         if not keep_partial:
             raise
