@@ -198,16 +198,17 @@ def _pid(_):
 
 
 def test_the_pool_is_started_once_for_every_map():
-    """Two maps of one executor run on the same worker processes (not this one): the pool is
-    started once, at the first map, and serves the next."""
+    """Two maps of one executor run on the same at most two worker processes (not this one): the
+    pool is started once, at the first map, and serves the next (its workers start on demand, so
+    the first map may run on one of them only; a pool per map would bring new processes)."""
     from smajoint_mj.studies.executor import Executor
 
     with Executor(2) as ex:
         first = set(ex.map(_pid, range(8)))
         second = set(ex.map(_pid, range(8)))
         assert ex.pools_started == 1
-    assert os.getpid() not in first and len(first) <= 2
-    assert second <= first, (first, second)
+    assert os.getpid() not in first | second
+    assert len(first | second) <= 2, (first, second)
 
 
 _FORKS: list[int] = []

@@ -217,8 +217,14 @@ def test_paper_keeps_whole_files_on_every_signal(tmp_path, sig):
     code = run.finish()
     assert code == 130 and "interrupted" in run.text and "Traceback" not in run.text, run.text[-800:]
     summaries = [check_folder(sub, sub.name.split("-0")[0].replace("hz", ""), sig)
-                 for sub in sorted(folder.iterdir()) if (sub / "summary.json").exists()]
+                 for sub in sorted(folder.iterdir())
+                 if (sub / "summary.json").exists() and sub.name != "design-sweep"]
     assert any(s["interrupted"] for s in summaries), "no run of paper was cut"
+    sweep = folder / "design-sweep"  # a static sweep (no time axis), done or not begun: whole either way
+    if (sweep / "summary.json").exists():
+        json.loads((sweep / "summary.json").read_text())
+        assert read_csv(sweep / "design-sweep.csv"), "an empty design sweep"
+    assert not _temporaries(folder), _temporaries(folder)
 
 
 @pytest.mark.slow
