@@ -138,3 +138,21 @@ def test_row_streamer_keeps_rows_on_disk_while_running(tmp_path):
     assert len(rows) >= 20 and rows[19]["theta_deg"] == "19" and list(rows[0]) == ["time_s", "theta_deg", "extra"]
     s.close(keep=False)
     assert not (tmp_path / "run.partial.csv").exists()
+
+
+def test_a_closed_stdout_is_not_an_error_line():
+    """`smajoint params | head` closes the pipe early: no 'error: Broken pipe' line, no traceback,
+    exit 1 (Python's own advice for a broken pipe), not the user-error status 2."""
+    import os
+    import subprocess
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # every write to stdout fails with EPIPE, as after `head` has exited
+    try:
+        proc = subprocess.run([sys.executable, "-m", "smajoint_mj", "params"], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert proc.stderr == ""
+    assert proc.returncode == 1

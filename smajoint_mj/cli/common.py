@@ -430,6 +430,10 @@ def _run(argv: list[str] | None, description: str) -> int:
         return getattr(err, "code", 2)
     except KeyboardInterrupt as err:
         return _interrupted(str(err) if str(err).startswith("SIG") else None)
+    except BrokenPipeError:  # stdout closed early (| head): not an error of ours, nothing to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's own flush at exit stays quiet
+        late = signals.take_pending()
+        return _interrupted(late) if late else 1
     except OSError as err:  # e.g. an output folder that cannot be written
         late = signals.take_pending()
         if late:  # an output error after a signal (a closed terminal): the signal's status
@@ -437,9 +441,6 @@ def _run(argv: list[str] | None, description: str) -> int:
         where = f" '{err.filename}'" if err.filename else ""
         say(f"smajoint: error: {err.strerror or err}{where}")
         return 2
-    except BrokenPipeError:  # stdout closed early (| head): not an error of ours
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
     except Exception as err:  # a signal that surfaced as another error (inside an import): still a signal
         by = signals.caused_by_signal(err)
         if by is None:
