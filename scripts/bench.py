@@ -140,7 +140,7 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
         cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         return wall, cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
 
-    once()  # the numba cache exists after one run (a fresh install's first run writes it)
+    once()  # warm: the disk cache and matplotlib's font cache exist after one run
     runs, floor = [], []
     for _ in range(repeat):  # interleaved: both see the same moments of a loaded machine
         runs.append(once())
@@ -159,19 +159,23 @@ def startup(duration: float = 0.5, repeat: int = 3) -> dict:
         if len(parts) == 3 and parts[1].strip().isdigit() and not parts[2].startswith("  "):
             total += int(parts[1])  # a top-level import (nested ones are indented further)
     out["startup_import_s"] = total * 1e-6
-    # compile share: the first stepping call of a fresh process (numba loading its cache) minus a second
+    # compile share: the first stepping call of a process that compiles from the first step (numba
+    # loading its cache) minus a second; a short run like the one above stays in Python and skips it
     probe = ("import time; from smajoint_mj.sim.joint import SimJoint; j = SimJoint(); t0 = time.perf_counter(); "
              "j.advance(0.01, 0, 0); t1 = time.perf_counter(); j.advance(0.01, 0, 0); t2 = time.perf_counter(); "
              "print(t1 - t0 - (t2 - t1))")
+    compiled_env = dict(env, SMAJOINT_KERNELS="compiled")
     out["startup_compile_s"] = min(float(subprocess.run([sys.executable, "-c", probe], capture_output=True,
-                                                        text=True, cwd=ROOT, env=env, check=True).stdout)
+                                                        text=True, cwd=ROOT, env=compiled_env,
+                                                        check=True).stdout)
                                    for _ in range(repeat))
     return out
 
 
 def log_startup(r: dict, log) -> None:
     log(f"smajoint step --duration 0.5: {r['startup_step_0p5_s']:.2f} s wall, {r['startup_step_0p5_cpu_s']:.2f} s CPU "
-        f"(imports {r['startup_import_s']:.2f} s, numba cache load {r['startup_compile_s']:.2f} s); "
+        f"(imports {r['startup_import_s']:.2f} s; numba's cache load, which a short run skips, "
+        f"{r['startup_compile_s']:.2f} s); "
         f"bare 'import mujoco, numpy' {r['startup_bare_import_s']:.2f} s wall, "
         f"{r['startup_bare_import_cpu_s']:.2f} s CPU -> {r['startup_vs_bare_import']:.1f}x wall, "
         f"{r['startup_vs_bare_import_cpu']:.1f}x CPU")
@@ -627,8 +631,8 @@ MAIN_ROWS = [
     *SWEEP_ROWS,
     ("smajoint step --duration 0.5, whole process, s", "startup_step_0p5_s", "<= 1.0"),
     ("  the same, CPU s", "startup_step_0p5_cpu_s", ""),
-    ("  imports (incl. numba's during its cache load), s", "startup_import_s", ""),
-    ("  numba cache load (first call - second), s", "startup_compile_s", ""),
+    ("  imports (both processes: the command and its figure), s", "startup_import_s", ""),
+    ("  numba cache load of a compiled process (a short run skips it), s", "startup_compile_s", ""),
     ("  bare python -c 'import mujoco, numpy', s", "startup_bare_import_s", ""),
     ("  the same, CPU s", "startup_bare_import_cpu_s", ""),
     ("  step / bare import, wall", "startup_vs_bare_import", ""),

@@ -44,14 +44,14 @@ MODULES = {
     "joint": "smajoint_mj.sim.joint",
 }
 # Modules scored in a project of their own (a directory of links to this tree, with its own
-# [tool.mutmut]). slaved.py compiles its kernel at import, ``_run = njit(_run_py)``, and numba
-# cannot compile the trampoline mutmut puts in place of ``_run_py``: with numba off
-# (NUMBA_DISABLE_JIT=1) ``_run`` is the same Python function, so the kernel's Python path can be
+# [tool.mutmut]). slaved.py's kernel ``_run`` is compiled once a run is long enough
+# (core/kernels.py), and numba cannot compile the trampoline mutmut puts in its place: with the
+# kernels kept in Python (SMAJOINT_KERNELS=python, NUMBA_DISABLE_JIT=1), the kernel's Python path can be
 # mutated and its tests run as plain Python. Only short runs go in its selection (the
 # comparisons with the full model take minutes without numba); the numba cache test needs numba.
 SEPARATE = {
     "slaved": {
-        "env": {"NUMBA_DISABLE_JIT": "1"},
+        "env": {"NUMBA_DISABLE_JIT": "1", "SMAJOINT_KERNELS": "python"},
         "tests": [
             "tests/test_slaved_steps.py",
             "tests/test_slaved.py::test_tables_follow_mujoco_geometry",

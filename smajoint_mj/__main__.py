@@ -3,7 +3,7 @@
 From this module's first lines until the process has exited, SIGINT, SIGTERM and SIGHUP never
 meet the default disposition (docs/errors-signals.md has what each moment leaves):
 
-- while the command's modules load (numba, MuJoCo and matplotlib take most of a second), before
+- while the command's modules load (MuJoCo and the command's own: a few tenths of a second), before
   :func:`smajoint_mj.cli.common.run_main` installs the signal policy: one line, exit 130; nothing
   has been opened or written, so there is nothing to flush or to leave at zero duty;
 - while the command runs: the policy of :mod:`smajoint_mj.core.signals`;

@@ -44,6 +44,9 @@ def exact(p: JointParams) -> JointParams:
 
 
 def test_kernel_cache_depends_on_the_sma_source():
+    from smajoint_mj.core import kernels
+
+    assert kernels.compile_all()
     assert slaved.CACHE_TRACKS_SMA
     assert slaved._run._cache._cache_file._source_stamp == __import__("hashlib").sha256(
         Path(slaved.__file__).read_bytes() + Path(slaved.sma.__file__).read_bytes()).digest()
@@ -221,6 +224,7 @@ def test_fresh_venv_first_and_second_run_use_the_compiled_cache(tmp_path):
     second loads it; both run compiled and give the same trajectory."""
     python = _fresh_venv(tmp_path)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}
+    env["SMAJOINT_KERNELS"] = "compiled"  # a 0.5 s run alone would stay in Python (core/kernels.py)
     runs = []
     for _ in range(2):
         r = subprocess.run([str(python), "-c", FRESH_RUN], capture_output=True, text=True, env=env,
@@ -232,7 +236,7 @@ def test_fresh_venv_first_and_second_run_use_the_compiled_cache(tmp_path):
     assert first["compiled"] and second["compiled"] and first["signatures"] == second["signatures"] == 1
     assert first["misses"] == 1 and first["hits"] == 0  # compiled, and written to the cache
     assert second["hits"] == 1 and second["misses"] == 0  # loaded from the cache: no compilation
-    assert list((tmp_path / "src" / "smajoint_mj" / "sim" / "__pycache__").glob("slaved._run_py-*.nbi"))
+    assert list((tmp_path / "src" / "smajoint_mj" / "sim" / "__pycache__").glob("slaved._run-*.nbi"))
     assert first["qpos"] == second["qpos"] and first["state"] == second["state"]
     assert first["qpos"][0] > 0.1  # it moved
     # the kernel inlines sma.py's step: an edit there must invalidate the cached kernel too

@@ -356,11 +356,12 @@ def say(line: str) -> None:
         pass
 
 
-def finish(run, out: Path, params, args) -> int:
-    """Write the run's folder, print its metrics, return the exit status."""
+def finish(run, out: Path, params, args, figures=None) -> int:
+    """Write the run's folder, print its metrics, return the exit status. ``figures``: the
+    command's :class:`~smajoint_mj.io.figure_process.FigureProcess`, if it started one."""
     from smajoint_mj.io.output import write_run
 
-    write_run(run, out, params, figure=not args.no_figure)
+    write_run(run, out, params, figure=not args.no_figure, figures=figures)
     signals.moment("written")
     try:
         print_metrics(run)

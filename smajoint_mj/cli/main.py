@@ -47,6 +47,7 @@ from smajoint_mj.cli.common import (
 from smajoint_mj.core import signals
 from smajoint_mj.core.params import JointParams, param_table
 from smajoint_mj.experiments.paper import EXPERIMENTS, design_sweep
+from smajoint_mj.io import figure_process
 
 
 @command_group(order=0)
@@ -104,9 +105,14 @@ def cmd_experiment(args) -> int:
     controller = controller_from_args(args, name, params)
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
-    sink = make_sink(args, params, label)
-    run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
-    return finish(run, out, params, args)
+    figures = None if args.no_figure else figure_process.start()  # matplotlib loads beside the run
+    try:
+        sink = make_sink(args, params, label)
+        run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
+        return finish(run, out, params, args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
 
 
 def _opts(opts: dict):

@@ -52,9 +52,9 @@ with the strain from the step's fresh tendon length):
 
 The paper neglects the thermoelastic term (Theta = 0) and latent heat; so do we.
 
-The step is one numba-compiled loop over bundles (numba turns the ~40 small numpy
-calls per step, which cost ~50 us for two bundles, into one call of ~1 us); without
-numba the same function runs as plain Python.
+The step is one loop over bundles, a :func:`~smajoint_mj.core.kernels.kernel`: plain Python for a
+short run, numba-compiled (one call of ~1 us for two bundles) once a process has run enough steps
+to pay for numba's start-up (:mod:`smajoint_mj.core.kernels`); both give the same bits.
 """
 from __future__ import annotations
 
@@ -62,14 +62,9 @@ import math
 
 import numpy as np
 
+from smajoint_mj.core.kernels import kernel
 from smajoint_mj.core.params import ZERO_C_K, SiParams
 from smajoint_mj.core.power import wire_power
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; plain Python still works
-    def njit(*args, **kwargs):
-        return args[0] if args and callable(args[0]) else (lambda f: f)
 
 HEATING, IDLE, COOLING = 1.0, 0.0, -1.0
 _TINY = 1e-12
@@ -179,28 +174,28 @@ class WireState(_Rows):
 
 
 # --- the model's pieces (scalar functions, compiled) --------------------------------------
-@njit(cache=True)
+@kernel
 def convection_coefficient(temp_k, h0, h2):
     """h = h0 + h2 T^2 (Eq. 9), T in degrees Celsius as Table 2's h2 = 0.001 implies."""
     t_c = temp_k - ZERO_C_K
     return h0 + h2 * t_c * t_c
 
 
-@njit(cache=True)
+@kernel
 def austenite_curve(reduced_temp, As, Af):
     """f_A: 1 below A_s, 0 above A_f, the cosine of Eq. 8 between."""
     x = min(max((reduced_temp - As) / (Af - As), 0.0), 1.0)
     return 0.5 * (1.0 + math.cos(math.pi * x))
 
 
-@njit(cache=True)
+@kernel
 def martensite_curve(reduced_temp, Mf, Ms):
     """g_M: 0 below M_f, 1 above M_s, the cosine of Eq. 7 between."""
     x = min(max((reduced_temp - Mf) / (Ms - Mf), 0.0), 1.0)
     return 0.5 * (1.0 - math.cos(math.pi * x))
 
 
-@njit(cache=True)
+@kernel
 def _wire_power(c, i, duty):
     # power.wire_power inline (numba cannot call it): the full power per wire from the row it
     # filled, times power.duty_fraction
@@ -209,7 +204,7 @@ def _wire_power(c, i, duty):
     return d * full if c[C_PWM, i] > 0.5 else d * d * full
 
 
-@njit(cache=True)
+@kernel
 def heat_step(temp, power, h0, h2, dt, t_amb, surface, heat_capacity):
     """T after dt with power P in one wire, h frozen at the start (exact for constant h)."""
     hs = convection_coefficient(temp, h0, h2) * surface  # W/K
@@ -219,7 +214,7 @@ def heat_step(temp, power, h0, h2, dt, t_amb, surface, heat_capacity):
     return t_inf + (temp - t_inf) * math.exp(-dt * hs / heat_capacity)
 
 
-@njit(cache=True)
+@kernel
 def _stress_after(xi_new, xi, stress, d_eps, E_A, E_M, eps_L):
     """Eq. 4 over one step with E (Eq. 2) at the step's mean xi (exact for the d xi term)."""
     e_mid = E_A + 0.5 * (xi + xi_new) * (E_M - E_A)
@@ -230,19 +225,19 @@ _ROOT_TOL = 1e-12
 _ROOT_MAX_ITER = 100
 
 
-@njit(cache=True)
+@kernel
 def _heating_residual(x, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
     sig = max(_stress_after(x, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
     return x - xi_M * austenite_curve(temp - sig / C_A, As, Af)
 
 
-@njit(cache=True)
+@kernel
 def _cooling_residual(x, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms):
     sig = max(_stress_after(x, xi, stress, d_eps, E_A, E_M, eps_L), 0.0)
     return x - (1.0 - one_minus_xi_A * martensite_curve(temp - sig / C_M, Mf, Ms))
 
 
-@njit(cache=True)
+@kernel
 def _solve_heating(xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
     """xi_new = min(xi, xi_M f_A(T - sigma(xi_new)/C_A)), sigma(xi_new) from Eq. 4.
 
@@ -261,7 +256,7 @@ def _solve_heating(xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af):
     return _illinois(lo, f_lo, hi, f_hi, True, xi, xi_M, temp, stress, d_eps, E_A, E_M, eps_L, C_A, As, Af)
 
 
-@njit(cache=True)
+@kernel
 def _solve_cooling(xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms):
     """xi_new = max(xi, 1 - (1 - xi_A) g_M(T - sigma(xi_new)/C_M)), the root in [xi, 1]."""
     lo, f_lo = xi, _cooling_residual(xi, xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M, Mf, Ms)
@@ -274,7 +269,7 @@ def _solve_cooling(xi, one_minus_xi_A, temp, stress, d_eps, E_A, E_M, eps_L, C_M
                      C_M, Mf, Ms)
 
 
-@njit(cache=True)
+@kernel
 def _illinois(lo, f_lo, hi, f_hi, heating, xi, anchor, temp, stress, d_eps, E_A, E_M, eps_L, C, T1, T2):
     """Root of the residual bracketed by f_lo < 0 < f_hi (false position, Illinois variant)."""
     side = 0
@@ -301,7 +296,7 @@ def _illinois(lo, f_lo, hi, f_hi, heating, xi, anchor, temp, stress, d_eps, E_A,
     return x
 
 
-@njit(cache=True)
+@kernel
 def _step(s, c, dt, strain_new, duty, fan, tension):
     for i in range(s.shape[1]):
         E_A, E_M, eps_L = c[C_EA, i], c[C_EM, i], c[C_EPS_L, i]

@@ -121,19 +121,20 @@ def _write_summary(run: RunResult, path: Path, extra: dict | None, late: str | N
     write_text_atomic(path, json.dumps(summary, indent=2) + "\n")
 
 
-def write_run(run: RunResult, out_dir: Path, params=None, figure: bool = True) -> Path:
+def write_run(run: RunResult, out_dir: Path, params=None, figure: bool = True, figures=None) -> Path:
     """Write ``run`` into ``out_dir`` (created); return the folder. A signal meanwhile waits until
-    every file is written (and the summary, written last, names it)."""
+    every file is written (and the summary, written last, names it). ``figures``: a
+    :class:`~smajoint_mj.io.figure_process.FigureProcess` started with the command, to draw it."""
     with signals.deferred():
         out_dir.mkdir(parents=True, exist_ok=True)
         write_csv(run.recording.columns, out_dir / f"{run.name}.csv")
         if run.recording.traceback:
             write_text_atomic(out_dir / "error.txt", run.recording.traceback)
         if figure and len(run.recording):
-            from smajoint_mj.io.figures import plot_run
+            from smajoint_mj.io.figure_process import draw
 
             with atomic_path(out_dir / f"{run.name}.png") as tmp:
-                plot_run(run, tmp)
+                draw(run, tmp, figures)
         extra = {"params": params.to_dict()} if params is not None else None
         write_summary(run, out_dir / "summary.json", extra)
     return out_dir

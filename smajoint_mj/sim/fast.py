@@ -16,6 +16,7 @@ import os
 
 import mujoco
 
+from smajoint_mj.core import kernels
 from smajoint_mj.core.sma import _step
 
 try:
@@ -62,6 +63,7 @@ def run_steps(wires, n_steps: int) -> None:
     """Advance ``wires``' model ``n_steps`` physics steps (a :class:`~smajoint_mj.sim.joint.SmaTendons`)."""
     if n_steps <= 0:
         return
+    kernels.compile_all()  # the SMA kernel this loop calls must be a dispatcher before it compiles
     m, d = wires.model, wires.data
     _run_steps(m._address, d._address, int(n_steps), d.ten_length, d.ctrl, wires.tendon_ids,
                wires.actuator_ids, wires.tendon_length0, wires.length0, wires.strain0, wires.strain_buffer,

@@ -20,6 +20,7 @@ import math
 import mujoco
 import numpy as np
 
+from smajoint_mj.core import kernels
 from smajoint_mj.core.params import ZERO_C_K, JointParams, ParamError, SiParams
 from smajoint_mj.core.sma import WireConstants, WireState, wire_step
 from smajoint_mj.sim.model import SIDES, load_model
@@ -102,9 +103,11 @@ class SmaTendons:
 
     def run(self, n_steps: int, compiled: bool = True) -> None:
         """``n_steps`` steps with the drive held: in one compiled call, or one Python call per step."""
-        from smajoint_mj.sim import fast  # numba + ctypes on libmujoco: only the full scheme needs it
-
-        if compiled and fast.AVAILABLE:
+        if compiled and kernels.use_compiled(n_steps * len(self.tendon_ids)):
+            from smajoint_mj.sim import fast  # numba + ctypes on libmujoco: only the full scheme needs it
+        else:
+            fast = None
+        if fast is not None and fast.AVAILABLE:
             fast.run_steps(self, n_steps)
         else:
             for _ in range(max(0, n_steps)):

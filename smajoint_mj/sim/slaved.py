@@ -38,9 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from smajoint_mj.core import sma
+from smajoint_mj.core import kernels, sma
+from smajoint_mj.core.kernels import kernel
 from smajoint_mj.core.params import JointParams
-from smajoint_mj.core.sma import WireConstants, WireState, _step, njit
+from smajoint_mj.core.sma import WireConstants, WireState, _step
 
 STABILITY_MARGIN = 1.6  # omega dt below which the explicit wire force is kept (semi-implicit Euler: < 2)
 GRID_STEP_RAD = 0.01  # table spacing: Hermite interpolation within 4e-17 m of a direct solve (measured)
@@ -126,7 +127,7 @@ def _geometry_table(key: tuple) -> tuple[np.ndarray, float, float]:
     return table, float(thetas[0]), GRID_STEP_RAD
 
 
-@njit(cache=True)
+@kernel
 def _hermite(tab, b, row, theta0, inv_h, theta):
     """Cubic Hermite interpolation of table row ``row`` (its derivative in row + 1) of bundle ``b``.
 
@@ -147,7 +148,8 @@ def _hermite(tab, b, row, theta0, inv_h, theta):
     return val, d1, d2
 
 
-def _run_py(n_steps, dt, clock, jt, bd, tab, state, consts, qpos, qvel, qadr):
+@kernel
+def _run(n_steps, dt, clock, jt, bd, tab, state, consts, qpos, qvel, qadr):
     """``n_steps`` slaved steps of every joint (bundles 2j and 2j + 1 are joint j's left and right).
 
     ``jt``: per-joint rows (J_*), ``bd``: per-bundle rows (B_*). At the end, joint j's hinge and
@@ -206,8 +208,15 @@ def _stamp_with_sma_source(dispatcher) -> bool:
     return True
 
 
-_run = njit(cache=True)(_run_py)
-CACHE_TRACKS_SMA = _stamp_with_sma_source(_run)
+CACHE_TRACKS_SMA = False  # set when the kernels compile (numba's cache stamp on both sources)
+
+
+def _stamp_after_compile() -> None:
+    global CACHE_TRACKS_SMA
+    CACHE_TRACKS_SMA = _stamp_with_sma_source(_run)
+
+
+kernels.after_compile(_stamp_after_compile)
 
 
 class SlavedJoints:
@@ -265,7 +274,7 @@ class SlavedJoints:
         """``n_steps`` steps with the drive held: one compiled call, or the same code as plain Python."""
         if n_steps <= 0:
             return
-        fn = _run if compiled else _run_py
+        fn = _run if compiled and kernels.use_compiled(n_steps * self.bundles.shape[1]) else kernels.plain(_run)
         fn(int(n_steps), self.dt, self.clock, self.joints, self.bundles, self.tables, self.state.array,
            self.constants.array, self._qpos, self._qvel, self.qadr)
         if self.data is not None:

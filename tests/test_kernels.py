@@ -1,0 +1,73 @@
+"""Kernels on demand (smajoint_mj.core.kernels): a short run never loads numba, a long one compiles,
+and where a process switches changes no bit of the result.
+
+Each case runs in a fresh process: compiling is once per process."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+# A drive through every phase of the wire model: heating and cooling on both sides, the fan on and
+# off, transformation reversals; 2 bundles x 20 steps x 300 calls = 12,000 bundle-steps, past the
+# threshold, so an 'auto' process switches to compiled code part-way.
+RUN = r"""
+import json, sys
+import numpy as np
+from smajoint_mj.core import kernels
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.sim.joint import SimJoint
+calls = int(sys.argv[1])
+w = SimJoint(JointParams()).wires
+rows, switched_at = [], None
+for k in range(calls):
+    heat_left = (k // 40) % 2 == 0
+    w.duty[:] = (0.8, 0.0) if heat_left else (0.0, 0.7)
+    w.fan[:] = 1.0 if k % 3 else 0.0
+    w.run(20)
+    if switched_at is None and kernels.compiled():
+        switched_at = k
+    rows.append(np.concatenate([w.state.array.ravel(), w.theta, w.omega, w.tension]).tolist())
+print(json.dumps({"rows": rows, "switched_at": switched_at, "numba": "numba" in sys.modules}))
+"""
+
+
+def run(mode: str, calls: int = 300) -> dict:
+    env = {**os.environ, "SMAJOINT_KERNELS": mode}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    out = subprocess.run([sys.executable, "-c", RUN, str(calls)], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {mode: run(mode) for mode in ("python", "compiled", "auto")}
+
+
+def test_plain_and_compiled_kernels_give_the_same_bits(runs):
+    python, compiled = np.array(runs["python"]["rows"]), np.array(runs["compiled"]["rows"])
+    assert np.isfinite(python).all()
+    assert np.ptp(python[:, 0]) > 50.0  # the left wire's temperature swung: the phases were visited
+    assert np.array_equal(python, compiled)
+
+
+def test_a_process_switches_once_past_the_threshold_and_the_result_does_not_change(runs):
+    from smajoint_mj.core.kernels import THRESHOLD_BUNDLE_STEPS
+
+    auto = runs["auto"]
+    # the first call whose work reaches the threshold compiles (20 steps x 2 bundles per call)
+    assert auto["switched_at"] == -(-THRESHOLD_BUNDLE_STEPS // 40) - 1
+    assert np.array_equal(np.array(auto["rows"]), np.array(runs["python"]["rows"]))
+    assert runs["python"]["switched_at"] is None and not runs["python"]["numba"]
+    assert runs["compiled"]["switched_at"] == 0
+
+
+def test_a_short_run_never_loads_numba():
+    short = run("auto", calls=50)  # 2,000 bundle-steps
+    assert short["switched_at"] is None
+    assert not short["numba"]
