@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the reduced-order reference model liv
 
 import mujoco  # noqa: E402
 
+from smajoint_mj.core import kernels  # noqa: E402
 from smajoint_mj.core.params import JointParams  # noqa: E402
 from smajoint_mj.experiments.batch import run_batch  # noqa: E402
 from smajoint_mj.experiments.paper import run_experiment  # noqa: E402
@@ -197,7 +198,7 @@ def sweep_bench(duration: float, log) -> dict:
     base = JointParams()
     variants = [base.with_overrides({"wire": {"prestress_mpa": 40.0 + i * 0.1}}) for i in range(128)]
     r = {"cores_used": cores}
-    run_sweep("step", variants[:2], duration=0.1, jobs=1)  # compiled kernels loaded outside the timings
+    run_sweep("step", variants[:2], duration=0.1, jobs=1)  # the caches warm outside the timings
     with Executor(1) as one, Executor(cores) as two:
         t0 = time.perf_counter()
         run_sweep("step", variants[:2 * cores], duration=0.1, executor=two)  # the pool's start
@@ -353,6 +354,10 @@ def main() -> int:
     dt, full_dt = base.sim.timestep_s, full.sim.timestep_s
     stair_s = 20.0 if quick else 60.0
     r = {"scheme": base.sim.scheme, "timestep_s": dt, "full_timestep_s": full_dt}
+    # The rates below are of compiled kernels; a process compiles them once its work pays for it
+    # (core/kernels.py), which a short timed call would not reach. Compiled here, before any pool
+    # forks, every timing and every worker runs them compiled from its first step.
+    kernels.compile_all()
     if args.only == "learning":
         r.update(learning_and_cluster(quick, log))
         return report(r, args, rows=LEARNING_ROWS)
