@@ -102,6 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     exit is :func:`_last_exit_handler`'s). Call it only as a process's entry point."""
     _install()
     try:
+        from smajoint_mj.io import figure_process  # os, pickle, signal: nothing heavy
+
+        # a command that draws a figure: matplotlib starts loading in a forked process right now
+        figure_process.start_early(sys.argv[1:] if argv is None else list(argv))
         signals.moment("start")
         from smajoint_mj.cli.main import main as cli_main
 
@@ -114,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             _exit["code"] = 1  # an uncaught error: Python prints its traceback, then the exit handler runs
             raise
+    finally:
+        if "smajoint_mj.io.figure_process" in sys.modules:  # one a failed command never took
+            sys.modules["smajoint_mj.io.figure_process"].discard()
     _exit["code"] = code
     return code
 

@@ -88,3 +88,44 @@ def test_the_step_command_writes_its_figure_through_the_child(tmp_path):
     png = tmp_path / "run" / "step.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["step.csv", "step.png", "summary.json"]
+
+
+def test_the_early_list_is_the_commands_that_draw_a_simulated_run():
+    from smajoint_mj.cli import main as cli_main
+    from smajoint_mj.cli.common import build_parser
+    from smajoint_mj.io.figure_process import EARLY_COMMANDS
+
+    parser = build_parser("x")
+    sub = next(a for a in parser._actions if a.dest == "command")
+    drawing = {name for name, p in sub.choices.items()
+               if p.get_default("handler") in (cli_main.cmd_experiment, cli_main.cmd_design_sweep)}
+    assert drawing == EARLY_COMMANDS
+
+
+def test_a_command_that_fails_before_its_run_leaves_no_figure_process(tmp_path):
+    """`step` with a bad value: the early process is killed and reaped; the caller reading the
+    command's stderr to its end waits for the command only."""
+    probe = ("import os, sys; from smajoint_mj.io import figure_process as fp; from smajoint_mj import __main__ as m\n"
+             "code = m.main(sys.argv[1:])\n"
+             "try:\n    os.waitpid(-1, os.WNOHANG); left = 'a child left'\n"
+             "except ChildProcessError:\n    left = 'no child left'\n"
+             "print(left, fp._early['process'] is None, flush=True)")
+    r = subprocess.run([sys.executable, "-c", probe, "step", "--set", "wire.length_mm=-5", "--out",
+                        str(tmp_path / "run")], capture_output=True, text=True, timeout=300)
+    assert r.stderr.count("\n") == 1 and "wire.length_mm" in r.stderr, r.stderr
+    assert r.returncode == 2
+    assert "no child left True" in r.stdout  # it was started early, then killed and reaped
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_entry_point_starts_it_early_only_for_a_command_that_draws():
+    probe = ("import json, sys; from smajoint_mj.io import figure_process as fp\n"
+             "out = {}\n"
+             "for argv in (['step'], ['step', '--no-figure'], ['params'], ['sine', '--help'], ['design-sweep']):\n"
+             "    fp.start_early(argv); p = fp._early['process']; out[' '.join(argv)] = p is not None\n"
+             "    fp.discard()\n"
+             "print(json.dumps(out))")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == {"step": True, "step --no-figure": False, "params": False, "sine --help": False,
+                                    "design-sweep": True}

@@ -105,7 +105,7 @@ def cmd_experiment(args) -> int:
     controller = controller_from_args(args, name, params)
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
-    figures = None if args.no_figure else figure_process.start()  # matplotlib loads beside the run
+    figures = None if args.no_figure else figure_process.take()  # matplotlib loads beside the run
     try:
         sink = make_sink(args, params, label)
         run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
@@ -124,8 +124,13 @@ def _opts(opts: dict):
 def cmd_design_sweep(args) -> int:
     params = load_params(args)
     out = out_dir(args, "design-sweep")
-    run = design_sweep(params)
-    return finish(run, out, params, args)
+    figures = None if args.no_figure else figure_process.take()
+    try:
+        run = design_sweep(params)
+        return finish(run, out, params, args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
 
 
 def paper_plan() -> list[tuple[str, object]]:

@@ -122,6 +122,19 @@ def _plot_design_sweep(run: RunResult):
     return fig
 
 
+def warm_up() -> None:
+    """Draw a small figure with text into memory: matplotlib's first draw in a process loads the
+    font and fills its caches (~0.1 s), which a figure process pays before its run arrives."""
+    import io
+
+    fig = _figure(2, 1.5)
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="warm")
+    ax.set_title("warm (°C ξ)")
+    ax.legend(fontsize=8)
+    fig.savefig(io.BytesIO(), dpi=110, format="png")
+
+
 def plot_run(run: RunResult, path: Path) -> None:
     """The figure of ``run``: its experiment's panels (registry entry), or Fig. 3 for the design sweep."""
     if run.name == "design-sweep":
