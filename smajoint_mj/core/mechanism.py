@@ -1,0 +1,263 @@
+"""A mechanism description: which tendons of an MJCF model are SMA bundles, how they are driven,
+and which joints are measured (the format is documented in docs/mechanisms.md).
+
+A mechanism is a folder with an MJCF file and ``mechanism.toml``; no Python. The TOML file names,
+for each SMA bundle, its tendon, its wires and their material, its drive channel and its fan; for
+each measured joint, its sensor and the channels that drive it. Every value reuses a parameter
+dataclass of :mod:`smajoint_mj.core.params` (a bundle's wire is a :class:`WireParams`, a channel a
+:class:`DriveParams`, a fan a :class:`ThermalParams`, a sensor a :class:`SensorParams`), so its
+checks, bounds and sources are the joint's, and its SI values come from :meth:`JointParams.si`.
+
+This module reads and checks the file alone; :mod:`smajoint_mj.sim.mechanism` checks it against
+the MJCF (a tendon or joint that does not exist) and steps it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from smajoint_mj.core.files import read_toml
+from smajoint_mj.core.params import (
+    PRESETS,
+    ControlParams,
+    DriveParams,
+    JointParams,
+    ParamError,
+    SensorParams,
+    SiParams,
+    ThermalParams,
+    WireParams,
+    _coerce,
+)
+
+DESCRIPTION = "mechanism.toml"
+# A bundle's keys that are WireParams fields under a name of their own (the rest keep the field's name).
+BUNDLE_WIRE_KEYS = {"wires": "wires_per_side", "diameter_mm": "diameter_mm", "length_mm": "length_mm",
+                    "prestress_mpa": "prestress_mpa", "initial_strain": "initial_strain", "wiring": "wiring"}
+BUNDLE_LINKS = ("tendon", "channel", "fan", "material")
+# The material is what a wire is made of: WireParams' fields that are neither geometry, nor the
+# initial state, nor the tendon's damping (the MJCF's own, like every mechanical property).
+MATERIAL_KEYS = tuple(f.name for f in dataclasses.fields(WireParams)
+                      if f.name not in {*BUNDLE_WIRE_KEYS.values(), "damping_n_s_per_m"})
+JOINT_LINKS = ("mjcf_joint", "flexor", "extensor")
+SLIDE_RANGE_KEY = "encoder_range_mm"  # a slide's sensor spans millimetres where a hinge's spans degrees
+MECHANISM_KEYS = ("name", "summary", "mjcf", "timestep_s", "control_period_s", "actuation_delay_s")
+SECTIONS = ("mechanism", "material", "channel", "fan", "bundle", "joint")
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """One SMA bundle: ``n`` wires on one tendon, driven by one channel, cooled by one fan.
+
+    ``params`` is a whole parameter set whose ``wire``, ``drive`` and ``thermal`` sections are the
+    bundle's (the rest are Table 2's and unused): its :meth:`~JointParams.si` is what the wire model takes."""
+
+    name: str
+    tendon: str
+    channel: str
+    fan: str
+    material: str
+    params: JointParams
+
+    def si(self) -> SiParams:
+        return self.params.si()
+
+
+@dataclass(frozen=True)
+class MeasuredJoint:
+    """A joint with a sensor; ``flexor`` / ``extensor``: the channels that drive it positive /
+    negative (a controller's ``duty_left`` / ``duty_right``), or "" for none (a spring returns it)."""
+
+    name: str
+    mjcf_joint: str
+    flexor: str
+    extensor: str
+    sensor: SensorParams
+    slide: bool  # the sensor's range was given in mm (``encoder_range_mm``): a slide joint
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """A mechanism description, checked. ``bundles`` are in the order of ``channels`` (one bundle per
+    channel): channel ``i``'s duty heats bundle ``i``."""
+
+    name: str
+    summary: str
+    folder: Path
+    mjcf: Path
+    timestep_s: float | None  # None: the MJCF's own <option timestep>
+    control: ControlParams
+    channels: tuple[str, ...]
+    fans: tuple[str, ...]
+    bundles: tuple[Bundle, ...]
+    joints: tuple[MeasuredJoint, ...]
+
+    def channel_index(self, name: str) -> int:
+        return self.channels.index(name)
+
+
+def _table(data: dict, key: str, where: str) -> dict[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ParamError(f"{where}: '{key}' must be a table ([{key}] ...), got {type(value).__name__}")
+    return value
+
+
+def _named_tables(data: dict, section: str, where: str) -> dict[str, dict[str, Any]]:
+    """``[section.NAME]`` tables, each a dict."""
+    tables = _table(data, section, where)
+    for name, value in tables.items():
+        if not isinstance(value, dict):
+            raise ParamError(f"{where}: '{section}.{name}' must be a table ([{section}.{name}]), "
+                             f"got {type(value).__name__}")
+    return tables
+
+
+def _fields(cls, values: dict[str, Any], prefix: str, where: str, rename: dict[str, str] | None = None,
+            allowed: tuple[str, ...] | None = None, base=None):
+    """``base`` (or the dataclass's defaults) with ``values`` applied, each checked as
+    :mod:`~smajoint_mj.core.params` checks it; an error names ``prefix.key``."""
+    rename = rename or {}
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    changes = {}
+    for key, value in values.items():
+        field_name = rename.get(key, key)
+        if field_name not in known or (allowed is not None and key not in allowed):
+            choices = ", ".join(allowed if allowed is not None else known)
+            raise ParamError(f"{where}: unknown key '{prefix}.{key}' (keys: {choices})")
+        changes[field_name] = _coerce(f"{prefix}.{key}", known[field_name], value, where)
+    return dataclasses.replace(base if base is not None else cls(), **changes)
+
+
+def _string(table: dict, key: str, prefix: str, where: str, required: bool = True) -> str:
+    if key not in table:
+        if required:
+            raise ParamError(f"{where}: '{prefix}' has no '{key}'")
+        return ""
+    value = table[key]
+    if not isinstance(value, str) or (required and not value):
+        raise ParamError(f"{where}: '{prefix}.{key}' must be a name (a non-empty string), got {value!r}")
+    return value
+
+
+def _materials(data: dict, where: str) -> dict[str, WireParams]:
+    """The named materials: every preset's wire (``table2`` = Table 2's NiTi), and the file's own
+    ``[material.NAME]`` (Table 2's NiTi with the keys given, or a preset's with ``base = NAME``)."""
+    out = {name: p.wire for name, p in PRESETS.items()}
+    for name, table in _named_tables(data, "material", where).items():
+        table = dict(table)
+        base_name = table.pop("base", "table2")
+        if base_name not in out:
+            raise ParamError(f"{where}: 'material.{name}.base' = {base_name!r} is not a material "
+                             f"(materials: {', '.join(out)})")
+        out[name] = _fields(WireParams, table, f"material.{name}", where, allowed=MATERIAL_KEYS, base=out[base_name])
+    return out
+
+
+def _pick(tables: dict, name: str, key: str, what: str, where: str):
+    if name not in tables:
+        raise ParamError(f"{where}: '{key}' = {name!r} is not a {what} of this file ({what}s: {', '.join(tables)})")
+    return tables[name]
+
+
+def read_mechanism(folder: str | Path) -> Mechanism:
+    """The mechanism in ``folder`` (its ``mechanism.toml``), checked; a :class:`ParamError` of one
+    line naming the key otherwise."""
+    folder = Path(folder)
+    path = folder / DESCRIPTION
+    where = str(path)
+    data = read_toml(path, "mechanism description", ParamError)
+    for section in data:
+        if section not in SECTIONS:
+            raise ParamError(f"{where}: unknown section [{section}] (sections: {', '.join(SECTIONS)})")
+    head = _table(data, "mechanism", where)
+    for key in head:
+        if key not in MECHANISM_KEYS:
+            raise ParamError(f"{where}: unknown key 'mechanism.{key}' (keys: {', '.join(MECHANISM_KEYS)})")
+    mjcf_name = _string(head, "mjcf", "mechanism", where)
+    mjcf = (folder / mjcf_name).resolve()
+    if not mjcf.is_file():
+        raise ParamError(f"{where}: 'mechanism.mjcf' = {mjcf_name!r}: no such file beside the description")
+    name = _string(head, "name", "mechanism", where, required=False) or folder.resolve().name
+    summary = head.get("summary", "")
+    if not isinstance(summary, str):
+        raise ParamError(f"{where}: 'mechanism.summary' must be a string")
+    sim_fields = {f.name: f for f in dataclasses.fields(JointParams().sim)}
+    timestep = None
+    if "timestep_s" in head:
+        timestep = _coerce("mechanism.timestep_s", sim_fields["timestep_s"], head["timestep_s"], where)
+    control = _fields(ControlParams, {k: head[k] for k in ("control_period_s", "actuation_delay_s") if k in head},
+                      "mechanism", where, rename={"control_period_s": "period_s"})
+    if control.actuation_delay_s >= control.period_s:
+        raise ParamError(f"{where}: 'mechanism.actuation_delay_s' = {control.actuation_delay_s:g} must be below "
+                         f"'mechanism.control_period_s' = {control.period_s:g}")
+    if timestep is not None and timestep > control.period_s:
+        raise ParamError(f"{where}: 'mechanism.timestep_s' = {timestep:g} must not exceed "
+                         f"'mechanism.control_period_s' = {control.period_s:g}")
+
+    materials = _materials(data, where)
+    channels = {n: _fields(DriveParams, t, f"channel.{n}", where)
+                for n, t in _named_tables(data, "channel", where).items()}
+    fans = {n: _fields(ThermalParams, t, f"fan.{n}", where) for n, t in _named_tables(data, "fan", where).items()}
+    bundle_tables = _named_tables(data, "bundle", where)
+    if not bundle_tables:
+        raise ParamError(f"{where}: no SMA bundle: add a [bundle.NAME] table with its tendon")
+    if not channels:
+        raise ParamError(f"{where}: no drive channel: add a [channel.NAME] table")
+    bundles: dict[str, Bundle] = {}  # by channel
+    for bname, table in bundle_tables.items():
+        prefix = f"bundle.{bname}"
+        wire_values = {k: v for k, v in table.items() if k not in BUNDLE_LINKS}
+        tendon = _string(table, "tendon", prefix, where)
+        channel = _string(table, "channel", prefix, where)
+        drive = _pick(channels, channel, f"{prefix}.channel", "channel", where)
+        if channel in bundles:
+            raise ParamError(f"{where}: '{prefix}.channel' = {channel!r} is used twice (also by bundle "
+                             f"'{bundles[channel].name}'); one channel drives one bundle")
+        fan_name = _string(table, "fan", prefix, where, required=bool(fans)) if fans else ""
+        thermal = _pick(fans, fan_name, f"{prefix}.fan", "fan", where) if fans else ThermalParams()
+        material = _string(table, "material", prefix, where, required=False) or "table2"
+        wire = _fields(WireParams, wire_values, prefix, where, rename=BUNDLE_WIRE_KEYS,
+                       allowed=tuple(BUNDLE_WIRE_KEYS), base=_pick(materials, material, f"{prefix}.material",
+                                                                   "material", where))
+        try:
+            params = JointParams(wire=wire, thermal=thermal, drive=drive)
+        except ParamError as err:
+            raise ParamError(f"{where}: bundle '{bname}': {err}") from None
+        bundles[channel] = Bundle(bname, tendon, channel, fan_name or "fan", material, params)
+    unused = [c for c in channels if c not in bundles]
+    if unused:
+        raise ParamError(f"{where}: 'channel.{unused[0]}' drives no bundle (name it in a bundle's 'channel')")
+    tendons = [b.tendon for b in bundles.values()]
+    for b in bundles.values():
+        if tendons.count(b.tendon) > 1:
+            raise ParamError(f"{where}: 'bundle.{b.name}.tendon' = {b.tendon!r} carries two bundles; "
+                             "give each bundle its own tendon")
+
+    joints = []
+    for jname, table in _named_tables(data, "joint", where).items():
+        prefix = f"joint.{jname}"
+        mjcf_joint = _string(table, "mjcf_joint", prefix, where)
+        links = {}
+        for key in ("flexor", "extensor"):
+            links[key] = _string(table, key, prefix, where, required=False)
+            if links[key]:
+                _pick(channels, links[key], f"{prefix}.{key}", "channel", where)
+        sensor_values = {k: v for k, v in table.items() if k not in JOINT_LINKS}
+        slide = SLIDE_RANGE_KEY in sensor_values
+        if slide and "encoder_range_deg" in sensor_values:
+            raise ParamError(f"{where}: '{prefix}' gives both 'encoder_range_deg' and '{SLIDE_RANGE_KEY}'; "
+                             "a hinge's sensor spans degrees, a slide's millimetres")
+        sensor = _fields(SensorParams, sensor_values, prefix, where, rename={SLIDE_RANGE_KEY: "encoder_range_deg"})
+        if sensor.encoder_zero_v > sensor.adc_vref_v:
+            raise ParamError(f"{where}: '{prefix}.encoder_zero_v' = {sensor.encoder_zero_v:g} must not exceed "
+                             f"'{prefix}.adc_vref_v' = {sensor.adc_vref_v:g}")
+        joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide))
+    if not joints:
+        raise ParamError(f"{where}: no measured joint: add a [joint.NAME] table with its 'mjcf_joint'")
+    order = tuple(channels)
+    return Mechanism(name=name, summary=summary, folder=folder, mjcf=mjcf, timestep_s=timestep, control=control,
+                     channels=order, fans=tuple(fans) or ("fan",), bundles=tuple(bundles[c] for c in order),
+                     joints=tuple(joints))
