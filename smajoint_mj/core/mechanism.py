@@ -97,6 +97,16 @@ class Mechanism:
     def channel_index(self, name: str) -> int:
         return self.channels.index(name)
 
+    def bundle_on(self, channel: str) -> Bundle:
+        return self.bundles[self.channels.index(channel)]
+
+    def joint_params(self, joint: int = 0) -> JointParams:
+        """The parameter set an experiment runs a measured joint with: the mechanism's control loop,
+        the joint's sensor, and its flexor's wire, drive and fan (the channel it runs open loop on)."""
+        j = self.joints[joint]
+        b = self.bundle_on(j.flexor or j.extensor or self.channels[0])
+        return dataclasses.replace(b.params, control=self.control, sensor=j.sensor)
+
 
 def _table(data: dict, key: str, where: str) -> dict[str, Any]:
     value = data.get(key, {})
@@ -257,6 +267,15 @@ def read_mechanism(folder: str | Path) -> Mechanism:
         joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide))
     if not joints:
         raise ParamError(f"{where}: no measured joint: add a [joint.NAME] table with its 'mjcf_joint'")
+    driven: dict[str, str] = {}
+    for j in joints:
+        for key in ("flexor", "extensor"):
+            channel = getattr(j, key)
+            if channel and channel in driven:
+                raise ParamError(f"{where}: 'joint.{j.name}.{key}' = {channel!r} already drives joint "
+                                 f"'{driven[channel]}'; a controller per joint needs a channel per joint")
+            if channel:
+                driven[channel] = j.name
     order = tuple(channels)
     return Mechanism(name=name, summary=summary, folder=folder, mjcf=mjcf, timestep_s=timestep, control=control,
                      channels=order, fans=tuple(fans) or ("fan",), bundles=tuple(bundles[c] for c in order),

@@ -1,0 +1,104 @@
+"""A mechanism seen joint by joint: the plant tick of :class:`~smajoint_mj.sim.plant.JointPlant`
+over a :class:`~smajoint_mj.sim.mechanism.MechanismSim` with any number of channels.
+
+The generalisation of the joint's two sides: every measured joint has a flexor channel (a
+controller's ``duty_left``, driving it positive) and optionally an extensor channel
+(``duty_right``; none where a spring returns it). ``write(duty_flex, duty_ext, fan)`` takes one
+duty per measured joint, maps them onto the channel vector and holds it for the actuation delay,
+as the joint's plant does. One measured joint reads and writes floats (every experiment, writer and
+figure of the joint works unchanged); several read and write arrays of one per joint, as a batch of
+joint variants does, so the existing controllers run one controller per joint
+(:func:`~smajoint_mj.experiments.loop.run_loop` records columns of (ticks, joints);
+``Recording.variant(j)`` is joint ``j``'s).
+
+A slide's position enters the loop in millimetres where a hinge's angle enters in degrees (its
+``theta_deg`` columns hold mm; its sensor's range is ``encoder_range_mm``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from smajoint_mj.core.plant import Sample, quantize_duty
+from smajoint_mj.core.sensor import Encoder
+from smajoint_mj.sim.mechanism import MechanismSim
+from smajoint_mj.sim.plant import JointPlant, check_physics
+
+SLIDE_SCALE = math.radians(1e3)  # m -> the "rad" whose degrees are mm
+
+
+class MechanismPlant(JointPlant):
+    """The measured joints ``joints`` (names; default all) of ``sim``, each with its flexor and
+    extensor channel (``drives``: one (flexor, extensor) pair of channel names per joint, "" for
+    none; default the description's)."""
+
+    def __init__(self, sim: MechanismSim, joints: list[str] | None = None,
+                 drives: list[tuple[str, str]] | None = None, actuation_delay_s: float | None = None) -> None:
+        mech = sim.mechanism
+        names = [j.name for j in mech.joints]
+        chosen = [mech.joints[names.index(n)] for n in joints] if joints else list(mech.joints)
+        drives = drives or [(j.flexor, j.extensor) for j in chosen]
+        self.sim = sim
+        self.joint_names = [j.name for j in chosen]
+        self.single = len(chosen) == 1
+        self._qpos = np.array([sim.joint_qpos[names.index(j.name)] for j in chosen])
+        self._scale = np.array([SLIDE_SCALE if j.slide else 1.0 for j in chosen])
+        self._flex = np.array([mech.channel_index(f) if f else -1 for f, _ in drives])
+        self._ext = np.array([mech.channel_index(e) if e else -1 for _, e in drives])
+
+        def levels(idx):
+            return np.array([mech.bundles[i].params.drive.pwm_levels if i >= 0 else 1 for i in idx])
+
+        self._levels_flex, self._levels_ext = levels(self._flex), levels(self._ext)
+        self._channels = np.zeros(len(mech.channels))
+        encoders = [Encoder(j.sensor) for j in chosen]
+        delay = mech.control.actuation_delay_s if actuation_delay_s is None else actuation_delay_s
+        super().__init__(sim, encoders[0] if self.single else encoders, int(self._levels_flex[0]), delay,
+                         check=lambda s: check_physics(s.data))
+        self._degrees = math.degrees if self.single else np.degrees  # floats stay floats
+
+    def _true(self):
+        x = self.sim.data.qpos[self._qpos] * self._scale
+        return float(x[0]) if self.single else x
+
+    def read(self) -> Sample:
+        return Sample(self.sim.time_s, self._measure(self._true()))
+
+    def write(self, duty_flex, duty_ext, fan) -> None:
+        if self.quantize:
+            if self.single:
+                duty_flex = quantize_duty(duty_flex, int(self._levels_flex[0]))
+                duty_ext = quantize_duty(duty_ext, int(self._levels_ext[0]))
+            else:
+                duty_flex = quantize_duty(np.broadcast_to(np.asarray(duty_flex, float), self._flex.shape),
+                                          self._levels_flex)
+                duty_ext = quantize_duty(np.broadcast_to(np.asarray(duty_ext, float), self._ext.shape),
+                                         self._levels_ext)
+        drive = (duty_flex, duty_ext, fan if isinstance(fan, np.ndarray) else bool(fan))
+        if self.delay_steps:
+            self._pending = drive
+        else:
+            self._apply(drive)
+
+    def _apply(self, drive: tuple) -> None:
+        flex, ext, fan = drive
+        ch = self._channels
+        for idx, duty in ((self._flex, flex), (self._ext, ext)):
+            duty = np.broadcast_to(np.asarray(duty, float), idx.shape)
+            sel = idx >= 0
+            ch[idx[sel]] = duty[sel]
+        self.fan = fan
+        self.sim.set_channels(ch, fan)
+
+    def telemetry(self) -> dict:
+        if not self.state_telemetry:
+            return {}
+        out = self.sim.telemetry()
+        out["theta_true_deg"] = self._degrees(self._true())
+        return out
+
+    def close(self) -> None:
+        self._pending = None
+        self._channels[:] = 0.0
+        self.sim.set_channels(self._channels, self.fan)
