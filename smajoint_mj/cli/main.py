@@ -17,6 +17,7 @@ from pathlib import Path
 import smajoint_mj.cli.control  # noqa: F401  (registers tune and compare-controllers)
 import smajoint_mj.cli.hardware  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 import smajoint_mj.cli.identify  # noqa: F401  (registers identify)
+from smajoint_mj.cli import mechanisms  # registers `smajoint mechanisms`; --mechanism on the experiments
 from smajoint_mj.cli import env  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
 from smajoint_mj.cli.checks import check_viewer, path_arg
 from smajoint_mj.cli.common import (
@@ -55,6 +56,8 @@ def register(sub) -> None:
         p = sub.add_parser(name, help=exp.summary)
         add_common(p)
         add_run_options(p, name)
+        if name in mechanisms.MECHANISM_EXPERIMENTS:
+            mechanisms.add_mechanism_options(p)
         p.set_defaults(handler=cmd_experiment, experiment=name)
     p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
     add_common(p, duration=False)
@@ -95,6 +98,8 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
 
 
 def cmd_experiment(args) -> int:
+    if getattr(args, "mechanism", None):
+        return mechanisms.cmd_mechanism_experiment(args)
     name = args.experiment
     exp = EXPERIMENTS[name]
     params = load_params(args)
