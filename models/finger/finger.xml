@@ -15,7 +15,7 @@
 -->
 <mujoco model="finger">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.0005" integrator="implicitfast" gravity="0 0 -9.81">
+  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81">
     <flag contact="disable"/>
   </option>
 
