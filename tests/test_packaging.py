@@ -128,10 +128,15 @@ def test_a_wheel_installed_away_from_the_checkout_loads_the_model_and_makes_the_
         z.extractall(site_dir)
     assert {"smajoint_mj/models/smajoint.xml", "smajoint_mj/models/scene.xml", "smajoint_mj/models/README.md",
             "smajoint_mj/core/presets/paper-fit.toml", "hardware/PROTOCOL.md"} <= names
+    for mechanism, mjcf in (("paper_joint", None), ("bias_spring", "bias_spring.xml"), ("finger", "finger.xml")):
+        folder = f"smajoint_mj/models/{mechanism}/"  # each mechanism folder whole (docs/mechanisms.md)
+        assert {folder + "mechanism.toml", folder + "README.md"} | ({folder + mjcf} if mjcf else set()) <= names
     assert not [n for n in names if n.endswith(".pth") or "/" not in n]  # nothing at site-packages' root
     code = ("import smajoint_mj, smajoint_mj.envs, gymnasium, smajoint_mj.sim.model as m; "
             f"assert smajoint_mj.__file__.startswith({str(site_dir)!r}), smajoint_mj.__file__; "
             "print(m.MODELS_DIR); print(m.load_model().njnt); "
+            "import smajoint_mj.sim.mechanism as mm; assert sorted(mm.shipped_mechanisms()) == "
+            "['bias_spring', 'finger', 'paper_joint']; mm.MechanismSim(mm.load_mechanism('finger')); "
             f"e = gymnasium.make({ENV_ID!r}); print(e.reset(seed=0)[0].shape)")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     # -I would drop the venv's site-packages too; PYTHONPATH puts the unpacked wheel before the

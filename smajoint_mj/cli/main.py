@@ -17,8 +17,10 @@ from pathlib import Path
 import smajoint_mj.cli.control  # noqa: F401  (registers tune and compare-controllers)
 import smajoint_mj.cli.hardware  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 import smajoint_mj.cli.identify  # noqa: F401  (registers identify)
-from smajoint_mj.cli import mechanisms  # registers `smajoint mechanisms`; --mechanism on the experiments
-from smajoint_mj.cli import env  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+from smajoint_mj.cli import (
+    env,  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+    mechanisms,  # registers `smajoint mechanisms`; --mechanism on the experiments
+)
 from smajoint_mj.cli.checks import check_viewer, path_arg
 from smajoint_mj.cli.common import (
     MAX_DURATION_S,

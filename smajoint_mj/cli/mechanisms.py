@@ -26,8 +26,8 @@ def add_mechanism_options(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_mechanisms(args) -> int:
-    from smajoint_mj.sim.mechanism import shipped_mechanisms
     from smajoint_mj.core.mechanism import read_mechanism
+    from smajoint_mj.sim.mechanism import shipped_mechanisms
 
     for name, folder in shipped_mechanisms().items():
         mech = read_mechanism(folder)
