@@ -262,6 +262,8 @@ def test_the_command_line_lists_and_runs_a_mechanism(tmp_path):
                          (("--set", "wire.length_mm=90"), "mechanism.toml")):
         out = smajoint("open-loop", "--mechanism", "finger", *bad, "--out", str(tmp_path / "bad"))
         assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    out = smajoint("open-loop", "--channel", "left", "--out", str(tmp_path / "bad"))
+    assert out.returncode == 2 and "only with --mechanism" in out.stderr
 
 
 def test_joint_params_of_a_mechanism_are_a_whole_parameter_set():

@@ -100,7 +100,7 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
 
 
 def cmd_experiment(args) -> int:
-    if getattr(args, "mechanism", None):
+    if getattr(args, "mechanism", None) or getattr(args, "channel", None):
         return mechanisms.cmd_mechanism_experiment(args)
     name = args.experiment
     exp = EXPERIMENTS[name]

@@ -56,6 +56,8 @@ def cmd_mechanism_experiment(args) -> int:
     from smajoint_mj.sim.mechanism_plant import MechanismPlant
 
     name = args.experiment
+    if not args.mechanism:
+        raise UserError("--channel: only with --mechanism (the paper's joint is driven by its controller)")
     if name not in MECHANISM_EXPERIMENTS:
         raise UserError(f"--mechanism: {name} does not run on a mechanism yet (only {', '.join(MECHANISM_EXPERIMENTS)})")
     for flag, given in (("--params", args.params), ("--preset", args.preset), ("--set", args.set)):
