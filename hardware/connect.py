@@ -18,6 +18,7 @@ from hardware import protocol as P
 from hardware.board import UNO, Board
 from hardware.calibration import Calibration
 from hardware.serial_plant import SampleRecord, SerialPlant
+from smajoint_mj.core.faults import FaultSchedule
 from smajoint_mj.core.params import JointParams
 
 
@@ -45,14 +46,18 @@ def check_params_for_board(params: JointParams, board: Board = UNO) -> None:
 def open_serial_plant(*, emulate: bool = False, port: str | None = None, params: JointParams | None = None,
                       calibration: Calibration | None = None, safety: P.SafetyConfig | None = None,
                       onboard_pi: tuple[float, float, float] | None = None, baud: int = 115200,
-                      session_seed: int | None = None, samples_csv: Path | None = None, **kwargs):
+                      session_seed: int | None = None, samples_csv: Path | None = None,
+                      faults: FaultSchedule | None = None, **kwargs):
     """A connected SerialPlant (closed, and the emulator stopped, on the way out).
 
     Settings the board cannot honour are refused first (ValueError, before any I/O).
     With ``samples_csv``, every sample goes to that file as it arrives (memory stays flat).
+    ``faults`` (emulated board only) act on the joint behind the emulated board, on the run's clock.
     """
     params = params or JointParams()
     check_params_for_board(params, kwargs.get("board", UNO))
+    if faults and not emulate:
+        raise ValueError("faults are injected into the emulated board's joint (--emulate); a real board's are real")
     with contextlib.ExitStack() as stack:
         if emulate:
             from hardware.cosim import CoSimClock
@@ -75,6 +80,10 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
                             session_seed=session_seed, **kwargs)
         stack.callback(plant.close)  # runs before the emulator stops: BYE gets through
         plant.open()
+        if faults:
+            from smajoint_mj.sim.faults import FaultInjector
+
+            clock.faults = FaultInjector(faults, t0=plant.t0)
         if samples_csv is not None:
             plant.set_sample_sink(SampleCSV(samples_csv))
         yield plant

@@ -49,11 +49,15 @@ class CoSimClock:
         # called after every emulated millisecond with (its start, ms; the harness's reply): a probe
         # of the board's timing (hardware/latency.py), None in a normal run
         self.on_step: Callable[[int, StepResult], None] | None = None
+        # a FaultInjector (smajoint_mj/sim/faults.py): the joint's and the encoder's faults, set every millisecond
+        self.faults = None
 
     def now(self) -> float:
         return self.t_ms * 1e-3
 
     def step(self, link: Link) -> None:
+        if self.faults is not None:
+            self.faults.apply(self.joint, self.encoder, self.now())
         counts = self.encoder.counts(self.encoder.volts(self.joint.theta_rad))
         self.emu.set_adc_mv(ADC_CHANNEL, adc_mv_for_counts(counts))
         r = self.emu.step(STEP_MS, host_tx_total=link.tx_bytes)

@@ -64,6 +64,10 @@ COLUMNS: tuple[Column, ...] = (
     # the serial plant (hardware/serial_plant.py): duties the board reports it applied
     Column("duty_left_applied", "", "duty left, applied by the board", "duty/left_applied", LIGHT_RED),
     Column("duty_right_applied", "", "duty right, applied by the board", "duty/right_applied", LIGHT_BLUE),
+    # the shadow twin (smajoint_mj/sim/shadow.py): its predicted angle, the residual and its CUSUM
+    Column("theta_shadow_deg", "deg", "θ predicted by the shadow twin (deg)", "angle/theta_shadow", BLACK),
+    Column("residual_deg", "deg", "measured - shadow twin (deg)", "shadow/residual", PURPLE),
+    Column("shadow_cusum", "", "shadow CUSUM (residual levels x ticks)", "shadow/cusum", GREY),
 )
 CATALOGUE: dict[str, Column] = {c.name: c for c in COLUMNS}
 if len(CATALOGUE) != len(COLUMNS):  # a name listed twice would silently hide one entry

@@ -32,6 +32,8 @@ class Encoder:
         self.volts_per_rad = self.p.adc_vref_v / math.radians(self.p.encoder_range_deg)
         self._rng = np.random.default_rng(self.p.seed)
         self._scalar_fast = self.p.quantize and self.p.noise_v_rms == 0
+        # a sensor fault (smajoint_mj/sim/faults.py): the ADC reads this many counts more than the angle gives
+        self.offset_counts = 0
 
     def volts(self, theta_rad: float) -> float:
         """The encoder's output voltage at angle theta (wraps over one turn like the real part)."""
@@ -44,9 +46,9 @@ class Encoder:
     def counts(self, volts: float) -> int:
         """What ``analogRead`` returns: floor(V * 2^bits / Vref), clipped to the ADC's range."""
         if isinstance(volts, np.ndarray):
-            c = np.floor(volts * self.full_scale / self.p.adc_vref_v)  # ufuncs, not np.clip: a tick's cost
+            c = np.floor(volts * self.full_scale / self.p.adc_vref_v) + self.offset_counts  # ufuncs, not np.clip
             return np.minimum(np.maximum(c, 0), self.full_scale - 1)
-        c = math.floor(volts * self.full_scale / self.p.adc_vref_v)
+        c = math.floor(volts * self.full_scale / self.p.adc_vref_v) + self.offset_counts
         return min(max(c, 0), self.full_scale - 1)
 
     def theta_from_counts(self, counts: float) -> float:
@@ -62,9 +64,10 @@ class Encoder:
             # this runs once per control tick
             p = self.p
             v = (p.encoder_zero_v + p.encoder_direction * theta_rad * self.volts_per_rad) % p.adc_vref_v
-            c = min(max(math.floor(v * self.full_scale / p.adc_vref_v), 0), self.full_scale - 1)
+            c = min(max(math.floor(v * self.full_scale / p.adc_vref_v) + self.offset_counts, 0), self.full_scale - 1)
             return p.encoder_direction * ((c + 0.5) * p.adc_vref_v / self.full_scale - p.encoder_zero_v) / self.volts_per_rad
         if not self.p.quantize:
+            theta_rad = theta_rad + self.p.encoder_direction * self.offset_counts * self.resolution_rad
             if self.p.noise_v_rms > 0:
                 noise = self._rng.normal(0.0, self.p.noise_v_rms, np.shape(theta_rad) or None)
                 return theta_rad + self.p.encoder_direction * noise / self.volts_per_rad

@@ -94,6 +94,8 @@ class JointPlant:
         self.delay_steps = delay_steps(actuation_delay_s, joint.dt)
         self._check = check
         self._pending: tuple | None = None  # a drive on its way to the pins
+        # a FaultInjector (smajoint_mj/sim/faults.py): the schedule's changes, set before each tick's physics
+        self.faults = None
         self._degrees = math.degrees if isinstance(joint.theta_rad, float) else np.degrees  # floats stay floats
 
     def read(self) -> Sample:
@@ -120,6 +122,8 @@ class JointPlant:
 
     def wait_until(self, t: float) -> None:
         joint = self.joint
+        if self.faults is not None:
+            self.faults.apply(joint, self.encoder, joint.time_s)
         if self._pending is not None:  # the previous drive holds while the command travels to the pins
             joint.run(min(self.delay_steps, round((t - joint.time_s) / joint.dt)))
             self._apply(self._pending)

@@ -1,0 +1,172 @@
+"""The shadow twin's residual test: when the joint stops matching its fitted twin, and why.
+
+The twin (:mod:`smajoint_mj.sim.shadow`) is fed the duties the joint got and predicts its angle;
+the residual r = measured - predicted angle is normalised by the fit's residual level sigma (the
+RMS angle error ``identify`` reports for the fitted twin, ``identify.json``): z = r / sigma.
+
+**The statistic** is a two-sided CUSUM (Page's test) on z::
+
+    S+ = max(0, S+ + z - k),   S- = max(0, S- - z - k),   detection when S+ or S- > h
+
+with drift k = :data:`DRIFT` (a residual within k sigma of zero, as the fit's own residuals
+are, never accumulates) and threshold h = :data:`THRESHOLD` (in sigma x ticks: a residual held
+at 5 sigma is detected after h / (5 - k) = 10 ticks). The change's onset is the last tick at
+which the detecting sum was zero.
+
+**The cause** is read from the residual's pattern between the onset and a diagnosis window of
+:data:`DIAGNOSIS_S` later (the alarm is raised then, except for a slack side, at once):
+
+- *slack side*: the residual moved by more than :data:`SLACK_JUMP_DEG` within
+  :data:`SLACK_WINDOW_S` (a bundle that lost its tension lets the other side pull the joint over
+  in tens of milliseconds); the left bundle pulls the angle up, so a fall is a slack left side;
+- *encoder offset*: the residual stepped to its new level within :data:`STEP_TICKS` ticks of the
+  onset and stayed flat (within :data:`FLAT_SIGMA` sigma): a shifted sensor, not a slower joint;
+- *slower cooling (fan failure)*: the joint is further from rest than the twin (mean of
+  r sign(prediction) > 0) by a large share of the twin's own excursion (>= :data:`FAN_SHARE`): a joint whose
+  wires stay hot reaches its angles on much less drive than the twin needs;
+- *gain loss (recoverable strain drop)*: any other lasting residual, the joint falling short of
+  the twin's excursion by a share of it.
+
+Nothing here reads or writes a file: :meth:`ResidualMonitor.update` returns an :class:`Alarm`
+(or None), the writers record it.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass
+
+DRIFT = 2.0  # k, in sigma
+THRESHOLD = 30.0  # h, in sigma x ticks
+DIAGNOSIS_S = 1.5  # the pattern read after the onset before the cause is named
+SLACK_JUMP_DEG = 8.0
+SLACK_WINDOW_S = 0.2
+STEP_TICKS = 3
+FLAT_SIGMA = 2.5
+FAN_SHARE = 0.25
+MIN_EXCURSION_DEG = 1.0  # ticks where the twin is this close to rest say nothing of a gain
+HISTORY_S = 10.0  # the residuals kept for the diagnosis
+
+CAUSES = {
+    "slack": "a slack side (the bundle lost its tension: a slipped crimp)",
+    "encoder_offset": "an encoder offset (the sensor shifted)",
+    "slower_cooling": "slower cooling (fan failure)",
+    "gain_loss": "a gain loss (the recoverable strain dropped: wire fatigue)",
+}
+
+
+@dataclass(frozen=True)
+class Alarm:
+    t_s: float  # when it was raised
+    onset_s: float  # the CUSUM's estimate of when the change began
+    detected_s: float  # when the CUSUM crossed its threshold
+    cause: str  # a key of CAUSES
+    side: str  # "left", "right" or "" (both, or not a side's)
+    statistic: str  # "cusum+" or "cusum-"
+    residual_deg: float  # the mean residual over the diagnosis window
+    detail: str
+
+    def line(self) -> str:
+        side = f" ({self.side} side)" if self.side else ""
+        return (f"shadow alarm at t = {self.t_s:.2f} s: {CAUSES[self.cause]}{side}; {self.detail} "
+                f"(two-sided CUSUM on the normalised residual, {self.statistic} over h = {THRESHOLD:g} "
+                f"from t = {self.onset_s:.2f} s)")
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "description": self.line()}
+
+
+class ResidualMonitor:
+    """The CUSUM and the diagnosis over one run's ticks; latched after the first alarm."""
+
+    def __init__(self, sigma_deg: float, count_deg: float, period_s: float) -> None:
+        if not sigma_deg > 0:
+            raise ValueError(f"the residual level must be > 0 deg, not {sigma_deg!r}")
+        self.sigma = float(sigma_deg)
+        self.count_deg = float(count_deg)  # one ADC count, for an offset's size
+        self.period = float(period_s)
+        self.s_pos = self.s_neg = 0.0
+        self._zero_pos = self._zero_neg = 0  # the last tick at which each sum was zero
+        self.k = 0
+        self.history: deque[tuple[int, float, float, float]] = deque(maxlen=max(10, round(HISTORY_S / period_s)))
+        self.detection: tuple[int, int, str] | None = None  # (tick detected, onset tick, statistic)
+        self.alarm: Alarm | None = None
+
+    @property
+    def statistic(self) -> float:
+        """max(S+, S-): what crosses the threshold."""
+        return max(self.s_pos, self.s_neg)
+
+    def update(self, t_s: float, residual_deg: float, predicted_deg: float) -> Alarm | None:
+        """One tick; returns the alarm on the tick it is raised, else None."""
+        k = self.k
+        self.k += 1
+        self.history.append((k, t_s, residual_deg, predicted_deg))
+        if self.alarm is not None:
+            return None
+        z = residual_deg / self.sigma
+        self.s_pos = max(0.0, self.s_pos + z - DRIFT)
+        self.s_neg = max(0.0, self.s_neg - z - DRIFT)
+        if self.s_pos == 0.0:
+            self._zero_pos = k
+        if self.s_neg == 0.0:
+            self._zero_neg = k
+        if self.detection is None:
+            if self.s_pos > THRESHOLD:
+                self.detection = (k, self._zero_pos + 1, "cusum+")
+            elif self.s_neg > THRESHOLD:
+                self.detection = (k, self._zero_neg + 1, "cusum-")
+        if self.detection is not None:
+            self.alarm = self._diagnose(t_s)
+            return self.alarm
+        return None
+
+    def _window(self, onset: int) -> list[tuple[int, float, float, float]]:
+        return [h for h in self.history if h[0] >= onset]
+
+    def _diagnose(self, t_s: float) -> Alarm | None:
+        detected, onset, stat = self.detection
+        hist = list(self.history)
+        first = hist[0][0]
+        tick_t = {h[0]: h[1] for h in hist}
+        onset_s = tick_t.get(onset, hist[0][1])
+        detected_s = tick_t[detected]
+        window = self._window(onset)
+        r = [h[2] for h in window]
+        mean_r = sum(r) / len(r)
+
+        def alarm(cause: str, side: str, detail: str) -> Alarm:
+            return Alarm(t_s, onset_s, detected_s, cause, side, stat, mean_r, detail)
+
+        # a slack side: a fast, large move of the residual (any time since the onset)
+        span = max(1, round(SLACK_WINDOW_S / self.period))
+        seq = [h[2] for h in hist if h[0] >= onset - span]
+        for i in range(span, len(seq)):
+            move = seq[i] - seq[i - span]
+            if abs(move) > SLACK_JUMP_DEG:
+                return alarm("slack", "left" if move < 0 else "right",
+                             f"the residual moved {move:+.1f} deg within {SLACK_WINDOW_S:g} s")
+        if t_s < onset_s + DIAGNOSIS_S:
+            return None  # not yet: the pattern needs the diagnosis window
+        # an encoder offset: a step at the onset to a flat new level
+        pre = [h[2] for h in hist if onset - 50 <= h[0] < onset and h[0] >= first]
+        base = sum(pre) / len(pre) if pre else 0.0
+        head = r[:STEP_TICKS + 2]
+        jump = sum(head) / len(head) - base
+        spread = math.sqrt(sum((x - mean_r) ** 2 for x in r) / len(r))
+        if abs(mean_r - base) >= 0.5 * self.count_deg and abs(jump) >= 0.7 * abs(mean_r - base) \
+                and spread <= FLAT_SIGMA * self.sigma:
+            counts = (mean_r - base) / self.count_deg
+            return alarm("encoder_offset", "", f"the residual stepped by {mean_r - base:+.2f} deg "
+                                               f"({counts:+.1f} counts) and stayed flat")
+        # slower cooling or a gain loss: the joint beyond or short of the twin's excursion
+        moving = [(x, p) for (_, _, x, p) in window if abs(p) >= MIN_EXCURSION_DEG]
+        excess = sum(x * math.copysign(1.0, p) for x, p in moving) / len(moving) if moving else 0.0
+        reach = sum(abs(p) for _, p in moving) / len(moving) if moving else 0.0
+        # a twin that barely moves while the joint does: all of the joint's excursion is excess
+        share = abs(mean_r) / max(reach, MIN_EXCURSION_DEG)
+        if (excess > 0 or not moving) and share >= FAN_SHARE:
+            return alarm("slower_cooling", "", f"the joint is {abs(mean_r):.2f} deg further from rest than the "
+                                               f"twin ({share:.0%} of its excursion)")
+        return alarm("gain_loss", "", f"the joint falls short of the twin's excursion by {abs(mean_r):.2f} deg "
+                                      f"({share:.0%} of it)")
