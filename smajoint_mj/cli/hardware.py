@@ -17,6 +17,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from smajoint_mj.cli import shadow
 from smajoint_mj.cli.checks import check_out_dir, check_out_file, check_viewer, path_arg
 from smajoint_mj.cli.common import (
     UserError,
@@ -77,6 +78,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-full-power-s", type=number("--max-full-power-s", hi=3.0),
                    help="continuous full power per side before the firmware trips it (default 1 s; "
                         "more where the experiment needs it, e.g. open-loop: 2.2 s)")
+    shadow.add_shadow_options(p)
+    shadow.add_fault_options(p)
     p.set_defaults(handler=cmd_hil)
 
     p = subparsers.add_parser("firmware", help="build or flash the UNO firmware")
@@ -105,6 +108,7 @@ def register(subparsers) -> None:
     p.add_argument("--seconds", type=number("--seconds", hi=JOG_MAX_SECONDS), required=True,
                    help=f"pulse length, at most {JOG_MAX_SECONDS:g} s")
     p.add_argument("--fan", action=argparse.BooleanOptionalAction, default=True)
+    shadow.add_fault_options(p)
     p.set_defaults(handler=cmd_jog)
 
 
@@ -130,6 +134,10 @@ def _open(args, params, **kwargs):
 
     if "calibration" not in kwargs:
         kwargs["calibration"] = _calibration(args)
+    faults = shadow.faults_from_args(args)
+    if faults and not getattr(args, "emulate", False):
+        _fail("--fault / --faults act on the emulated board's joint: give --emulate (a real board's faults are real)")
+    kwargs["faults"] = faults
     ctx = open_serial_plant(emulate=getattr(args, "emulate", False), port=args.port, params=params,
                             baud=args.baud, **kwargs)
     try:
@@ -176,13 +184,16 @@ def cmd_hil(args) -> int:
     name = exp.label(resolved)
     check_run_length(args.experiment, params, args.duration, freq, seed)
     calibration = _calibration(args)
+    faults = shadow.faults_from_args(args)
+    twin = shadow.shadow_twin(args)
     check_viewer(args)
     # every check before the board is touched: nothing fails only when saving
     out = check_out_dir(args.out if args.out is not None else new_run_dir(f"hil-{name}"))
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
     # samples_csv: the plant streams every sample there as it comes (memory stays flat; hw branch)
-    ctx, plant = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
+    ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
                        samples_csv=out / "samples.csv")
+    plant = shadow.shadowed(board, twin, args)  # the board itself without --shadow
     # every row on disk as it comes: a run on the bench that dies still leaves its data
     stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
@@ -194,18 +205,19 @@ def cmd_hil(args) -> int:
     finally:
         ctx.__exit__(None, None, None)
         stream.close(keep=True)
-    write_samples(plant, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
+    shadow.record(run, plant, faults, args)
+    write_samples(board, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
     write_run(run, out, params, figure=not args.no_figure)
     stream.path.unlink(missing_ok=True)  # the complete CSV is written
     try:
         print_metrics(run)
-        print(_link_line(plant))
+        print(_link_line(board))
         print(f"wrote {out}/", flush=True)
     except OSError:  # a terminal closed under the run (SIGHUP, then EIO): the run's status, not an output error
         if not (run.recording.interrupted or signals.pending()):
             raise
     code = exit_status(run)
-    reasons = plant.link.reconnect_reasons
+    reasons = board.link.reconnect_reasons
     if code == 0 and reasons:
         say(f"smajoint: the run is complete but the link was re-established {len(reasons)} time(s) "
             f"(first at {reasons[0]}); the board restarted each time (summary.json: hil.reconnects)")

@@ -20,6 +20,7 @@ import smajoint_mj.cli.identify  # noqa: F401  (registers identify)
 from smajoint_mj.cli import (
     env,  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
     mechanisms,  # registers `smajoint mechanisms`; --mechanism on the experiments
+    shadow,  # registers `smajoint shadow`; --shadow and --fault on the experiments
 )
 from smajoint_mj.cli.checks import check_viewer, path_arg
 from smajoint_mj.cli.common import (
@@ -61,6 +62,8 @@ def register(sub) -> None:
         add_run_options(p, name)
         if name in mechanisms.MECHANISM_EXPERIMENTS:
             mechanisms.add_mechanism_options(p)
+        shadow.add_fault_options(p)
+        shadow.add_shadow_options(p)
         p.set_defaults(handler=cmd_experiment, experiment=name)
     p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
     add_common(p, duration=False)
@@ -92,11 +95,18 @@ def register(sub) -> None:
 
 
 def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
-                  position: int = 0, seed=None, controller=None):
-    """One experiment on a fresh simulated joint."""
+                  position: int = 0, seed=None, controller=None, faults=None, wrap=None):
+    """One experiment on a fresh simulated joint (with ``faults``, a FaultSchedule, injected;
+    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it)."""
     from smajoint_mj.sim.plant import SimPlant
 
-    return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink, position,
+    plant = SimPlant(params)
+    if faults:
+        from smajoint_mj.sim.faults import FaultInjector
+
+        plant.faults = FaultInjector(faults)
+    plant = wrap(plant) if wrap is not None else plant
+    return run_with_progress(name, plant, params, duration, freq, label, sink, position,
                              seed=seed, controller=controller)
 
 
@@ -110,12 +120,18 @@ def cmd_experiment(args) -> int:
     label = exp.label(exp.resolve(_opts(opts)))
     check_run_length(name, params, args.duration, **opts)
     controller = controller_from_args(args, name, params)
+    faults = shadow.faults_from_args(args)
+    twin = shadow.shadow_twin(args)
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
     figures = None if args.no_figure else figure_process.take()  # matplotlib loads beside the run
     try:
         sink = make_sink(args, params, label)
-        run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
+        plants = []  # the plant the loop ran (the shadow's summary is on it)
+        run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller,
+                            faults=faults, wrap=lambda p: plants.append(shadow.shadowed(p, twin, args)) or plants[0],
+                            **opts)
+        shadow.record(run, plants[0], faults, args)
         return finish(run, out, params, args, figures)
     finally:
         if figures is not None:

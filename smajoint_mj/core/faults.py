@@ -85,7 +85,8 @@ class FaultSchedule:
 
     def summary(self) -> list[dict]:
         """The schedule as the run's summary records it."""
-        return [{**asdict(f), "description": f.describe()} for f in self.faults]
+        return [{"kind": f.kind, **{k: v for k, v in asdict(f).items() if f.kind in KEYS.get(k, ((),))[0]},
+                 "description": f.describe()} for f in self.faults]
 
 
 def make_fault(values: dict, where: str) -> Fault:

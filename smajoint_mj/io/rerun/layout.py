@@ -100,6 +100,8 @@ def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: 
     if wire_state:
         tabs += [rrb.TimeSeriesView(origin="plots/wire/strain", name="strain"),
                  rrb.TimeSeriesView(origin="plots/wire/tension", name="tension (N)")]
+    # a run with --shadow: the residual against the fitted twin and its CUSUM (empty otherwise)
+    tabs.append(rrb.TimeSeriesView(origin="plots/shadow", name="shadow twin: residual, CUSUM"))
     tabs.append(rrb.TimeSeriesView(origin="plots/other", name="other"))
     plots.append(rrb.Tabs(*tabs))
     return rrb.Blueprint(
