@@ -127,13 +127,12 @@ def register(sub) -> None:
 def cmd_shadow(args) -> int:
     import numpy as np
 
+    from smajoint_mj.core.files import write_text_atomic
     from smajoint_mj.core.sensor import one_count_deg
     from smajoint_mj.core.shadow import DRIFT, THRESHOLD, ResidualMonitor
-    from smajoint_mj.io.output import write_csv
+    from smajoint_mj.io.output import json_safe, write_csv
     from smajoint_mj.studies.identify.logs import LogError, read_log
     from smajoint_mj.studies.identify.replay import replay_chunk
-    from smajoint_mj.core.files import write_text_atomic
-    from smajoint_mj.io.output import json_safe
 
     args.preset, args.set = None, []
     fitted = load_params(args)

@@ -10,7 +10,7 @@ RMS angle error ``identify`` reports for the fitted twin, ``identify.json``): z 
 
 with drift k = :data:`DRIFT` (a residual within k sigma of zero, as the fit's own residuals
 are, never accumulates) and threshold h = :data:`THRESHOLD` (in sigma x ticks: a residual held
-at 5 sigma is detected after h / (5 - k) = 10 ticks). The change's onset is the last tick at
+at 6 sigma is detected after h / (6 - k) = 15 ticks). The change's onset is the last tick at
 which the detecting sum was zero.
 
 **The cause** is read from the residual's pattern between the onset and a diagnosis window of
@@ -36,7 +36,7 @@ import math
 from collections import deque
 from dataclasses import asdict, dataclass
 
-DRIFT = 2.0  # k, in sigma
+DRIFT = 4.0  # k, in sigma: 10 minutes of a nominal sine under 2 mV noise peaked at S = 4 (k = 3: 36, k = 2: 168)
 THRESHOLD = 30.0  # h, in sigma x ticks
 DIAGNOSIS_S = 1.5  # the pattern read after the onset before the cause is named
 SLACK_JUMP_DEG = 8.0
