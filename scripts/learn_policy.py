@@ -111,7 +111,7 @@ def main(argv=None) -> int:
 
     out = args.out or ROOT / "runs" / "learn-policy"
     out.mkdir(parents=True, exist_ok=True)
-    train = {"reference": "random", "episode_s": args.episode_s, "randomize": True}
+    train = {"reference": "random", "episode_s": args.episode_s, "randomize": True, "action": "duty"}
     t0 = time.perf_counter()
     pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
     try:
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
         rows.append({"reference": f"random x{len(held)} (held out, randomised)", "paper_pi": float(r[0].mean()),
                      "learned": float(r[1].mean())})
         for ref in () if args.skip_paper else ("staircase", "sine-0.05", "sine-0.1"):
-            r = evaluate_all(None, [paper_gains(ref), learned], [0], {"reference": ref}, 1)
+            r = evaluate_all(None, [paper_gains(ref), learned], [0], {"reference": ref, "action": "duty"}, 1)
             rows.append({"reference": ref, "paper_pi": float(r[0, 0]), "learned": float(r[1, 0])})
     finally:
         if pool:

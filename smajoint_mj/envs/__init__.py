@@ -20,8 +20,9 @@ from __future__ import annotations
 import gymnasium
 
 ENV_ID = "smajoint/Joint-v0"
+MAX_EPISODE_STEPS = 6000  # the staircase: 12 levels x 5 s (Section 4.3) at the 10 ms control period
 
-__all__ = ["ENV_ID", "register"]
+__all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "register"]
 
 
 def register() -> None:
@@ -32,7 +33,10 @@ def register() -> None:
         id=ENV_ID,
         entry_point="smajoint_mj.envs.env:JointEnv",
         vector_entry_point="smajoint_mj.envs.vector:JointVectorEnv",
-        # no max_episode_steps: the env truncates at its reference's length itself
+        # The env truncates at its episode's own length; the TimeLimit make() adds is the longest
+        # of the paper's references, the 60 s staircase (Fig. 9). A longer episode (a sine below
+        # 1/30 Hz, episode_s > 60) needs gym.make(..., max_episode_steps=N) or -1.
+        max_episode_steps=MAX_EPISODE_STEPS,
         disable_env_checker=False,
     )
 

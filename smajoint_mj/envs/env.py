@@ -24,7 +24,19 @@ import gymnasium as gym
 import numpy as np
 
 from smajoint_mj.core.params import ZERO_C_K, JointParams
-from smajoint_mj.envs.core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.envs.core import (
+    EnvConfig,
+    EpisodeOver,
+    Episodes,
+    action_bounds,
+    bundle_power_w,
+    check_actions,
+    held_temperature_k,
+    hold_wires,
+    observation_names,
+    to_actions,
+    to_duties,
+)
 from smajoint_mj.sim.joint import SimJoint
 from smajoint_mj.sim.model import load_model
 from smajoint_mj.sim.plant import SimPlant
@@ -124,18 +136,21 @@ class JointEnv(gym.Env):
     * v0: the first version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}  # 1 / dt at the default 10 ms period
 
     def __init__(self, render_mode: str | None = None, rrd: str | Path | None = None, rrd_video: bool = False,
                  **config) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.cfg = EnvConfig.make(**config)
+        self.dt = self.cfg.dt  # s per step: one control period
+        self.metadata = {**JointEnv.metadata, "render_fps": round(1.0 / self.dt)}  # a video plays in real time
         self.render_mode = render_mode
         self.episodes = Episodes(self.cfg, 1)
         self.observation_names = observation_names(self.cfg)
         self.observation_space = gym.spaces.Box(self.episodes.low, self.episodes.high, dtype=np.float32)
-        self.action_space = gym.spaces.Box(0.0, 1.0, (3 if self.cfg.fan_action else 2,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(*action_bounds(self.cfg), dtype=np.float32)
+        self.zero_duty = self.episodes.zero_duty
         self.rrd, self.rrd_video = rrd, bool(rrd_video)
         self.plant: SimPlant | None = None
         self.params = self.cfg.params
@@ -144,10 +159,13 @@ class JointEnv(gym.Env):
         self._rows: list[dict] = []
         self._episode = -1
         self._return = 0.0
+        self._over: str | None = "reset() was not called"
         self._renderer = None
 
     # --- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if isinstance(seed, np.integer):  # numpy's integers are seeds too
+            seed = int(seed)
         super().reset(seed=seed)
         self._write_recording()
         params, noise_seed = self.episodes.draw(0, self.np_random, options, vector=False)
@@ -158,21 +176,24 @@ class JointEnv(gym.Env):
         # An action acts at once (one period per action, as the vector env): no actuation delay.
         self.plant = SimPlant(params, SimJoint(params, model=self._models[key]), actuation_delay_s=0.0)
         self.plant.encoder._rng = np.random.default_rng(noise_seed)  # noise from the episode's seed
+        joint = self.plant.joint
+        hold_wires(joint.state.array, joint.wires.constants.array, held_temperature_k(params, self.episodes.init_duty[0]))
         self._theta_deg = math.degrees(self.plant.read().theta_rad)
         self.episodes.start(0, self._theta_deg)
         self._episode += 1
         self._return = 0.0
+        self._over = None
         return self._observe(), {"reference": self.episodes.kinds[0], "randomized": dict(self.episodes.overrides[0])}
 
     def step(self, action):
-        if self.plant is None:
-            raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        fan = bool(a[2] >= 0.5) if self.cfg.fan_action else True
+        if self._over is not None:
+            raise EpisodeOver(f"step() after {self._over}: call reset() first")
+        a = check_actions(action, self.action_space.low, self.action_space.high, None)
+        duties, fan = to_duties(a[None, :], self.cfg, self.zero_duty)
         ep, plant, joint = self.episodes, self.plant, self.plant.joint
         if self.rrd is not None:
-            self._record(a, fan)
-        plant.write(float(a[0]), float(a[1]), fan)  # clipped to [0, 1] and quantised to 8 bits
+            self._record(duties[0], bool(fan[0]))
+        plant.write(float(duties[0, 0]), float(duties[0, 1]), bool(fan[0]))  # quantised to 8 bits
         duties = joint.wires.duty.copy()  # applied at once (no actuation delay)
         energy = float(bundle_power_w(joint.wires.constants.array, duties).sum() * ep.period[0])
         plant.wait_until(joint.time_s + ep.period[0])  # one period: whole physics steps
@@ -181,14 +202,20 @@ class JointEnv(gym.Env):
         ep.advance(np.array([True]), np.array([theta_prev]), duties[None, :])
         temps = joint.state.temp - ZERO_C_K
         theta_true = math.degrees(joint.theta_rad)
-        r, term, trunc, err = ep.outcome(np.array([True]), np.array([self._theta_deg]), np.array([energy]),
-                                         temps[None, :], np.array([theta_true]))
+        r, term, trunc, err, terms = ep.outcome(np.array([True]), np.array([self._theta_deg]), np.array([energy]),
+                                                temps[None, :], np.array([theta_true]))
         self._return += float(r[0])
         info = {"error_deg": float(err[0]), "energy_j": energy, "theta_true_deg": theta_true,
-                "temp_left_c": float(temps[0]), "temp_right_c": float(temps[1])}
+                "temp_left_c": float(temps[0]), "temp_right_c": float(temps[1]),
+                **{k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in terms.items()}}
         if term[0] or trunc[0]:
+            self._over = "the episode was terminated (a safety limit)" if term[0] else "the episode was truncated (its end)"
             self._write_recording()
         return self._observe(), float(r[0]), bool(term[0]), bool(trunc[0]), info
+
+    def action_for_duties(self, duties) -> np.ndarray:
+        """The action that asks for ``duties`` (2,) (fan on): for policies that compute duties."""
+        return to_actions(duties, self.cfg, self.zero_duty)
 
     def render(self):
         if self.render_mode != "rgb_array" or self.plant is None:
@@ -222,14 +249,14 @@ class JointEnv(gym.Env):
                               s.sigma[0] * 1e-6, s.sigma[1] * 1e-6, math.degrees(j.theta_rad)]])
         return self.episodes.observe(np.array([self._theta_deg]), priv)[0]
 
-    def _record(self, a, fan) -> None:
+    def _record(self, duties, fan) -> None:
         """The row the experiments' loop records for this tick (before the step), for rerun."""
         ep = self.episodes
         t = float(ep.k[0] * ep.period[0])
         ref = float(ep.ref_now[0])
         self._rows.append({"time_s": t, "plant_time_s": self.plant.joint.time_s, "theta_deg": self._theta_deg,
                            "theta_ref_deg": ref, "error_deg": ref - self._theta_deg,
-                           "duty_left": float(np.clip(a[0], 0, 1)), "duty_right": float(np.clip(a[1], 0, 1)),
+                           "duty_left": float(duties[0]), "duty_right": float(duties[1]),
                            "fan": float(fan), **self.plant.telemetry()})
 
     def _write_recording(self) -> None:

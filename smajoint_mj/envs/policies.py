@@ -49,13 +49,17 @@ class FeedbackPolicy:
 
 
 def rollout(env, policy, seed: int | None = None, options: dict | None = None) -> dict:
-    """One episode of a single env under ``policy``: its return and what it cost."""
+    """One episode of a single env under ``policy`` (duties from observations, as
+    :class:`FeedbackPolicy`, whatever the env's action space): its return and what it cost."""
+    base = env.unwrapped
+    if base.cfg.normalize:
+        raise ValueError("rollout: a duty policy reads the angle and the reference in degrees (normalize=False)")
     obs, info = env.reset(seed=seed, options=options)
     policy.reset()
-    dt = float(env.unwrapped.episodes.period[0])
+    dt = base.dt
     total, sq, energy, steps, terminated = 0.0, 0.0, 0.0, 0, False
     while True:
-        obs, r, terminated, truncated, step_info = env.step(policy(obs, dt).astype(np.float32))
+        obs, r, terminated, truncated, step_info = env.step(base.action_for_duties(policy(obs, dt)))
         total += r
         sq += step_info["error_deg"] ** 2
         energy += step_info["energy_j"]

@@ -56,6 +56,11 @@ def default_length_s(name: str) -> float:
     return RANDOM_LENGTH_S
 
 
+def reference_bound_deg(amp_deg: float = SINE_AMPLITUDE_DEG) -> float:
+    """The largest |theta_ref| any reference reaches: the staircase's and the sines' 30 deg, or ``amp_deg``."""
+    return max(float(amp_deg), SINE_AMPLITUDE_DEG, max(abs(v) for v in STEP_LEVELS_DEG))
+
+
 def make_reference(name: str, rng: np.random.Generator, length_s: float,
                    amp_deg: float = SINE_AMPLITUDE_DEG) -> tuple[str, Callable[[float], float]]:
     """(the kind drawn, t -> theta_ref in deg). Only the random kinds draw from ``rng``."""

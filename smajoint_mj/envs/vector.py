@@ -22,8 +22,23 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from smajoint_mj.core.params import ZERO_C_K
 from smajoint_mj.core.sensor import Encoder
-from smajoint_mj.envs.core import EnvConfig, Episodes, bundle_power_w, observation_names
+from smajoint_mj.envs.core import (
+    EnvConfig,
+    EpisodeOver,
+    Episodes,
+    action_bounds,
+    bundle_power_w,
+    check_actions,
+    held_temperature_k,
+    hold_wires,
+    observation_names,
+    to_actions,
+    to_duties,
+)
 from smajoint_mj.sim.plant import BatchPlant
+
+
+AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED)
 
 
 class JointVectorEnv(VectorEnv):
@@ -73,16 +88,27 @@ class JointVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 8, **config) -> None:
-        if not (isinstance(num_envs, int) and num_envs >= 1):
+    def __init__(self, num_envs: int = 8, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 **config) -> None:
+        if isinstance(num_envs, bool) or not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in AUTORESET_MODES:
+            raise ValueError(f"autoreset_mode must be one of {', '.join(m.value for m in AUTORESET_MODES)} "
+                             f"(gymnasium.vector.AutoresetMode), got {autoreset_mode!r}")
         config.pop("render_mode", None)  # make_vec passes it; frames come from JointEnv
         self.cfg = EnvConfig.make(**config, vector=True)
-        self.num_envs = n = num_envs
+        self.dt = self.cfg.dt
+        self.metadata = {**JointVectorEnv.metadata, "autoreset_mode": mode}
+        self.num_envs = n = int(num_envs)
         self.episodes = Episodes(self.cfg, n)
+        self.zero_duty = self.episodes.zero_duty
         self.observation_names = observation_names(self.cfg)
         self.single_observation_space = gym.spaces.Box(self.episodes.low, self.episodes.high, dtype=np.float32)
-        self.single_action_space = gym.spaces.Box(0.0, 1.0, (3 if self.cfg.fan_action else 2,), dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(*action_bounds(self.cfg), dtype=np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
         base = self.cfg.params
@@ -92,7 +118,8 @@ class JointVectorEnv(VectorEnv):
         self.plant = BatchPlant([base] * n, actuation_delay_s=0.0, encoder=encoder)  # acts at once
         self.joint = self.plant.joint
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
-        self._autoreset = np.zeros(n, dtype=bool)
+        self._done = np.zeros(n, dtype=bool)  # the episode ended at the last step
+        self._started = False
         self._theta_deg = np.zeros(n)
         self.render_mode = None
         self.closed = False
@@ -100,27 +127,44 @@ class JointVectorEnv(VectorEnv):
     # --- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         n = self.num_envs
-        seeds = [seed + i for i in range(n)] if isinstance(seed, int) else (seed or [None] * n)
+        if isinstance(seed, np.integer):
+            seed = int(seed)
+        seeds = [seed + i for i in range(n)] if isinstance(seed, int) else (list(seed) if seed is not None else [None] * n)
         if len(seeds) != n:
             raise ValueError(f"seed list must have {n} entries, got {len(seeds)}")
+        seeds = [int(s) if isinstance(s, np.integer) else s for s in seeds]
         options = dict(options or {})
-        mask = options.pop("reset_mask", np.ones(n, dtype=bool))
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,) and mask.any()):
+            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({n},) with a True entry, "
+                             f"got {mask!r}")
+        elif not self._started and not mask.all():
+            raise ValueError("the first reset() resets every sub-environment: no reset_mask")
         for i in np.flatnonzero(mask):
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
         infos = self._reset_envs(mask, options)
-        self._autoreset[mask] = False
+        self._done[mask] = False
+        self._started = True
         return self._observe(), infos
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
-        ep, joint, n = self.episodes, self.joint, self.num_envs
-        resetting = self._autoreset.copy()
+        if not self._started:
+            raise EpisodeOver("step() before reset(): call reset() first")
+        n = self.num_envs
+        mode = self.metadata["autoreset_mode"]
+        if mode == AutoresetMode.DISABLED and self._done.any():
+            raise EpisodeOver(f"step() after the episode of sub-env(s) {np.flatnonzero(self._done).tolist()} ended "
+                              "(autoreset disabled): reset them first, reset(options={'reset_mask': ...})")
+        a = check_actions(actions, self.single_action_space.low, self.single_action_space.high, n)
+        ep, joint = self.episodes, self.joint
+        resetting = self._done.copy()  # NEXT_STEP: they reset now, their action is ignored
         stepping = ~resetting
-        fan = (a[:, 2] >= 0.5) if self.cfg.fan_action else np.ones(n, dtype=bool)
-        commands = a[:, :2].copy()
+        commands, fan = to_duties(a, self.cfg, self.zero_duty)
         commands[resetting] = 0.0  # a sub-env that resets this step is not driven
-        self.plant.write(commands[:, 0], commands[:, 1], fan.astype(float))  # clipped, 8 bits, at once
+        self.plant.write(commands[:, 0], commands[:, 1], fan.astype(float))  # 8 bits, at once
         duties = joint.wires.duty.reshape(n, 2).copy()
         power = bundle_power_w(joint.wires.constants.array, joint.wires.duty).reshape(n, 2).sum(axis=1)
         energy = power * ep.period
@@ -130,14 +174,18 @@ class JointVectorEnv(VectorEnv):
         self._theta_deg = np.degrees(self.plant.read().theta_rad)
         ep.advance(stepping, theta_prev, duties)
         temps = joint.wires.state.temp.reshape(n, 2) - ZERO_C_K
-        r, term, trunc, err = ep.outcome(stepping, self._theta_deg, energy, temps, np.degrees(theta_true))
+        r, term, trunc, err, terms = ep.outcome(stepping, self._theta_deg, energy, temps, np.degrees(theta_true))
         infos = {"error_deg": err, "energy_j": energy, "theta_true_deg": np.degrees(theta_true),
-                 "temp_left_c": temps[:, 0].copy(), "temp_right_c": temps[:, 1].copy()}
+                 "temp_left_c": temps[:, 0].copy(), "temp_right_c": temps[:, 1].copy(), **terms}
         infos.update({f"_{k}": stepping.copy() for k in list(infos)})
         if resetting.any():
             self._reset_envs(resetting, {})  # NEXT_STEP autoreset: reward 0, not terminated
-        self._autoreset = term | trunc
+        self._done = term | trunc
         return self._observe(), r, term, trunc, infos
+
+    def action_for_duties(self, duties) -> np.ndarray:
+        """The actions (N, dim) that ask for ``duties`` (N, 2) (fan on): for policies that compute duties."""
+        return to_actions(duties, self.cfg, self.zero_duty)
 
     def close_extras(self, **kwargs) -> None:
         self.plant.close()  # zero duty
@@ -147,9 +195,14 @@ class JointVectorEnv(VectorEnv):
         joint, ep = self.joint, self.episodes
         idx = np.flatnonzero(mask)
         kinds = np.array([""] * self.num_envs, dtype=object)
+        w = joint.wires
         for i in idx:
             params, noise_seed = ep.draw(i, self._rngs[i], options, vector=True)
             joint.reset_joint(i, params.si())  # pose at rest, fresh wires with this episode's constants
+            cols = slice(2 * i, 2 * i + 2)
+            state = w.state.array[:, cols]
+            hold_wires(state, w.constants.array[:, cols], held_temperature_k(params, ep.init_duty[i]))
+            w.state.array[:, cols] = state
             self._encoders[i] = Encoder(params.sensor)
             self._encoders[i]._rng = np.random.default_rng(noise_seed)
             kinds[i] = ep.kinds[i]
@@ -167,4 +220,3 @@ class JointVectorEnv(VectorEnv):
             priv = np.column_stack([s.temp.reshape(n, 2) - ZERO_C_K, s.xi.reshape(n, 2),
                                     s.sigma.reshape(n, 2) * 1e-6, np.degrees(self.joint.theta_rad)])
         return self.episodes.observe(self._theta_deg, priv)
-
