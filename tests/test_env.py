@@ -30,7 +30,7 @@ def test_check_env_and_spaces():
     check_env(env.unwrapped)
     assert env.observation_space.dtype == np.float32 and env.observation_space.shape == (14,)  # 2 + 3 x history 4
     assert env.action_space.dtype == np.float32 and env.action_space.shape == (2,)
-    assert (env.action_space.low == 0).all() and (env.action_space.high == 1).all()
+    assert (env.action_space.low == -1).all() and (env.action_space.high == 1).all()  # symmetric (SB3's advice)
     names = env.unwrapped.observation_names
     assert names[:2] == ["theta_deg", "theta_ref_deg"] and names[-1] == "duty_right_prev4"
     obs, _ = env.reset(seed=0)
@@ -40,8 +40,8 @@ def test_check_env_and_spaces():
     assert priv.observation_names[-7:] == ["temp_left_c", "temp_right_c", "xi_left", "xi_right",
                                            "stress_left_mpa", "stress_right_mpa", "theta_true_deg"]
     check_env(priv)
-    o, _ = priv.reset(seed=1)
-    assert o[-7] == pytest.approx(20.0, abs=1e-4) and o[-5] == 1.0  # starts at T_0 (Table 2), martensite
+    o, _ = JointEnv(privileged=True, random_start=False).reset(seed=1)
+    assert o[-7] == pytest.approx(20.0, abs=1e-4) and o[-5] == 1.0  # a cold start is at T_0 (Table 2), martensite
 
 
 def _episode(env, seed, steps=120):
@@ -49,7 +49,7 @@ def _episode(env, seed, steps=120):
     rng = np.random.default_rng(seed)
     out = [obs]
     for _ in range(steps):
-        obs, r, term, trunc, _ = env.step(rng.uniform(0, 1, 2).astype(np.float32))
+        obs, r, term, trunc, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
         out.append(np.append(obs, r))
         if term or trunc:
             break
@@ -69,7 +69,7 @@ def test_fixed_seed_gives_the_same_episode():
 
 def test_domain_randomisation_changes_the_plant_in_range():
     ranges = {"drive.supply_voltage_v": (4.0, 5.0), "wire.prestress_mpa": (30.0, 70.0)}
-    env = JointEnv(reference="sine-0.1", randomize=ranges, privileged=True)
+    env = JointEnv(reference="sine-0.1", randomize=ranges, privileged=True, action="duty", random_start=False)
     heat = []
     for seed in range(5):
         _, info = env.reset(seed=seed)
@@ -146,7 +146,7 @@ def test_reward_falls_as_the_error_grows():
     assert violation([[151.0, 20.0]], [0.0]).all() and violation([[20.0, 20.0]], [95.0]).all()
     assert not violation([[140.0, 140.0]], [80.0]).any()
     # in the env: at rest at 0 deg, the staircase's 10 deg first level costs more than a sine starting at 0
-    far, near = JointEnv(reference="staircase"), JointEnv(reference="sine-0.05")
+    far, near = (JointEnv(reference=r, action="duty", random_start=False) for r in ("staircase", "sine-0.05"))
     far.reset(seed=0)
     near.reset(seed=0)
     zero = np.zeros(2, np.float32)
@@ -155,16 +155,17 @@ def test_reward_falls_as_the_error_grows():
 
 
 def test_safety_violation_terminates_and_length_truncates():
-    env = JointEnv(reference="sine-0.1", privileged=True)
+    env = JointEnv(reference="sine-0.1", privileged=True, random_start=False)
     env.reset(seed=0)
-    full = np.array([1.0, 0.0], np.float32)
+    full = np.array([1.0, -1.0], np.float32)
     steps, term = 0, False
     while not term and steps < 400:
         obs, r, term, trunc, info = env.step(full)
         steps += 1
     assert term and not trunc and info["temp_left_c"] > 150.0  # full duty heats past 150 degC
     assert 0.5 < steps * 0.01 < 2.5  # measured: 0.91 s to 151 degC at full duty
-    assert r < -2.0 * (2000 - steps) + 1e-9  # the violation costs 2 per remaining step
+    c_max = 0.01 * 120.0**2 + 0.1 * 2 * 40.0  # + the full-duty energy of a step
+    assert info["reward_termination"] < -c_max * (2000 - steps)  # the violation costs c_max per remaining step
     env = JointEnv(reference="staircase", episode_s=0.2)
     env.reset(seed=0)
     flags = [env.step(np.zeros(2, np.float32))[2:4] for _ in range(20)]
@@ -176,7 +177,7 @@ def test_env_is_the_experiments_plant():
     the board's sample-to-pin latency (an env action acts at once)."""
     p = JointParams().with_overrides({"control": {"actuation_delay_s": 0.0}})
     rec = run_experiment("step", SimPlant(p), p, duration=10.0).recording
-    env = JointEnv(reference="staircase", episode_s=10.0)
+    env = JointEnv(reference="staircase", episode_s=10.0, action="duty", random_start=False)
     obs, _ = env.reset(seed=0)
     pi = AntagonisticPI(0.125, 0.0004)  # Section 4.3
     theta = [obs[0]]
@@ -202,7 +203,7 @@ def test_vector_env_equals_single_envs():
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(130):  # 50-step episodes: two autoresets on the way
-        a = rng.uniform(0, 1, (n, 2)).astype(np.float32)
+        a = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
         rv, rs = vec.step(a), singles.step(a)
         worst = max(worst, float(np.abs(rv[0] - rs[0]).max()))
         np.testing.assert_allclose(rv[1], rs[1], atol=1e-6)
@@ -224,8 +225,8 @@ def test_render_rgb_array():
     except RuntimeError as err:  # no headless OpenGL on this machine
         pytest.skip(str(err))
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 5
-    for _ in range(100):
-        env.step(np.array([1.0, 0.0], np.float32))
+    for _ in range(50):  # 0.5 s of full duty: the joint turns before the wire reaches 150 degC
+        env.step(np.array([1.0, -1.0], np.float32))
     assert np.abs(env.render().astype(int) - frame).sum() > 0  # the joint turned
     env.close()
 
@@ -234,7 +235,7 @@ def test_render_rgb_array():
 def test_rrd_recording(tmp_path):
     env = JointEnv(reference="staircase", episode_s=0.3, rrd=tmp_path / "env.rrd")
     env.reset(seed=0)
-    while not env.step(np.array([0.5, 0.0], np.float32))[3]:
+    while not env.step(np.array([0.5, -1.0], np.float32))[3]:
         pass
     env.close()
     assert (tmp_path / "env-000.rrd").stat().st_size > 10_000

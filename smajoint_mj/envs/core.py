@@ -456,6 +456,7 @@ class Episodes:
         self.duty_hist = np.zeros((n, span, 2))
         self.k = np.zeros(n, dtype=np.int64)  # env steps taken in the episode
         self.n_steps = np.ones(n, dtype=np.int64)
+        self.max_steps: int | None = None  # a TimeLimit's (the vector env's max_episode_steps)
         self.period = np.full(n, cfg.dt)  # env step length (whole physics steps)
         self.refs: list[Callable[[float], float]] = [lambda t: 0.0] * n
         self.kinds = [""] * n
@@ -492,6 +493,8 @@ class Episodes:
         self.init_duty[i] = start if cfg.random_start else 0.0
         self.period[i] = cfg.substeps(params) * params.sim.timestep_s
         self.n_steps[i] = max(1, round(length / self.period[i]))
+        if self.max_steps is not None:
+            self.n_steps[i] = min(self.n_steps[i], self.max_steps)
         self.worst_cost[i] = worst_step_cost(cfg.weights, cfg.safety, cfg.e_max_deg,
                                              2.0 * float(wire_power(1.0, params)) * self.period[i])
         return params, noise_seed
@@ -525,10 +528,11 @@ class Episodes:
     def advance(self, mask: np.ndarray, theta_prev_deg: np.ndarray, duties: np.ndarray) -> None:
         """Sub-envs ``mask`` took a step from ``theta_prev_deg`` with ``duties`` (N, 2): move the clocks."""
         idx = np.flatnonzero(mask)
-        self.theta_hist[idx] = np.roll(self.theta_hist[idx], 1, axis=1)
-        self.theta_hist[idx, 0] = theta_prev_deg[idx]
-        self.duty_hist[idx] = np.roll(self.duty_hist[idx], 1, axis=1)
-        self.duty_hist[idx, 0] = duties[idx]
+        rows = slice(None) if len(idx) == self.n else idx  # a slice shifts in place, without copies
+        self.theta_hist[rows, 1:] = self.theta_hist[rows, :-1]
+        self.theta_hist[rows, 0] = theta_prev_deg[rows]
+        self.duty_hist[rows, 1:] = self.duty_hist[rows, :-1]
+        self.duty_hist[rows, 0] = duties[rows]
         if self.observer is not None:  # the observer sees what a board sees: the duties sent, the angle measured
             self.observer.step(mask, duties, theta_prev_deg, self.period[0])
         self.k[idx] += 1

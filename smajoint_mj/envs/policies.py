@@ -68,3 +68,66 @@ def rollout(env, policy, seed: int | None = None, options: dict | None = None) -
             break
     return {"reference": info["reference"], "return": total, "rmse_deg": float(np.sqrt(sq / steps)),
             "energy_j": energy, "steps": steps, "terminated": bool(terminated)}
+
+
+# --- the worst policies: what the reward must not pay for ---------------------------------------
+WORST_REFERENCES = ("staircase", "sine-0.05", "sine-0.1", "random-steps", "random-sines", "random-smooth")
+WORST_POLICIES = ("nothing", "safe duty", "full duty", "full left", "bang-bang", "random")
+
+
+def worst_actions(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Each policy's action for its sub-envs (row i runs WORST_POLICIES[i % len(WORST_POLICIES)]), in the
+    default symmetric space: -1 = off, 0 = the safe duty, 1 = full duty."""
+    n = len(obs)
+    a = np.empty((n, 2))
+    for p, policy in enumerate(WORST_POLICIES):
+        rows = np.arange(p, n, len(WORST_POLICIES))
+        if policy == "nothing":
+            a[rows] = -1.0
+        elif policy == "safe duty":
+            a[rows] = 0.0
+        elif policy == "full duty":
+            a[rows] = 1.0
+        elif policy == "full left":
+            a[rows] = [1.0, -1.0]
+        elif policy == "bang-bang":  # full duty on the side the error asks for, none on the other
+            left = obs[rows, 1] > obs[rows, 0]
+            a[rows] = np.where(left[:, None], [1.0, -1.0], [-1.0, 1.0])
+        else:
+            a[rows] = rng.uniform(-1.0, 1.0, (len(rows), 2))
+    return a.astype(np.float32)
+
+
+def worst_policy_table(seed: int = 100, **env_kwargs) -> dict:
+    """Every policy of :data:`WORST_POLICIES` on every reference of :data:`WORST_REFERENCES`, in one
+    vector env: each sub-env's first episode (its return, RMSE, whether it ended early), the largest
+    step cost / c_max, whether the terms in info add up to the reward."""
+    from smajoint_mj.envs.core import REWARD_TERMS
+    from smajoint_mj.envs.vector import JointVectorEnv
+
+    n = len(WORST_REFERENCES) * len(WORST_POLICIES)
+    env = JointVectorEnv(n, **env_kwargs)
+    env.reset(seed=seed)
+    for r, ref in enumerate(WORST_REFERENCES):
+        mask = np.zeros(n, bool)
+        mask[r * len(WORST_POLICIES):(r + 1) * len(WORST_POLICIES)] = True
+        obs, _ = env.reset(seed=[seed + i for i in range(n)], options={"reference": ref, "reset_mask": mask})
+    rng = np.random.default_rng(0)
+    live = np.ones(n, bool)  # in its first episode (a finished one autoresets and is ignored)
+    total, ended_early, rmse = np.zeros(n), np.zeros(n, bool), np.zeros(n)
+    worst_ratio, sums_ok = 0.0, True
+    c_max = env.episodes.worst_cost.copy()
+    while live.any():
+        obs, rew, term, trunc, info = env.step(worst_actions(obs, rng))
+        terms = sum(info[f"reward_{k}"] for k in REWARD_TERMS)
+        sums_ok &= bool(np.allclose(terms, rew, rtol=0, atol=1e-9))
+        step_cost = -(rew - info["reward_termination"])
+        worst_ratio = max(worst_ratio, float((step_cost[live] / c_max[live]).max()))
+        total += np.where(live, rew, 0.0)
+        rmse = np.where(live, info["rmse_deg"], rmse)
+        ended_early |= live & term
+        live &= ~(term | trunc)
+    shape = (len(WORST_REFERENCES), len(WORST_POLICIES))
+    env.close()
+    return {"return": total.reshape(shape), "rmse_deg": rmse.reshape(shape), "early": ended_early.reshape(shape),
+            "worst_ratio": worst_ratio, "sums_ok": sums_ok}

@@ -37,7 +37,6 @@ from smajoint_mj.envs.core import (
 )
 from smajoint_mj.sim.plant import BatchPlant
 
-
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED)
 
 
@@ -89,7 +88,7 @@ class JointVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 8, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 **config) -> None:
+                 max_episode_steps: int | None = None, **config) -> None:
         if isinstance(num_envs, bool) or not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         try:
@@ -105,6 +104,11 @@ class JointVectorEnv(VectorEnv):
         self.metadata = {**JointVectorEnv.metadata, "autoreset_mode": mode}
         self.num_envs = n = int(num_envs)
         self.episodes = Episodes(self.cfg, n)
+        if max_episode_steps is not None and max_episode_steps != -1:  # make_vec passes the spec's: the TimeLimit
+            if isinstance(max_episode_steps, bool) or not (isinstance(max_episode_steps, (int, np.integer))
+                                                           and max_episode_steps >= 1):
+                raise ValueError(f"max_episode_steps must be an integer >= 1 (or -1: none), got {max_episode_steps!r}")
+            self.episodes.max_steps = int(max_episode_steps)
         self.zero_duty = self.episodes.zero_duty
         self.observation_names = observation_names(self.cfg)
         self.single_observation_space = gym.spaces.Box(self.episodes.low, self.episodes.high, dtype=np.float32)
