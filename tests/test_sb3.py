@@ -107,3 +107,26 @@ def test_ppo_trains_through_the_adapter(tmp_path):
     model.save(tmp_path / "ppo")
     assert (tmp_path / "ppo.zip").stat().st_size > 1000
     venv.close()
+
+
+@pytest.mark.parametrize("algo", ["PPO", "SAC"])
+def test_the_exported_policy_acts_as_sb3_predicts(tmp_path, algo):
+    """policy.npz (numpy only) gives model.predict(obs, deterministic=True)'s actions."""
+    import stable_baselines3
+
+    from smajoint_mj.envs.learned import load_policy
+    from smajoint_mj.envs.sb3 import JointSB3VecEnv, export_policy
+
+    cfg = {"observer": True, "history": 4, "history_stride": 5, "normalize": True, "episode_s": 1.0}
+    venv = JointSB3VecEnv(8, **cfg)
+    model = getattr(stable_baselines3, algo)("MlpPolicy", venv, seed=0, device="cpu",
+                                             policy_kwargs={"net_arch": [16, 16]})
+    policy, env_config, meta = load_policy(export_policy(model, tmp_path / "policy.npz", cfg, {"algo": algo}))
+    assert env_config == cfg and meta == {"algo": algo}
+    venv.seed(1)
+    obs = venv.reset()
+    for _ in range(20):
+        expected, _ = model.predict(obs, deterministic=True)
+        np.testing.assert_allclose(policy(obs), expected, atol=1e-5)  # float32 torch against float64 numpy
+        venv.step_async(venv.action_space.sample()[None].repeat(8, axis=0))
+        obs = venv.step_wait()[0]

@@ -132,3 +132,30 @@ def _merge(a: dict, b: dict) -> dict:
         out[key] = base
         out[f"_{key}"] = out.get(f"_{key}", np.zeros_like(mask)) | mask
     return out
+
+
+def export_policy(model, path, env_config: dict, meta: dict | None = None):
+    """Write ``model``'s deterministic actor (PPO/A2C: the Gaussian's mean, clipped; SAC/TD3: the
+    squashed mean) as ``policy.npz`` (:mod:`smajoint_mj.envs.learned`): numpy only from then on.
+    ``env_config``: the keyword arguments of the env it was trained on."""
+    import torch
+
+    from smajoint_mj.envs.learned import MlpPolicy, save_policy
+
+    policy = model.policy
+    if hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # SAC (TD3's actor has mu as a Sequential)
+        body, head, squash = policy.actor.latent_pi, policy.actor.mu, "Tanh"
+    elif hasattr(policy, "mlp_extractor"):  # PPO, A2C
+        body, head, squash = policy.mlp_extractor.policy_net, policy.action_net, "Identity"
+    else:
+        raise ValueError(f"export_policy: no MLP actor in {type(policy).__name__}")
+    weights, biases, acts = [], [], []
+    for layer in [*body, head]:
+        if isinstance(layer, torch.nn.Linear):
+            weights.append(layer.weight.detach().cpu().numpy().astype(float))
+            biases.append(layer.bias.detach().cpu().numpy().astype(float))
+            acts.append("Identity")
+        else:
+            acts[-1] = type(layer).__name__  # the activation after the last linear layer
+    acts[-1] = squash
+    return save_policy(path, MlpPolicy(weights, biases, acts), env_config, meta)
