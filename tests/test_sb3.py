@@ -22,14 +22,19 @@ from smajoint_mj.envs.env import JointEnv
 SB3_REASON = "needs stable-baselines3 and torch (pip install torch==2.13.0, then pip install -e '.[rl]')"
 
 
-@pytest.fixture(autouse=True)
-def _needs_sb3():
+def require_sb3() -> None:
+    """Skip (one reason) where stable-baselines3 or torch is missing; fail under SMAJOINT_REQUIRE_SB3=1."""
     missing = [m for m in ("stable_baselines3", "torch") if importlib.util.find_spec(m) is None]
     if not missing:
         return
     if os.environ.get("SMAJOINT_REQUIRE_SB3") == "1":
         pytest.fail(f"SMAJOINT_REQUIRE_SB3=1 but {SB3_REASON}; missing: {', '.join(missing)}", pytrace=False)
     pytest.skip(SB3_REASON)
+
+
+@pytest.fixture(autouse=True)
+def _needs_sb3():
+    require_sb3()
 
 
 def test_sb3_check_env_passes_without_warnings():

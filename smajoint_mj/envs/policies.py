@@ -6,6 +6,11 @@ with kC = kI / kP) read from the observation, widened by two terms a search may 
 derivative gain on the error and a common bias duty that keeps both wires warm, both added to
 each side's u before its saturation. With ``kd = bias = 0`` it is the paper's controller. Gains
 may differ per sub-environment (a population).
+
+:func:`rollout` runs one episode of a single env, :func:`evaluate` the same seeded episodes of
+a vector env under any policy (the comparisons of scripts/learn_policy.py and
+scripts/train_sb3.py), and :func:`worst_policy_table` the worst policies there are (nothing,
+full duty, bang-bang, random) on every reference: the check that no early end pays.
 """
 from __future__ import annotations
 
@@ -131,3 +136,29 @@ def worst_policy_table(seed: int = 100, **env_kwargs) -> dict:
     env.close()
     return {"return": total.reshape(shape), "rmse_deg": rmse.reshape(shape), "early": ended_early.reshape(shape),
             "worst_ratio": worst_ratio, "sums_ok": sums_ok}
+
+
+# --- evaluation: any policy, the same episodes ----------------------------------------------------
+def evaluate(make_policy, seeds, env_kwargs: dict, duties: bool = False) -> dict[str, np.ndarray]:
+    """Each seed's first episode in one vector env (sub-env i seeded ``seeds[i]``), under the policy
+    ``make_policy(n)`` returns: ``policy(obs (n, dim), dt) -> (n, 2)`` actions, or duties when
+    ``duties`` (converted by the env's ``action_for_duties``, so any action space serves). The
+    episode a seed draws (plant, reference, start) does not depend on the observation or action
+    options, so policies with different ``env_kwargs`` meet the same episodes. Returns each
+    episode's return, tracking RMSE (deg) and whether it ended early."""
+    from smajoint_mj.envs.vector import JointVectorEnv
+
+    n = len(seeds)
+    env = JointVectorEnv(n, **env_kwargs)
+    policy = make_policy(n)
+    obs, _ = env.reset(seed=[int(s) for s in seeds])
+    total, rmse, early, live = np.zeros(n), np.zeros(n), np.zeros(n, bool), np.ones(n, bool)
+    while live.any():  # a finished sub-env autoresets on its next step: ignored from then on
+        out = policy(obs, env.dt)
+        obs, r, term, trunc, info = env.step(env.action_for_duties(out) if duties else out)
+        total += np.where(live, r, 0.0)
+        rmse = np.where(live, info["rmse_deg"], rmse)
+        early |= live & term
+        live &= ~(term | trunc)
+    env.close()
+    return {"return": total, "rmse_deg": rmse, "terminated": early}

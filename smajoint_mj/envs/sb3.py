@@ -22,8 +22,9 @@ in one batched model), with SB3's conventions, which differ from gymnasium's:
   and as gymnasium's int seed does for the vector env. With the same seed, the adapter's
   transitions are a ``DummyVecEnv`` of N ``JointEnv`` (tests/test_sb3.py checks it).
 
-stable-baselines3 is imported by this module only: the package works without it
-(``pip install -e '.[rl]'`` installs it, with the CPU build of torch).
+stable-baselines3 is imported by this module only, and only if it is there: the package works
+without it, and making the adapter then says what to install (``pip install torch==2.13.0``,
+then ``pip install -e '.[rl]'``).
 """
 from __future__ import annotations
 
@@ -33,8 +34,11 @@ import numpy as np
 
 try:
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-except ImportError as err:  # one line, the fix in it
-    raise ImportError(f"smajoint_mj.envs.sb3 needs stable-baselines3: pip install -e '.[rl]' ({err})") from None
+
+    MISSING = None
+except ImportError as err:  # the module still imports (the docs build documents it); using it says why not
+    VecEnv, MISSING = object, (f"smajoint_mj.envs.sb3 needs stable-baselines3 and torch: pip install torch==2.13.0, "
+                               f"then pip install -e '.[rl]' ({err})")
 
 from smajoint_mj.envs.vector import JointVectorEnv
 
@@ -43,6 +47,8 @@ class JointSB3VecEnv(VecEnv):
     """N ``smajoint/Joint-v0`` joints as one SB3 ``VecEnv``; ``**config``: ``JointEnv``'s keyword arguments."""
 
     def __init__(self, num_envs: int = 64, **config) -> None:
+        if MISSING:
+            raise ImportError(MISSING)
         config.pop("autoreset_mode", None)  # SB3 resets in the same step: the adapter does it
         self.venv = JointVectorEnv(num_envs, autoreset_mode="Disabled", **config)
         super().__init__(self.venv.num_envs, self.venv.single_observation_space, self.venv.single_action_space)
