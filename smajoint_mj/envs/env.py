@@ -76,39 +76,55 @@ class JointEnv(gym.Env):
 
     .. rubric:: Action Space
 
-    ``Box(0, 1, (2,), float32)``: the left and right duties (clipped to [0, 1]). With
-    ``fan_action=True`` a third entry switches the fan (on at >= 0.5); otherwise the fan is
-    always on, as in Section 4.
+    ``Box(-1, 1, (2,), float32)``: the left and right drive, 0 the safe duty
+    (:func:`~smajoint_mj.envs.core.safe_duty`, 0.20: it holds a wire below A_s even with half the
+    design's convection), -1 off, 1 full duty, linear in between; ``action="duty"`` gives
+    ``Box(0, 1)``, the duties themselves. An action outside the space, of the wrong shape, NaN
+    or None is a one-line ``ValueError``. With ``fan_action=True`` a third entry switches the
+    fan (on at >= 0, or >= 0.5 for duties); otherwise the fan is always on, as in Section 4.
+    ``env.action_for_duties(duties)`` is the action that applies given duties.
 
     .. rubric:: Observation Space
 
     ``Box(float32)`` with the names in ``env.unwrapped.observation_names``
     (:func:`~smajoint_mj.envs.core.observation_names`): the measured (quantised) angle, the
-    reference, the last ``history`` (4) measured angles and the last ``history`` duty pairs, in
-    deg and duty; 14 entries by default. ``privileged=True`` appends the true wire temperatures,
-    phase fractions, stresses and angle: simulation only, not measurable on the hardware (for
-    asymmetric actor-critic training).
+    reference, the last ``history`` (4) measured angles and the last ``history`` duty pairs
+    (``history_stride`` steps apart, 1 by default), in deg and duty; 14 entries by default.
+    ``preview_s=(0.5, ...)`` adds the reference that far ahead, ``observer=True`` the
+    wire-model observer's estimate of the wire temperatures, phases and stresses
+    (:class:`~smajoint_mj.envs.observer.WireObserver`), ``time_left=True`` the share of the
+    episode left, ``privileged=True`` the true wire temperatures, phase fractions, stresses and
+    angle: simulation only, not measurable on the hardware (for asymmetric actor-critic
+    training). ``normalize=True`` scales every entry to about [-1, 1]
+    (:data:`~smajoint_mj.envs.core.OBS_SCALES`).
 
     .. rubric:: Rewards
 
     ``r = -(0.01/deg^2 e^2 + 1.0/J E + 0.1/degC sum max(0, T - 110 degC))`` per step, with e the
     measured tracking error at the end of the step, E the electrical energy both bundles drew
-    during it and T the wire temperatures (:func:`~smajoint_mj.envs.core.reward`; weights and
-    limit in ``weights=``, :class:`~smajoint_mj.envs.core.RewardWeights`).
+    during it and T the wire temperatures (:func:`~smajoint_mj.envs.core.step_costs`; weights
+    and limit in ``weights=``, :class:`~smajoint_mj.envs.core.RewardWeights`). Each term is
+    bounded, so a step costs at most c_max (152.2, :func:`~smajoint_mj.envs.core.worst_step_cost`);
+    the step that ends an episode early also pays c_max per step left, so ending early never
+    pays. ``info`` has each term (``reward_tracking``, ``reward_energy``, ``reward_heat``,
+    ``reward_termination``), the episode's RMSE so far (``rmse_deg``) and ``is_success`` (that
+    RMSE at most ``success_rmse_deg``, 2 deg).
 
     .. rubric:: Starting State
 
-    The joint at rest at 0 deg with both wires at ambient temperature, martensite, under the
-    pre-stress (the paper's cold start); the reference and any randomised parameters are drawn
-    from the seed at ``reset`` (same seed, same plant, same reference, same episode).
+    The joint at rest at 0 deg, both wires martensite under the pre-stress, each held at a duty
+    drawn in [0, safe duty] in its steady state (the duty history shows it); ``random_start=False``
+    is the paper's cold start at ambient. The reference, any randomised parameters and the start
+    are drawn from the seed at ``reset`` (same seed, same plant, same reference, same episode).
 
     .. rubric:: Episode End
 
     *Terminated*: a safety violation, a wire above 150 degC or the joint beyond +-90 deg (true
-    angle; ``safety=``, :class:`~smajoint_mj.envs.core.SafetyLimits`); it also costs 2 per
-    remaining step, so ending early never pays. *Truncated*: at the episode length
-    (``episode_s``, default the reference's own: the 60 s staircase, two periods of a sine,
-    20 s for a random reference).
+    angle; ``safety=``, :class:`~smajoint_mj.envs.core.SafetyLimits`), charged c_max per
+    remaining step. *Truncated*: at the episode length (``episode_s``, default the reference's
+    own: the 60 s staircase, two periods of a sine, 20 s for a random reference); the registered
+    spec's ``max_episode_steps`` is 6000, the staircase's. A ``step()`` after the end raises
+    :class:`~smajoint_mj.envs.core.EpisodeOver`.
 
     .. rubric:: Arguments
 
@@ -124,8 +140,10 @@ class JointEnv(gym.Env):
       pre-stress 40-60 MPa, R_0 +-10 %, supply 4.3-4.7 V, A_s 77-83 degC). Both ends of every
       range are checked like a ``--set``: one line on error.
     * ``params`` (a :class:`~smajoint_mj.core.params.JointParams` or a mapping of overrides),
-      ``episode_s``, ``history``, ``privileged``, ``fan_action``, ``amp_deg`` (random references
-      stay within +-amp, default 30 deg), ``weights``, ``safety``.
+      ``episode_s``, ``history``, ``history_stride``, ``observer``, ``preview_s``, ``time_left``,
+      ``privileged``, ``normalize``, ``action``, ``fan_action``, ``random_start``, ``amp_deg``
+      (random references stay within +-amp, default 30 deg), ``success_rmse_deg``, ``weights``,
+      ``safety``.
     * ``render_mode="rgb_array"``: ``render()`` returns a (240, 320, 3) uint8 frame from
       MuJoCo's offscreen renderer (EGL or OSMesa, headless).
     * ``rrd="runs/env.rrd"`` writes every episode as a rerun recording (``runs/env-000.rrd``,
@@ -133,7 +151,8 @@ class JointEnv(gym.Env):
 
     .. rubric:: Version History
 
-    * v0: the first version.
+    * v0: the first version; since then (same id, not yet released): the bounded reward with the
+      termination term, the symmetric action space, the random start, the observation options.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}  # 1 / dt at the default 10 ms period

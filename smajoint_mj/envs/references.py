@@ -57,7 +57,7 @@ def default_length_s(name: str) -> float:
 
 
 def reference_bound_deg(amp_deg: float = SINE_AMPLITUDE_DEG) -> float:
-    """The largest |theta_ref| any reference reaches: the staircase's and the sines' 30 deg, or ``amp_deg``."""
+    """The largest ``abs(theta_ref)`` any reference reaches: the staircase's and the sines' 30 deg, or ``amp_deg``."""
     return max(float(amp_deg), SINE_AMPLITUDE_DEG, max(abs(v) for v in STEP_LEVELS_DEG))
 
 

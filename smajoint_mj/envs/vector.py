@@ -4,8 +4,8 @@
 
 Sub-environment ``i`` behaves as ``JointEnv`` would with seed ``seed + i`` (gymnasium's
 convention for an int seed), and autoresets on the step after its episode ended (gymnasium's
-default ``NEXT_STEP`` mode), so its rollout equals a ``SyncVectorEnv`` of N single envs
-(tests/test_env.py checks it). All N step together through one batched plant
+default ``NEXT_STEP`` mode; ``autoreset_mode="Disabled"`` leaves resets to the caller), so its
+rollout equals a ``SyncVectorEnv`` of N single envs (tests/test_env.py checks it). All N step together through one batched plant
 (:class:`~smajoint_mj.sim.plant.BatchPlant`, ``write``, ``wait_until``, ``read``: the experiments' tick),
 one compiled call per control period for all of them. As in ``JointEnv``, an action acts at once:
 no actuation delay (``control.actuation_delay_s`` is 0 here). A sub-environment that resets alone
@@ -54,7 +54,8 @@ class JointVectorEnv(VectorEnv):
 
     .. rubric:: Action Space
 
-    ``Box(0, 1, (N, 2), float32)`` (``(N, 3)`` with ``fan_action=True``): each sub-env's duties.
+    ``Box(-1, 1, (N, 2), float32)`` (``(N, 3)`` with ``fan_action=True``; ``Box(0, 1)`` with
+    ``action="duty"``): each sub-env's ``JointEnv`` action, checked as there.
 
     .. rubric:: Observation Space
 
@@ -70,8 +71,14 @@ class JointVectorEnv(VectorEnv):
 
     .. rubric:: Episode End
 
-    As ``JointEnv``, per sub-env; a sub-env whose episode ended resets on its next step
-    (gymnasium's ``NEXT_STEP`` autoreset: that step's action is ignored and it is not driven).
+    As ``JointEnv``, per sub-env. ``metadata["autoreset_mode"]`` says what follows an end:
+    ``NEXT_STEP`` (the default, gymnasium's): the sub-env resets on its next step, whose action
+    is ignored (it is not driven), with reward 0, not terminated or truncated, and its ``info``
+    entries masked out; ``DISABLED``: the caller resets it with
+    ``reset(options={"reset_mask": mask})``, and a step before that raises
+    :class:`~smajoint_mj.envs.core.EpisodeOver`. A step before the first reset raises too.
+    ``max_episode_steps`` (``make_vec`` passes the spec's) truncates as the single env's
+    TimeLimit does.
 
     .. rubric:: Arguments
 
