@@ -35,7 +35,7 @@ def test_check_env_and_spaces():
     assert names[:2] == ["theta_deg", "theta_ref_deg"] and names[-1] == "duty_right_prev4"
     obs, _ = env.reset(seed=0)
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
-    priv = JointEnv(privileged=True, fan_action=True, history=2)
+    priv = gym.make(ENV_ID, privileged=True, fan_action=True, history=2).unwrapped  # a spec: render modes checked too
     assert priv.observation_space.shape == (2 + 3 * 2 + 7,) and priv.action_space.shape == (3,)
     assert priv.observation_names[-7:] == ["temp_left_c", "temp_right_c", "xi_left", "xi_right",
                                            "stress_left_mpa", "stress_right_mpa", "theta_true_deg"]

@@ -135,7 +135,7 @@ def bundle_power_w(constants: np.ndarray, duty: np.ndarray) -> np.ndarray:
     return c[C_N] * c[C_FULL_POWER] * duty_fraction(duty, c[C_PWM] > 0.5)
 
 
-# --- the wires' thermal state: a safe duty, a held start ----------------------------------------
+# --- the wires' thermal state: the safe duty (the held start: observer.py) --------------------------
 def safe_duty(params: JointParams) -> float:
     """The duty that holds a wire at ``safe-bias-pi``'s bias at the pre-stress (its defaults:
     :meth:`controllers.cascade.SafeBiasPI.safe_bias`): ~53 degC on the nominal model, and below
@@ -147,30 +147,6 @@ def safe_duty(params: JointParams) -> float:
     si, heat = law.si, law.heat
     t = law.safe_bias(np.array([si.As + si.prestress / si.C_A - float(law.margin)]))
     return float(heat.quantize(heat.duty_for_power(heat.conductance(t) * (t - heat.t_ambient)))[0])
-
-
-def held_temperature_k(params: JointParams, duty) -> np.ndarray:
-    """Each wire's steady temperature (K) when held at ``duty`` with the fan on (Eq. 9's balance
-    P(duty) = h(T) S (T - T_amb), solved by fixed point: h(T) varies slowly)."""
-    from controllers.thermal import HeatLaw
-
-    heat = HeatLaw.from_params(params)
-    p = heat.power(np.asarray(duty, float))
-    t = np.full(np.shape(p), heat.t_ambient)
-    for _ in range(12):
-        t = heat.t_ambient + p / heat.conductance(t)
-    return t
-
-
-def hold_wires(state: np.ndarray, constants: np.ndarray, temp_k) -> None:
-    """Wires (columns of WireState/WireConstants ``.array``) at ``temp_k``: martensite still, so
-    only the temperature and the reduced temperatures of Eq. 5-8 change (no stroke below A_s)."""
-    from smajoint_mj.core.sma import C_CA, C_CM, S_RED_A, S_RED_M, S_STRESS, S_TEMP
-
-    state[S_TEMP] = temp_k
-    sigma = np.maximum(state[S_STRESS], 0.0)
-    state[S_RED_A] = state[S_TEMP] - sigma / constants[C_CA]
-    state[S_RED_M] = state[S_TEMP] - sigma / constants[C_CM]
 
 
 # --- domain randomisation ------------------------------------------------------------------

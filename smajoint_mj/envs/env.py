@@ -31,12 +31,11 @@ from smajoint_mj.envs.core import (
     action_bounds,
     bundle_power_w,
     check_actions,
-    held_temperature_k,
-    hold_wires,
     observation_names,
     to_actions,
     to_duties,
 )
+from smajoint_mj.envs.observer import held_temperature_k, hold_wires
 from smajoint_mj.sim.joint import SimJoint
 from smajoint_mj.sim.model import load_model
 from smajoint_mj.sim.plant import SimPlant

@@ -6,6 +6,9 @@ strains the measured angle implies (Eq. 10-12), stepped once per control period 
 model's constants (nominal, not an episode's randomised plant). :class:`WireObserver` is that
 observer over N sub-environments, with the same parts and the same strain law; its estimate is
 what a learned policy could also compute on the board.
+
+:func:`held_temperature_k` and :func:`hold_wires` put wires (the plant's and the observer's) in
+the steady state of a held duty: how an episode starts.
 """
 from __future__ import annotations
 
@@ -13,6 +16,30 @@ import numpy as np
 
 from smajoint_mj.core.params import ZERO_C_K, JointParams
 from smajoint_mj.core.sma import WireConstants, WireState, wire_step
+
+
+def held_temperature_k(params: JointParams, duty) -> np.ndarray:
+    """Each wire's steady temperature (K) when held at ``duty`` with the fan on (Eq. 9's balance
+    P(duty) = h(T) S (T - T_amb), solved by fixed point: h(T) varies slowly)."""
+    from controllers.thermal import HeatLaw
+
+    heat = HeatLaw.from_params(params)
+    p = heat.power(np.asarray(duty, float))
+    t = np.full(np.shape(p), heat.t_ambient)
+    for _ in range(12):
+        t = heat.t_ambient + p / heat.conductance(t)
+    return t
+
+
+def hold_wires(state: np.ndarray, constants: np.ndarray, temp_k) -> None:
+    """Wires (columns of WireState/WireConstants ``.array``) at ``temp_k``: martensite still, so
+    only the temperature and the reduced temperatures of Eq. 5-8 change (no stroke below A_s)."""
+    from smajoint_mj.core.sma import C_CA, C_CM, S_RED_A, S_RED_M, S_STRESS, S_TEMP
+
+    state[S_TEMP] = temp_k
+    sigma = np.maximum(state[S_STRESS], 0.0)
+    state[S_RED_A] = state[S_TEMP] - sigma / constants[C_CA]
+    state[S_RED_M] = state[S_TEMP] - sigma / constants[C_CM]
 
 
 class WireObserver:
@@ -30,8 +57,6 @@ class WireObserver:
     def start(self, i: int, held_duty) -> None:
         """Sub-env ``i`` at the start of an episode: its wires at rest, at the steady state of
         ``held_duty`` (2,) on the design model (the duties the history shows)."""
-        from smajoint_mj.envs.core import held_temperature_k, hold_wires
-
         cols = slice(2 * i, 2 * i + 2)
         c = WireConstants.from_si([self.si, self.si])
         fresh = WireState.initial(c, self.si.prestress, self.si.initial_strain).array
