@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from smajoint_mj.core.params import ParamError
 from smajoint_mj.envs import policies
 from smajoint_mj.envs.core import EpisodeOver, RewardWeights, SafetyLimits, worst_step_cost
 from smajoint_mj.envs.env import JointEnv
@@ -48,6 +49,9 @@ def test_the_worst_step_bound():
     full_energy = 2 * float(wire_power(1.0, env.params)) * env.dt
     assert env.episodes.worst_cost[0] == pytest.approx(worst_step_cost(w, s, 120.0, full_energy))
     assert env.episodes.worst_cost[0] == pytest.approx(152.2, abs=0.1)
+    for bad in ({"weights": {"energy_per_j": -1.0}}, {"safety": {"temp_c": float("nan")}}):
+        with pytest.raises(ParamError, match="must be a finite number >= 0"):  # a negative cost would pay
+            JointEnv(**bad)
 
 
 def test_ending_early_never_beats_stopping_one_step_before():

@@ -170,7 +170,8 @@ def test_the_env_steps_the_joint_as_before():
     rng = np.random.default_rng(1)
     actions = rng.uniform(0, 1, (300, 2)).astype(np.float32)
     actions[100:150] = [0.0, 1.0]
-    env = JointEnv(reference="staircase", episode_s=10.0)
+    env = JointEnv(reference="staircase", episode_s=10.0, action="duty", random_start=False,
+                   safety={"temp_c": 1000.0})  # duties, a cold start, no overheat end: the plant alone
     obs, _ = env.reset(seed=0)
     theta = [obs[0]]
     for a in actions:

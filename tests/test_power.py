@@ -94,7 +94,8 @@ def test_compare_and_the_env_count_the_same_energy_with_efficiency_below_one():
     run = run_experiment("open-loop", SimPlant(p), p, duration=3.0)
     rec = run.recording
     compare_j = M.wire_metrics(rec, p)["energy_j"]
-    env = JointEnv(params=p, reference="staircase", episode_s=3.0)
+    env = JointEnv(params=p, reference="staircase", episode_s=3.0, action="duty", random_start=False,
+                   safety={"temp_c": 1000.0})  # the energy of the same duties, past 150 degC too
     env.reset(seed=0)
     env_j = 0.0
     for left, right in zip(rec["duty_left"][:-1], rec["duty_right"][:-1]):  # the last duty is held 0 s

@@ -50,12 +50,41 @@ def test_sb3_check_env_passes_without_warnings():
 def test_the_adapter_is_a_dummy_vec_env_of_single_envs():
     """Same seed, same actions: the same observations, rewards, dones and infos as SB3's own
     DummyVecEnv of N JointEnv, through autoresets (30-step episodes, randomised plants)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from smajoint_mj.envs.sb3 import JointSB3VecEnv
 
     n, kw = 4, dict(reference="random", episode_s=0.3, randomize=True)
     ours, theirs = JointSB3VecEnv(n, **kw), DummyVecEnv([lambda: JointEnv(**kw) for _ in range(n)])
+    _same_transitions(ours, theirs, n)
+    # full duty ends episodes early (a wire above 150 degC): done, but not a time limit
+    kw = dict(reference="sine-0.1", episode_s=3.0, random_start=False)  # cold: the first end at ~0.9 s
+    ours, theirs = JointSB3VecEnv(2, **kw), DummyVecEnv([lambda: JointEnv(**kw) for _ in range(2)])
+    ours.seed(0)
+    theirs.seed(0)
+    np.testing.assert_array_equal(ours.reset(), theirs.reset())
+    ended = 0
+    for _ in range(150):
+        full = np.ones((2, 2), np.float32)
+        ours.step_async(full)
+        theirs.step_async(full)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = ours.step_wait(), theirs.step_wait()
+        np.testing.assert_allclose(o1, o2, atol=1e-5)
+        np.testing.assert_allclose(r1, r2, rtol=1e-6)
+        np.testing.assert_array_equal(d1, d2)
+        for a, b, done in zip(i1, i2, d1):
+            assert a["TimeLimit.truncated"] is False and b["TimeLimit.truncated"] is False
+            assert ("terminal_observation" in a) == bool(done)
+            if done:
+                np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], atol=1e-5)
+                assert a["reward_termination"] < -1e4  # charged for the steps left
+        ended += int(d1.sum())
+    assert ended == 2  # once each: the second episode is still warming up at step 150
+
+
+def _same_transitions(ours, theirs, n):
+    from stable_baselines3.common.vec_env import VecEnv
+
     assert isinstance(ours, VecEnv) and ours.num_envs == n
     assert ours.observation_space == theirs.observation_space and ours.action_space == theirs.action_space
     ours.seed(5)

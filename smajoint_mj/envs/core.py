@@ -280,6 +280,9 @@ class EnvConfig:
         ranges = DEFAULT_RANDOMIZATION if randomize is True else (randomize or {})
         weights = weights if isinstance(weights, RewardWeights) else RewardWeights(**(weights or {}))
         safety = safety if isinstance(safety, SafetyLimits) else SafetyLimits(**(safety or {}))
+        for name, v in [*dataclasses.asdict(weights).items(), *dataclasses.asdict(safety).items()]:
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):  # costs >= 0: the bound needs it
+                raise ParamError(f"{name} must be a finite number >= 0, got {v!r}")
         return cls(params, reference, episode_s, int(history), int(history_stride), bool(observer), preview,
                    bool(time_left), bool(privileged), bool(normalize), action, bool(fan_action), bool(random_start),
                    check_ranges(params, ranges, vector), float(amp_deg), float(success_rmse_deg), weights, safety)
