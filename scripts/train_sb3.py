@@ -59,7 +59,8 @@ def parse(argv):
     ap.add_argument("--envs", type=int, default=64, help="joints in the batched training env")
     ap.add_argument("--episode-s", type=float, default=8.0, help="length of a training episode, s")
     ap.add_argument("--held-out", type=int, default=8, help="random references of the comparison")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1: the env steps on the other core; more oversubscribe a loaded machine)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cma-policy", type=Path, metavar="FILE.toml",
                     help="the CMA-ES example's gains (scripts/learn_policy.py's policy.toml; default: run its search)")

@@ -114,15 +114,20 @@ class JointSB3VecEnv(VecEnv):
 
 
 def _split(info: dict, n: int) -> list[dict]:
-    """gymnasium's vector info (arrays and their ``_key`` masks) -> one dict per sub-env."""
+    """gymnasium's vector info (arrays and their ``_key`` masks) -> one dict per sub-env, of Python
+    scalars (``tolist``: one C call per key, not one conversion per entry)."""
     out: list[dict] = [{} for _ in range(n)]
     for key, values in info.items():
         if key.startswith("_"):
             continue
-        mask = info.get(f"_{key}", np.ones(n, bool))
-        for i in np.flatnonzero(mask):
-            v = values[i]
-            out[i][key] = v.item() if isinstance(v, np.generic) else v
+        vals = values.tolist() if isinstance(values, np.ndarray) else list(values)
+        mask = info.get(f"_{key}")
+        if mask is None or mask.all():
+            for d, v in zip(out, vals):
+                d[key] = v
+        else:
+            for i in np.flatnonzero(mask):
+                out[i][key] = vals[i]
     return out
 
 
