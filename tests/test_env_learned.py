@@ -48,3 +48,49 @@ def test_a_policy_a_board_cannot_run_is_refused(tmp_path):
     with pytest.raises(ParamError, match="not a policy file") as err:
         LearnedController(tmp_path / "bad.npz")
     assert "\n" not in str(err.value)
+
+
+def _policy_file(tmp_path):
+    env = JointEnv(reference="staircase", episode_s=2.0, random_start=False, **CONFIG)
+    policy = random_policy(env.observation_space.shape[0], seed=3)
+    policy.biases[-1][:] = (1.0, -1.0)  # the left wire driven hard, the right one off: the joint moves
+    return save_policy(tmp_path / "policy.npz", policy, CONFIG)
+
+
+def _theta(folder):
+    import csv
+
+    with open(folder / "step.csv", newline="") as f:
+        return np.array([float(r["theta_deg"]) for r in csv.DictReader(f)])
+
+
+def test_controller_takes_a_policy_file_on_the_twin_and_bad_files_are_one_line(tmp_path, capsys):
+    from smajoint_mj.cli.main import main
+
+    path = _policy_file(tmp_path)
+    assert main(["step", "--duration", "2", "--no-figure", "--controller", str(path), "--out",
+                 str(tmp_path / "twin")]) == 0
+    theta = _theta(tmp_path / "twin")
+    assert len(theta) == 201 and np.ptp(theta) > 0.5  # it ran the policy, which moves the joint
+    capsys.readouterr()
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    for bad, needle in ((tmp_path / "none.npz", "no policy file"), (tmp_path / "junk.npz", "not a policy file")):
+        assert main(["step", "--duration", "1", "--controller", str(bad), "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and err.count("\n") == 1
+
+
+@pytest.mark.avr
+def test_controller_takes_a_policy_file_on_the_emulated_board(tmp_path):
+    """The same policy through the real firmware in simavr (PC-side control): the board reads the
+    same angle as the twin, tick for tick (hil's lockstep agreement)."""
+    from smajoint_mj.cli.main import main
+
+    path = _policy_file(tmp_path)
+    for where, argv in (("twin", ["step"]), ("board", ["hil", "--emulate", "step"])):
+        assert main([*argv, "--duration", "2", "--no-figure", "--controller", str(path), "--out",
+                     str(tmp_path / where)]) == 0
+    twin, board = _theta(tmp_path / "twin"), _theta(tmp_path / "board")
+    n = min(len(twin), len(board))
+    assert n > 150 and np.ptp(board) > 0.5
+    assert np.sqrt(np.mean((twin[:n] - board[:n]) ** 2)) < 0.36  # within one encoder count, RMS

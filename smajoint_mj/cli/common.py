@@ -170,7 +170,8 @@ def add_run_options(p: argparse.ArgumentParser, experiment: str | None = None) -
     if exp is None or exp.closed_loop:
         p.add_argument("--controller", metavar="NAME",
                        help=f"controller (default: the experiment's; see `smajoint controllers`: "
-                            f"{', '.join(n for n, c in CONTROLLERS.items() if c.closed_loop)})")
+                            f"{', '.join(n for n, c in CONTROLLERS.items() if c.closed_loop)}), "
+                            "or a learned policy file POLICY.npz")
         p.add_argument("--controller-params", type=path_arg("--controller-params"), metavar="FILE.toml",
                        help="the controller's parameters (e.g. as `smajoint tune` writes them)")
         p.add_argument("--design-params", type=Path, metavar="FILE.toml",
@@ -217,6 +218,8 @@ def controller_from_args(args, experiment: str, params: JointParams):
         return None
     if design is not None:
         params = JointParams.from_toml(design)
+    if name is not None and name.endswith(".npz"):  # a learned policy (scripts/train_sb3.py writes one)
+        return learned_controller(name, path, params)
     exp = EXPERIMENTS[experiment]
     try:
         named, gains = load_controller_file(path) if path is not None else (None, {})
@@ -228,6 +231,21 @@ def controller_from_args(args, experiment: str, params: JointParams):
         return make_controller(experiment, name, gains, params=params)
     except ControllerParamError as err:
         raise UserError(str(err)) from None
+
+
+def learned_controller(policy: str, controller_params, params: JointParams):
+    """``--controller POLICY.npz``: the policy as a controller on any plant (its observer runs on
+    ``params``, the design model); a file that is missing or not a policy is one line."""
+    from smajoint_mj.envs.learned import LearnedController
+
+    if controller_params is not None:
+        raise UserError("--controller-params does not apply to a policy file (its weights are the file)")
+    if not Path(policy).is_file():
+        raise UserError(f"--controller: no policy file '{policy}'")
+    try:
+        return LearnedController(policy, params)
+    except (OSError, ValueError, KeyError) as err:
+        raise UserError(f"--controller: '{policy}' is not a policy file ({type(err).__name__}: {err})") from None
 
 
 # --- running ---------------------------------------------------------------------------
