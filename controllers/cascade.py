@@ -39,9 +39,8 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.pi import AntagonisticPI, DifferentialPI, back_calculation_gain
-from controllers.thermal import HeatLaw
+from controllers.thermal import HeatLaw, WireObserver, strain_per_rad
 from smajoint_mj.core.params import ZERO_C_K, JointParams
-from smajoint_mj.core.sma import WireConstants, WireState, wire_step
 
 
 def _col(gain: np.ndarray) -> np.ndarray:
@@ -60,8 +59,7 @@ class ThermalCascade:
         self.si = si = params.si()
         self.margin = np.asarray(margin_k, float)
         self.stress_comp = np.asarray(stress_comp, float)
-        # Eq. 10-12: a wire's strain changes by (r1 - r2)/2 theta / l (Eq. 11's transmission)
-        self.strain_per_rad = 0.5 * (si.r1 - si.r2) / si.length
+        self.strain_per_rad = strain_per_rad(si)
         self.kp, self.ki, self.kff = (np.asarray(g, float) for g in (kp, ki, kff))
         self.ff_gain = np.asarray(ff_gain, float)
         self.kc = back_calculation_gain(self.kp, self.ki)
@@ -72,9 +70,8 @@ class ThermalCascade:
 
     def _observer(self, n: int) -> None:
         self._n = n
-        self.wire_c = WireConstants.from_si([self.si] * (2 * n))
-        self.wire = WireState.initial(self.wire_c, self.si.prestress, self.si.initial_strain)
-        self.fan_on = np.ones(2 * n)
+        self.observer = WireObserver([self.si] * n)
+        self.wire = self.observer.state
 
     def reset(self) -> None:
         self._n = 0
@@ -101,15 +98,7 @@ class ThermalCascade:
         self._terms.update({"t_est_left_c": temp[:, 0] - ZERO_C_K, "t_est_right_c": temp[:, 1] - ZERO_C_K,
                             "t_bias_left_c": bias[:, 0] - ZERO_C_K, "t_bias_right_c": bias[:, 1] - ZERO_C_K,
                             "sigma_est_left_mpa": sigma[:, 0] * 1e-6, "sigma_est_right_mpa": sigma[:, 1] * 1e-6})
-        # the observer: the wire model on the duties sent (the board applies exactly these 8-bit
-        # duties) and the strains the measured angle implies (Eq. 10-12)
-        theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
-        strain = np.empty(2 * n)
-        strain[0::2] = self.si.initial_strain - self.strain_per_rad * theta
-        strain[1::2] = self.si.initial_strain + self.strain_per_rad * theta
-        duty = np.empty(2 * n)
-        duty[0::2], duty[1::2] = d_left, d_right
-        wire_step(st, self.wire_c, dt, strain, duty, self.fan_on)
+        self.observer.step(theta_deg, d_left, d_right, dt)
         if n == 1 and np.ndim(e) == 0:
             self._terms = {k: v[0] if np.ndim(v) else v for k, v in self._terms.items()}
             return float(d_left[0]), float(d_right[0])

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smajoint_mj.core.params import ZERO_C_K, JointParams
+from smajoint_mj.core.params import ZERO_C_K, JointParams, SiParams
 from smajoint_mj.core.power import duty_fraction, wire_power
+from smajoint_mj.core.sma import WireConstants, WireState, wire_step
 
 
 @dataclass(frozen=True)
@@ -29,9 +30,11 @@ class HeatLaw:
     levels: int  # PWM levels the board applies (8 bit: 255)
 
     @classmethod
-    def from_params(cls, params: JointParams) -> HeatLaw:
+    def from_params(cls, params: JointParams, fan: bool = True) -> HeatLaw:
+        """The design model's heat law with the fan on (Table 2's h) or off (``thermal.h0_natural``)."""
         s = params.si()
-        return cls(s.mass * s.cp, s.surface, s.h0_forced, s.h2_forced, s.T_ambient,
+        h0, h2 = (s.h0_forced, s.h2_forced) if fan else (s.h0_natural, s.h2_natural)
+        return cls(s.mass * s.cp, s.surface, h0, h2, s.T_ambient,
                    float(wire_power(1.0, s)) / s.n_wires, s.pwm_power, params.drive.pwm_levels)
 
     def conductance(self, temp_k):
@@ -63,3 +66,53 @@ class HeatLaw:
         decay = np.exp(-dt * hs / self.heat_capacity)
         t_inf = (target_k - temp_k * decay) / (1.0 - decay)
         return self.duty_for_power(hs * (t_inf - self.t_ambient))
+
+
+def strain_per_rad(si: SiParams) -> float:
+    """Eq. 10-12: a wire's strain changes by (r1 - r2)/2 theta / l (Eq. 11's transmission)."""
+    return 0.5 * (si.r1 - si.r2) / si.length
+
+
+class WireObserver:
+    """Each wire's state estimated from what a board knows: a copy of the wire model
+    (:mod:`smajoint_mj.core.sma`) fed with the duties sent (the board applies exactly these 8-bit
+    duties), the fan, and the strains the measured angle implies (Eq. 10-12).
+
+    ``sis`` is the design model, one :class:`~smajoint_mj.core.params.SiParams` per joint (a batch of
+    variants: one each). The wire model has no latent heat (Section 3.1), so the temperature
+    estimate follows from the duties and the fan alone; the angle sets the estimated stress and
+    phase fraction. Arrays are (joints, 2 wires), left first.
+    """
+
+    def __init__(self, sis: list[SiParams]) -> None:
+        self.n = len(sis)
+        self.constants = WireConstants.from_si([si for si in sis for _ in range(2)])
+        self.state = WireState.initial(self.constants, np.array([si.prestress for si in sis for _ in range(2)]),
+                                       np.array([si.initial_strain for si in sis for _ in range(2)]))
+        self.strain0 = np.array([si.initial_strain for si in sis])
+        self.strain_per_rad = np.array([strain_per_rad(si) for si in sis])
+        self.fan = np.ones(2 * self.n)
+
+    @property
+    def temp(self) -> np.ndarray:
+        """Estimated wire temperatures, K, (joints, 2)."""
+        return self.state.temp.reshape(self.n, 2)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Estimated wire stresses (the virtual stress s), Pa, (joints, 2)."""
+        return self.state.sigma.reshape(self.n, 2)
+
+    def step(self, theta_deg, duty_left, duty_right, dt: float, fan=None) -> None:
+        """Advance one control period at the duties sent (as the board applies them) and the
+        strains ``theta_deg`` (measured) implies; ``fan`` (None: on) as commanded."""
+        n = self.n
+        theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
+        strain = np.empty(2 * n)
+        strain[0::2] = self.strain0 - self.strain_per_rad * theta
+        strain[1::2] = self.strain0 + self.strain_per_rad * theta
+        duty = np.empty(2 * n)
+        duty[0::2], duty[1::2] = duty_left, duty_right
+        if fan is not None:
+            self.fan[0::2] = self.fan[1::2] = np.broadcast_to(np.asarray(fan, float), (n,))
+        wire_step(self.state, self.constants, dt, strain, duty, self.fan)

@@ -9,7 +9,7 @@ import pytest
 from smajoint_mj.cli.main import main
 from smajoint_mj.core.metrics import combine, wire_metrics
 from smajoint_mj.core.params import JointParams
-from smajoint_mj.experiments.paper import make_controller, run_experiment
+from smajoint_mj.experiments.paper import make_controller, make_guard, run_experiment
 from smajoint_mj.sim.plant import SimPlant
 from smajoint_mj.studies.compare import PERTURBATIONS, Entry, perturbed
 
@@ -44,7 +44,9 @@ def test_compare_command_rows_equal_single_runs(tmp_path, capsys):
 
     entry: Entry = next(e for e in default_entries() if e.label == "cascade")
     controller = make_controller("sine", "cascade", entry.gains_for("sine-0.1"), params=JointParams())
-    alone = run_experiment("sine", SimPlant(plant), plant, duration=3.0, freq=0.1, controller=controller)
+    # the guard knows what the controller knows: the design model (nominal), not the plant
+    alone = run_experiment("sine", SimPlant(plant), plant, duration=3.0, freq=0.1, controller=controller,
+                           guard=make_guard(JointParams()))
     m = combine(alone.metrics, wire_metrics(alone.recording, plant))
     row = next(r for r in rows if r["controller"] == "cascade" and r["plant"] == "h0x2")
     assert float(row["rmse_deg"]) == pytest.approx(m["rmse_deg"], abs=1e-6)

@@ -213,13 +213,20 @@ def fast_params():
 def test_open_loop_run_drives_the_left_side_for_two_seconds(fast_params):
     from smajoint_mj.sim.plant import SimPlant
 
-    run = X.run_experiment("open-loop", SimPlant(fast_params), fast_params)
+    run = X.run_experiment("open-loop", SimPlant(fast_params), fast_params, guard=False)
     t, left, right = run.recording["time_s"], run.recording["duty_left"], run.recording["duty_right"]
     assert t[-1] == pytest.approx(15.0) and len(t) == 1501
     np.testing.assert_array_equal(left, np.where(t < 2.0 - 1e-9, 1.0, 0.0))
     assert not right.any()
     assert np.all(run.recording["fan"] == 1.0)  # Section 4: forced convection throughout
     assert run.meta["duration_s"] == 15.0 and run.paper_key == "open-loop"
+    # with the thermal guard (the default) the 2 s at full power is cut where the wire would pass
+    # 120 C: the program asks the same, the pins get less, the wire stays below the limit
+    guarded = X.run_experiment("open-loop", SimPlant(fast_params), fast_params)
+    g = guarded.meta["guard"]
+    assert g["on"] and 0 < g["guard_first_active_s"] < 2.0 and g["guard_max_cut"] > 0.5
+    assert np.all(guarded.recording["duty_left"] <= left) and g["peak_temp_c"] <= 120.0
+    assert run.meta["guard"]["peak_temp_c"] > 200.0  # unguarded, Fig. 8's pulse takes it far past
 
 
 def test_step_and_sine_runs_follow_their_references(fast_params):
@@ -311,8 +318,10 @@ def test_run_experiment_passes_its_arguments_on(fast_params):
     assert t[-1] == pytest.approx(2.0) and len(t) == 201  # the default: two periods of 1 Hz
     assert ticks == list(range(201))
     np.testing.assert_allclose(run.recording["theta_ref_deg"], 30 * np.sin(2 * np.pi * 1.0 * t), atol=1e-12)
+    guard = run.meta.pop("guard")
     assert run.meta == {"experiment": "sine", "duration_s": 2.0, "period_s": 0.01, "interrupted": False,
                         "error": "", "freq_hz": 1.0}
+    assert guard["on"] and guard["limit_c"] == 120.0 and guard["peak_temp_c"] <= 120.0
     own = OpenLoopPulse(on_time_s=0.5, side="right")  # a controller given is the one that runs
     run = X.run_experiment("step", SimPlant(fast_params), fast_params, duration=1.0, controller=own)
     assert len(run.recording) == 101

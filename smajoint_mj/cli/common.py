@@ -18,7 +18,14 @@ from controllers.registry import CONTROLLERS, ControllerParamError, load_control
 from smajoint_mj.cli.checks import CheckError, check_out_dir, check_out_file, check_viewer, path_arg
 from smajoint_mj.core import signals
 from smajoint_mj.core.params import PRESETS, JointParams, ParamError
-from smajoint_mj.experiments.paper import EXPERIMENTS, PAPER_VALUES, make_controller, n_ticks, run_experiment
+from smajoint_mj.experiments.paper import (
+    EXPERIMENTS,
+    PAPER_VALUES,
+    make_controller,
+    n_ticks,
+    run_experiment,
+    run_notes,
+)
 from smajoint_mj.studies.executor import ClusterError
 
 # --- reliability bounds: a run never outgrows memory or time unasked -------------
@@ -176,6 +183,36 @@ def add_run_options(p: argparse.ArgumentParser, experiment: str | None = None) -
         p.add_argument("--design-params", type=Path, metavar="FILE.toml",
                        help="the joint model a model-based controller is designed on (default: the run's "
                             "parameters; e.g. a fitted parameter file)")
+        add_warmup(p)
+    add_guard(p)
+
+
+def add_warmup(p: argparse.ArgumentParser) -> None:
+    """--warmup S: seconds the controller holds the reference's first value before the reference starts."""
+    p.add_argument("--warmup", type=number("--warmup", hi=MAX_DURATION_S, inclusive_lo=True), metavar="S",
+                   help="seconds the controller holds the reference's first value before the reference starts "
+                        "(default 0; recorded with negative time, metrics over t >= 0)")
+
+
+def add_guard(p: argparse.ArgumentParser) -> None:
+    """--no-guard: run without the thermal guard (controllers/guard.py)."""
+    p.add_argument("--no-guard", action="store_true",
+                   help="run without the thermal guard that caps each wire's duty below control.wire_limit_c")
+
+
+def guard_from_args(args, params: JointParams):
+    """The thermal guard of a run: off with --no-guard, else on the design model (--design-params, or
+    the run's parameters) with the run's limit and margin (``[control]``)."""
+    if getattr(args, "no_guard", False):
+        return False
+    from smajoint_mj.experiments.paper import make_guard
+
+    design = getattr(args, "design_params", None)
+    if design is None:
+        return make_guard(params)
+    import dataclasses
+
+    return make_guard(dataclasses.replace(JointParams.from_toml(design), control=params.control))
 
 
 def run_options(args, experiment: str) -> dict:
@@ -190,15 +227,23 @@ def run_options(args, experiment: str) -> dict:
     return out
 
 
+def warmup_arg(args, experiment: str) -> float | None:
+    """``--warmup``, refused for an open-loop program."""
+    value = getattr(args, "warmup", None)
+    if value and not EXPERIMENTS[experiment].closed_loop:
+        raise UserError(f"--warmup does not apply to the {experiment} experiment (an open-loop program)")
+    return value
+
+
 def check_run_length(experiment: str, params: JointParams, duration: float | None, freq: float | None = None,
-                     seed: int | None = None) -> int:
+                     seed: int | None = None, warmup_s: float | None = None) -> int:
     """The run's tick count, checked (before any work) against :data:`MAX_TICKS`; ``freq`` against
     the control rate (a sinusoid above half of it is not sampled)."""
     period = params.control.period_s
     if freq is not None and freq > 0.5 / period:
         raise UserError(f"--freq {freq:g} Hz is above half the control rate ({0.5 / period:g} Hz at "
                         f"'control.period_s' = {period:g} s)")
-    ticks = n_ticks(experiment, params, duration, freq, seed)
+    ticks = n_ticks(experiment, params, duration, freq, seed, warmup_s)
     if ticks > MAX_TICKS:
         d = ticks * period
         raise UserError(f"the run would be {ticks:.3g} control ticks ({d:.3g} s at {period:g} s); at most "
@@ -251,7 +296,8 @@ def progress_bar(total: int, label: str, position: int = 0, unit: str = "tick"):
 
 
 def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
-                      sink=None, position: int = 0, runner=None, stream=None, seed=None, controller=None):
+                      sink=None, position: int = 0, runner=None, stream=None, seed=None, controller=None,
+                      warmup_s=None, guard=True):
     """One experiment on ``plant`` with a progress bar and, if given, a rerun sink.
 
     ``runner`` (default ``run_experiment``) is called as runner(name, plant, params, duration=...,
@@ -259,7 +305,7 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
     :class:`~smajoint_mj.io.output.RowStreamer`) gets every row as it comes.
     """
     runner = runner or run_experiment
-    bar = progress_bar(n_ticks(name, params, duration, freq, seed), label or name, position)
+    bar = progress_bar(n_ticks(name, params, duration, freq, seed, warmup_s), label or name, position)
 
     def on_tick(k: int, row: dict) -> None:
         signals.check_stop()  # in a worker process: the pool was asked to stop
@@ -271,7 +317,7 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
 
     try:
         run = runner(name, plant, params, duration=duration, freq=freq, seed=seed, controller=controller,
-                     on_tick=on_tick)
+                     on_tick=on_tick, warmup_s=warmup_s, guard=guard)
     finally:
         bar.close()
     if sink is not None:
@@ -299,6 +345,8 @@ def print_metrics(run, file=None) -> None:
         # inf: never (a step that never settled); NaN: undefined (e.g. no step was complete)
         ours = f"{v:10.3f}" if math.isfinite(v) else f"{'never' if v == math.inf else 'undefined':>10s}"
         print(f"  {k:32s} {ours} {p}", file=file)
+    for line in run_notes(run.meta):
+        print(f"  {line}", file=file)
 
 
 def paper_table_rows(runs) -> list[tuple[str, str, float, float, str]]:

@@ -15,9 +15,11 @@ from pathlib import Path
 from smajoint_mj.cli.common import (
     UserError,
     add_docs,
+    add_guard,
     add_jobs,
     add_param_options,
     add_ray,
+    add_warmup,
     command_group,
     command_line,
     docs_page,
@@ -25,9 +27,14 @@ from smajoint_mj.cli.common import (
     number,
     out_dir,
     progress_bar,
+    say,
 )
 from smajoint_mj.experiments.paper import EXPERIMENTS
 from smajoint_mj.io.output import json_safe
+
+# compare-controllers' exit status when every run finished but the true wire temperature of at least
+# one (controller, run, plant) passed control.wire_limit_c (the tables are written either way)
+OVER_LIMIT = 3
 
 
 def _design_params(args, fallback):
@@ -66,6 +73,8 @@ def register(sub) -> None:
     p.add_argument("--design-params", type=Path, metavar="FILE.toml",
                    help="the model the controllers are designed on (default: the nominal parameters)")
     p.add_argument("--duration", type=number("--duration"), help="simulated seconds per run (default: each run's)")
+    add_warmup(p)
+    add_guard(p)
     add_jobs(p)
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG figure")
@@ -175,7 +184,15 @@ def _runs(text: str):
 
 
 def cmd_compare(args) -> int:
-    from smajoint_mj.studies.compare import PERTURBATIONS, compare, nominal_table, plot, robustness_table
+    from smajoint_mj.studies.compare import (
+        PERTURBATIONS,
+        compare,
+        guard_table,
+        nominal_table,
+        over_limit_rows,
+        plot,
+        robustness_table,
+    )
     from smajoint_mj.studies.executor import Executor
 
     params = load_params(args)
@@ -200,11 +217,18 @@ def cmd_compare(args) -> int:
     try:
         with Executor(args.jobs) as ex:
             result = compare(entries, params, design, runs=runs, which=which, duration=args.duration,
-                             progress=lambda t: bar.update(1), executor=ex)
+                             progress=lambda t: bar.update(1), executor=ex, warmup_s=args.warmup,
+                             guard=not args.no_guard)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
     rows = result["rows"]
+    start = f"{args.warmup:g} s warm-up" if args.warmup else "cold start"
+    guard_line = ("thermal guard off (--no-guard)" if args.no_guard else
+                  f"thermal guard on the design model, limit {params.control.wire_limit_c:g} C, convection margin "
+                  f"{params.control.guard_conv_margin:g}")
+    guarded = guard_table(rows, result["plants"])
+    over = over_limit_rows(rows)
     names = list(dict.fromkeys(k for r in rows for k in r))
     with open(out / "compare.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=names)
@@ -215,16 +239,21 @@ def cmd_compare(args) -> int:
                      "source": e.source}
                     for e in entries],
         "plants": result["plants"], "runs": [list(r) for r in runs], "update_time_us": result["timing"],
+        "warmup_s": args.warmup or 0.0, "guard": guard_line,
+        "over_limit": [{k: r[k] for k in ("controller", "run", "plant", "peak_temp_c")} for r in over],
         "wall_s": wall}, indent=2, default=lambda v: None) + "\n")
     if not args.no_figure:
         plot(result, out / "compare.png")
     nominal, robust = nominal_table(rows), robustness_table(rows, result["plants"])
     timing = "\n".join(f"  {label:10s} {t['median_us']:8.1f} / {t['max_us']:8.1f} us"
                        for label, t in result["timing"].items())
-    print("nominal plant (10-bit ADC, cold start):")
+    print(f"nominal plant (10-bit ADC, {start}; {guard_line}):")
     print(nominal)
-    print("\nRMSE (deg) on every plant ('*': more than twice the nominal; '~': limit cycle in a hold):")
+    print("\nRMSE (deg) on every plant ('*': more than twice the nominal; '~': limit cycle in a hold; "
+          "'!': a plant's true wire temperature passed the limit):")
     print(robust)
+    print("\nseconds the thermal guard capped a duty ('-': never):")
+    print(guarded)
     print("\nupdate time per control tick (this PC, median / worst of a replayed 0.1 Hz sine):")
     print(timing)
     if docs is not None:
@@ -234,16 +263,23 @@ def cmd_compare(args) -> int:
                  f"--plants {args.plants}" if args.plants else "", *(f"--add {a}" for a in args.add),
                  f"--only {args.only}" if args.only else "",
                  f"--design-params {args.design_params}" if args.design_params else "",
-                 f"--duration {args.duration:g}" if args.duration is not None else ""]
+                 f"--duration {args.duration:g}" if args.duration is not None else "",
+                 f"--warmup {args.warmup:g}" if args.warmup else "", "--no-guard" if args.no_guard else ""]
         write_page(docs, "The controller benchmark", command_line("compare-controllers", args, *filter(None, given)),
                    "Every controller row on the staircase and both sines, on the nominal plant and on the plants "
                    "moved away from the design model; what the rows and columns are: "
                    "[controllers](../controllers.md#the-benchmark).",
-                   "## Nominal plant (10-bit ADC, cold start)", code(nominal),
+                   f"## Nominal plant (10-bit ADC, {start}; {guard_line})", code(nominal),
                    "## RMSE (deg) on every plant\n\n'*': more than twice the nominal RMSE; '~': a limit cycle in a hold.",
                    code(robust),
+                   "## Seconds the thermal guard capped a duty\n\n'-': never.", code(guarded),
                    "## Update time per control tick\n\nMedian / worst of a replayed 0.1 Hz sine, on the machine "
                    "that ran the command (the times depend on it; their ratio to the 10 ms period is what matters).",
                    code(timing))
     print(f"\n{n_tasks} runs x {len(result['plants'])} plants in {wall:.1f} s; wrote {out}/", file=sys.stdout)
+    if over:
+        first = over[0]
+        say(f"smajoint: {len(over)} run(s) passed the wire temperature limit {params.control.wire_limit_c:g} C "
+            f"(first: {first['controller']} {first['run']} on {first['plant']}, {first['peak_temp_c']:.1f} C)")
+        return OVER_LIMIT
     return 0

@@ -26,6 +26,7 @@ from smajoint_mj.cli.common import (
     command_group,
     controller_from_args,
     exit_status,
+    guard_from_args,
     load_params,
     make_sink,
     number,
@@ -33,6 +34,7 @@ from smajoint_mj.cli.common import (
     run_options,
     run_with_progress,
     say,
+    warmup_arg,
 )
 from smajoint_mj.core import signals
 from smajoint_mj.experiments.paper import EXPERIMENTS
@@ -164,6 +166,9 @@ def cmd_hil(args) -> int:
     controller = controller_from_args(args, args.experiment, params)
     if controller is not None and args.onboard:
         _fail("--onboard runs the firmware's PI; it does not take --controller")
+    warmup = warmup_arg(args, args.experiment)
+    # the board's own PI computes its duties on the board: the host has none to cap
+    guard = False if args.onboard else guard_from_args(args, params)
     safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
     safety = safety_for(args.experiment, safety)
     if args.max_full_power_s is not None:
@@ -174,7 +179,7 @@ def cmd_hil(args) -> int:
     except ValueError as err:
         _fail(str(err))
     name = exp.label(resolved)
-    check_run_length(args.experiment, params, args.duration, freq, seed)
+    check_run_length(args.experiment, params, args.duration, freq, seed, warmup)
     calibration = _calibration(args)
     check_viewer(args)
     # every check before the board is touched: nothing fails only when saving
@@ -190,7 +195,8 @@ def cmd_hil(args) -> int:
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
         run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq, seed=seed,
                                 label=f"hil {name}", sink=sink, stream=stream, controller=controller,
-                                runner=functools.partial(run_hil, onboard=args.onboard))
+                                runner=functools.partial(run_hil, onboard=args.onboard), warmup_s=warmup,
+                                guard=guard)
     finally:
         ctx.__exit__(None, None, None)
         stream.close(keep=True)

@@ -34,6 +34,7 @@ from smajoint_mj.cli.common import (
     controller_from_args,
     docs_page,
     finish,
+    guard_from_args,
     load_params,
     make_sink,
     number,
@@ -42,6 +43,7 @@ from smajoint_mj.cli.common import (
     run_main,
     run_options,
     run_with_progress,
+    warmup_arg,
     write_paper_page,
 )
 from smajoint_mj.core import signals
@@ -86,12 +88,12 @@ def register(sub) -> None:
 
 
 def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
-                  position: int = 0, seed=None, controller=None):
+                  position: int = 0, seed=None, controller=None, warmup_s=None, guard=True):
     """One experiment on a fresh simulated joint."""
     from smajoint_mj.sim.plant import SimPlant
 
     return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink, position,
-                             seed=seed, controller=controller)
+                             seed=seed, controller=controller, warmup_s=warmup_s, guard=guard)
 
 
 def cmd_experiment(args) -> int:
@@ -99,13 +101,16 @@ def cmd_experiment(args) -> int:
     exp = EXPERIMENTS[name]
     params = load_params(args)
     opts = run_options(args, name)
+    warmup = warmup_arg(args, name)
     label = exp.label(exp.resolve(_opts(opts)))
-    check_run_length(name, params, args.duration, **opts)
+    check_run_length(name, params, args.duration, **opts, warmup_s=warmup)
     controller = controller_from_args(args, name, params)
+    guard = guard_from_args(args, params)
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
     sink = make_sink(args, params, label)
-    run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts)
+    run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts,
+                        warmup_s=warmup, guard=guard)
     return finish(run, out, params, args)
 
 
@@ -219,6 +224,9 @@ def cmd_sweep(args) -> int:
     opts = run_options(args, args.experiment)
     if args.controller or args.controller_params:
         raise UserError("sweep runs the experiment's own controller; --controller is not supported here yet")
+    if getattr(args, "warmup", None) or getattr(args, "no_guard", False):
+        raise UserError("sweep runs each variant as the experiment defines it (the guard on, no warm-up); "
+                        "--warmup and --no-guard are not supported here yet")
     params = load_params(args)
     axes = [parse_axis(v) for v in args.vary]
     settings, variants = make_variants(params, axes)

@@ -257,6 +257,30 @@ def wire_metrics(rec, params) -> dict[str, float]:
     }
 
 
+def safety_metrics(rec, limit_c: float) -> dict[str, float]:
+    """The thermal guard's interventions (where the run has its columns) and, where the plant reports
+    the wires' true temperature (simulation), the peak and the time above ``limit_c``.
+
+    ``guard_active_s``: time during which the guard lowered a duty; ``guard_first_active_s``: the
+    ``time_s`` of its first intervention (NaN: never); ``guard_max_cut``: the largest duty it took away;
+    ``peak_temp_c`` and ``over_limit_s`` from the plant's ``temp_*_c`` telemetry; ``over_limit``
+    is 1.0 if the true temperature passed the limit."""
+    t = rec["time_s"]
+    period = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    out: dict[str, float] = {}
+    if "guard_active" in rec.columns:
+        active = rec["guard_active"] > 0
+        out["guard_active_s"] = float(np.sum(active) * period)
+        out["guard_first_active_s"] = float(t[np.argmax(active)]) if active.any() else math.nan
+        out["guard_max_cut"] = float(max(np.max(rec["guard_cut_left"]), np.max(rec["guard_cut_right"])))
+    if "temp_left_c" in rec.columns:
+        hottest = np.maximum(rec["temp_left_c"], rec["temp_right_c"])
+        out["peak_temp_c"] = float(np.max(hottest))
+        out["over_limit_s"] = float(np.sum(hottest > limit_c) * period)
+        out["over_limit"] = float(out["peak_temp_c"] > limit_c)
+    return out
+
+
 def combine(*parts: Mapping[str, float]) -> dict[str, float]:
     """One dict of metrics from several; a key in two of them is a bug (one would hide the other)."""
     out: dict[str, float] = {}

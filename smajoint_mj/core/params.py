@@ -28,6 +28,7 @@ ZERO_C_K = 273.15
 # A control tick runs this many physics steps at most: one compiled call per tick stays short
 # (~45 ms at ~4.5 us a step), so a run answers Ctrl-C and SIGTERM within a tick at any setting.
 MAX_STEPS_PER_TICK = 10_000
+GUARD_CONV_MARGIN = 0.8  # control.guard_conv_margin's default (its source text says why)
 _show = reprlib.Repr()
 _show.maxlevel, _show.maxstring, _show.maxother = 3, 60, 60
 
@@ -160,6 +161,16 @@ class ControlParams:
         "long after each sample (rounded to whole physics steps); 0 = the duty acts at the sample. A real "
         "UNO adds its USB bridge's latency and up to one 490 Hz PWM period (the OCR1x double buffer)",
         ">=0", bounds=(0.0, 1.0))
+    wire_limit_c: float = _p(
+        120.0,
+        "assumption, not from the paper: the thermal guard's limit (controllers/guard.py), above A_f plus its "
+        "stress shift (~105 C at 100 MPa) and below the ~150 C over which NiTi actuator wires lose their "
+        "trained stroke when held there", bounds=(20.0, 300.0))
+    guard_conv_margin: float = _p(
+        GUARD_CONV_MARGIN,
+        "model choice: the thermal guard's observer assumes this fraction of the design model's convection "
+        "(h0 and h2), so a plant that cools this much more slowly still stays below wire_limit_c "
+        "(docs/controllers.md, 'The thermal guard')", ">0", bounds=(0.05, 1.0))
 
 
 @dataclass(frozen=True)

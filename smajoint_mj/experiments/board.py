@@ -61,6 +61,8 @@ def run_hil(experiment: str, plant: SerialPlant, params: JointParams, duration: 
     ``kwargs`` go to ``smajoint_mj.experiments.paper.run_experiment`` (e.g. its progress callback).
     """
     controller = OnboardPI(plant) if onboard else controller
+    if onboard:  # the board computes the duties: there is nothing on the host for the guard to cap
+        kwargs["guard"] = False
     run = run_experiment(experiment, plant, params, duration=duration, freq=freq, controller=controller,
                          **kwargs)
     run.meta["hil"] = hil_summary(plant, onboard)

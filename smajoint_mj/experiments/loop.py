@@ -60,6 +60,16 @@ class Recording:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
 
+    def since(self, t0_s: float = 0.0) -> Recording:
+        """The rows with ``time_s >= t0_s`` (a warm-up's rows have negative time): itself if that is all."""
+        t = self.columns.get("time_s")
+        if t is None or len(t) == 0 or t[0] >= t0_s:
+            return self
+        keep = t >= t0_s - 1e-9
+        cols = {k: v[keep] for k, v in self.columns.items()}
+        return Recording(cols, self.interrupted, self.error, self.traceback, self.stopped_by, self.planned_ticks,
+                         self.error_reported)
+
     def variant(self, i: int) -> Recording:
         """Variant ``i`` of a batched run: its own columns, the shared ones as they are."""
         cols = {k: v[:, i].copy() if v.ndim == 2 else v for k, v in self.columns.items()}
@@ -81,6 +91,8 @@ def run_loop(
     on_tick: Callable[[int, dict[str, float]], None] | None = None,
     times=None,
     keep_partial: bool = True,
+    guard=None,
+    warmup_s: float = 0.0,
 ) -> Recording:
     """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
 
@@ -100,27 +112,44 @@ def run_loop(
     the controller still gets ``period_s`` as its ``dt``. ``keep_partial=False`` (a study's batched
     run, which has no partial result to write) lets a signal or an error propagate, once the plant
     is closed, and holds no signal.
+
+    ``guard`` (optional, a :class:`~controllers.guard.ThermalGuard`) sits between the controller and
+    the plant: every tick it caps the duties the controller asked for (never raises them) and the
+    capped duties are what the plant gets and the ``duty_*`` columns record; its terms
+    (``guard_*``) are columns too. One place for every plant: twin, batch, emulated board, board.
+
+    ``warmup_s`` > 0 runs that many seconds (whole ticks) before the reference starts, with the
+    reference held at its first value ``reference(0)``: the warm-up rows are recorded with
+    negative ``time_s`` (the reference's own time base; ``plant_time_s`` is the plant's clock,
+    which starts at the first warm-up tick), so metrics over ``time_s >= 0``
+    (:meth:`Recording.since`) see the reference's own run only.
     """
-    n_ticks = tick_count(duration_s, period_s) if times is None else len(times)
+    n_warm = round(warmup_s / period_s) if warmup_s > 0 else 0
+    if n_warm and times is not None:
+        raise ValueError("a warm-up needs the loop's own time base, not a log's times")
+    n_ticks = (tick_count(duration_s, period_s) if times is None else len(times)) + n_warm
     rows: _Rows | _BatchRows | None = None
     rec = Recording(planned_ticks=n_ticks)
     try:
         signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
-            t = k * period_s if times is None else float(times[k])
-            plant.wait_until(t)
+            t_plant = k * period_s if times is None else float(times[k])
+            t = (k - n_warm) * period_s if times is None else t_plant  # the reference's time: < 0 in the warm-up
+            plant.wait_until(t_plant)
             sample = plant.read()
             theta = sample.theta_rad
             theta_deg = np.degrees(theta) if isinstance(theta, np.ndarray) else math.degrees(theta)
-            ref = reference(t)
+            ref = reference(t if t > 0.0 else 0.0)
             duty_left, duty_right = controller.update(ref, theta_deg, period_s)
             fan_on = fan_command(controller, fan)
+            if guard is not None:
+                duty_left, duty_right = guard.limit(duty_left, duty_right, theta_deg, fan_on, period_s)
             plant.write(duty_left, duty_right, fan_on)
             row = {
                 "time_s": t, "plant_time_s": sample.time_s, "theta_deg": theta_deg,
                 "theta_ref_deg": ref, "error_deg": ref - theta_deg,
                 "duty_left": duty_left, "duty_right": duty_right, "fan": float(fan_on),
-                **controller.terms(), **plant.telemetry(),
+                **controller.terms(), **(guard.terms() if guard is not None else {}), **plant.telemetry(),
             }
             if rows is None:
                 rows = _BatchRows(n_ticks) if isinstance(theta, np.ndarray) else _Rows()

@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers import PI_PRESETS
 from controllers.registry import make_controller as make_named_controller
-from smajoint_mj.core.metrics import open_loop_metrics, step_metrics, tracking_metrics
+from smajoint_mj.core.metrics import open_loop_metrics, safety_metrics, step_metrics, tracking_metrics
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.core.plant import Plant
 from smajoint_mj.core.sensor import one_count_deg
@@ -169,9 +169,9 @@ class RunResult:
         return exp.key(RunOptions(freq_hz=self.meta.get("freq_hz")))
 
 
-def options(name: str, freq: float | None = None, seed: int | None = None) -> RunOptions:
+def options(name: str, freq: float | None = None, seed: int | None = None, warmup_s: float | None = None) -> RunOptions:
     """The run options of experiment ``name`` with its defaults filled in."""
-    return EXPERIMENTS[name].resolve(RunOptions(freq_hz=freq, seed=seed))
+    return EXPERIMENTS[name].resolve(RunOptions(freq_hz=freq, seed=seed, warmup_s=warmup_s))
 
 
 def default_duration(name: str, freq: float | None = None, seed: int | None = None) -> float:
@@ -212,26 +212,85 @@ def run_experiment(
     controller=None,
     on_tick: Callable[[int, dict], None] | None = None,
     seed: int | None = None,
+    warmup_s: float | None = None,
+    guard=True,
 ) -> RunResult:
     """Run experiment ``name`` on ``plant`` and compute its metrics.
 
-    ``controller`` is a controller object (default: the experiment's own, fresh).
+    ``controller`` is a controller object (default: the experiment's own, fresh). ``warmup_s``:
+    seconds before the reference starts (:class:`~smajoint_mj.experiments.spec.RunOptions`).
+    ``guard``: True (the thermal guard on ``params``, :func:`make_guard`), False (off) or a
+    :class:`~controllers.guard.ThermalGuard` (e.g. on a design model).
     """
     exp = EXPERIMENTS[name]
-    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed, warmup_s=warmup_s))
     duration = duration if duration is not None else exp.duration_s(opts)
     controller = controller if controller is not None else default_controller(name, opts, params)
+    guard = make_guard(params) if guard is True else (guard or None)
     rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
-                   fan=exp.fan, on_tick=on_tick)
+                   fan=exp.fan, on_tick=on_tick, guard=guard, warmup_s=opts.warmup_s)
+    return RunResult(name, rec, compute_metrics(name, rec, opts, params), run_meta(name, opts, duration, params, rec, guard))
+
+
+def make_guard(params: JointParams | list[JointParams]):
+    """The thermal guard (:class:`~controllers.guard.ThermalGuard`) on ``params`` (one joint, or a
+    list of variants), with the limit and the margin of ``params``' ``[control]``."""
+    from controllers.guard import ThermalGuard
+
+    return ThermalGuard(params)
+
+
+def run_meta(name: str, opts: RunOptions, duration: float, params: JointParams, rec: Recording, guard) -> dict:
+    """The summary's meta of one run: how it was run (options, warm-up, the guard) and how it ended."""
+    exp = EXPERIMENTS[name]
     meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,
             "interrupted": rec.interrupted, "error": rec.error}
     for key in exp.options:
         meta[key] = getattr(opts, key)
-    return RunResult(name, rec, compute_metrics(name, rec, opts, params), meta)
+    if opts.warmup_s:
+        meta["warmup_s"] = opts.warmup_s
+    meta["guard"] = guard_summary(rec, guard, params)
+    return meta
+
+
+def guard_summary(rec: Recording, guard, params: JointParams) -> dict:
+    """What the thermal guard did (over the whole run, warm-up included) and, where the plant reports
+    the wires' true temperature (simulation), the peak and whether it passed the limit."""
+    limit = guard.limit_c if guard is not None else params.control.wire_limit_c
+    out: dict = {"on": guard is not None, "limit_c": limit}
+    if guard is not None:
+        out["conv_margin"] = guard.conv_margin
+    out.update(safety_metrics(rec, limit))
+    return out
+
+
+def run_notes(meta: dict) -> list[str]:
+    """The lines a run's summary adds under its metrics: the warm-up and what the thermal guard did."""
+    lines = []
+    if meta.get("warmup_s"):
+        lines.append(f"warm-up: {meta['warmup_s']:g} s at the reference's first value before it started "
+                     "(metrics over t >= 0)")
+    g = meta.get("guard")
+    if g is not None:
+        if not g["on"]:
+            lines.append(f"thermal guard: off (--no-guard); limit {g['limit_c']:g} C")
+        elif g.get("guard_active_s", 0.0) > 0:
+            lines.append(f"thermal guard: capped the duty for {g['guard_active_s']:.2f} s, first at t = "
+                         f"{g['guard_first_active_s']:.2f} s, by at most {g['guard_max_cut']:.3f} (limit "
+                         f"{g['limit_c']:g} C, convection margin {g['conv_margin']:g})")
+        else:
+            lines.append(f"thermal guard: on, never acted (limit {g['limit_c']:g} C, convection margin "
+                         f"{g['conv_margin']:g})")
+        if "peak_temp_c" in g:
+            over = " PASSED THE LIMIT" if g["over_limit"] else ""
+            lines.append(f"true peak wire temperature: {g['peak_temp_c']:.1f} C{over}")
+    return lines
 
 
 def compute_metrics(name: str, rec: Recording, opts: RunOptions | None, params: JointParams) -> dict[str, float]:
-    """Experiment ``name``'s metrics of a run made with ``params`` (its sensor sets the one-count band)."""
+    """Experiment ``name``'s metrics of a run made with ``params`` (its sensor sets the one-count band),
+    over the reference's own time (``time_s >= 0``: a warm-up's rows are left out)."""
+    rec = rec.since(0.0)
     if len(rec) == 0:
         return {}
     exp = EXPERIMENTS[name]
@@ -239,9 +298,10 @@ def compute_metrics(name: str, rec: Recording, opts: RunOptions | None, params: 
 
 
 def n_ticks(name: str, params: JointParams, duration: float | None, freq: float | None = None,
-            seed: int | None = None) -> int:
+            seed: int | None = None, warmup_s: float | None = None) -> int:
     d = duration if duration is not None else default_duration(name, freq, seed)
-    return tick_count(d, params.control.period_s)
+    period = params.control.period_s
+    return tick_count(d, period) + (round(warmup_s / period) if warmup_s else 0)
 
 
 # --- Fig. 3: the design sweep ---------------------------------------------------------

@@ -14,10 +14,13 @@ from typing import Any
 
 @dataclass(frozen=True)
 class RunOptions:
-    """The per-run choices an experiment may take: ``freq_hz`` (sines), ``seed`` (random signals)."""
+    """The per-run choices an experiment may take: ``freq_hz`` (sines), ``seed`` (random signals), and
+    ``warmup_s`` (every closed-loop experiment): seconds the controller holds the reference's first
+    value before the reference starts (default 0; :func:`~smajoint_mj.experiments.loop.run_loop`)."""
 
     freq_hz: float | None = None
     seed: int | None = None
+    warmup_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -48,9 +51,12 @@ class Experiment:
         for name in ("freq_hz", "seed"):
             if getattr(opts, name) is not None and name not in self.options:
                 raise ValueError(f"{self.name} takes no {name.replace('_hz', '')} option")
+        if opts.warmup_s and not self.closed_loop:
+            raise ValueError(f"{self.name} is an open-loop program: it takes no warm-up")
         return RunOptions(
             freq_hz=opts.freq_hz if opts.freq_hz is not None else self.defaults.freq_hz,
             seed=opts.seed if opts.seed is not None else self.defaults.seed,
+            warmup_s=float(opts.warmup_s or 0.0),
         )
 
     def key(self, opts: RunOptions) -> str:

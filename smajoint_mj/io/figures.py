@@ -134,6 +134,17 @@ def plot_run(run: RunResult, path: Path) -> None:
         axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
         for ax, panel in zip(axes, panels):
             PANELS[panel](ax, c, run)
+        t = c.get("time_s")
+        if t is not None and len(t) and t[0] < 0:  # the warm-up: before the reference starts (t < 0)
+            for ax in axes:
+                ax.axvspan(t[0], 0.0, color="0.9", zorder=0, label="warm-up" if ax is axes[0] else None)
+            axes[0].legend(fontsize=8)
+        if np.any(np.asarray(c.get("guard_active", ())) > 0):  # when the thermal guard capped a duty
+            active = np.asarray(c["guard_active"]) > 0
+            for ax in axes:
+                ax.fill_between(c["time_s"], 0, 1, where=active, transform=ax.get_xaxis_transform(),
+                                color="tab:red", alpha=0.12, lw=0, label="guard capped" if ax is axes[0] else None)
+            axes[0].legend(fontsize=8)
         axes[0].set_title(exp.title(exp.resolve(RunOptions(freq_hz=run.meta.get("freq_hz"),
                                                            seed=run.meta.get("seed")))))
         if len(panels) > 2:

@@ -109,13 +109,19 @@ def make(entry: Entry, experiment: str, freq: float | None, design: JointParams)
 def _task(task) -> dict:
     """One controller on one run over every plant at once (a worker process)."""
     from smajoint_mj.experiments.batch import run_batch
+    from smajoint_mj.experiments.paper import make_guard
 
-    entry, experiment, freq, labels, variants, design, duration = task
+    entry, experiment, freq, labels, variants, design, duration, warmup_s, guard_on = task
     controller = make(entry, experiment, freq, design)
-    runs = run_batch(experiment, variants, duration=duration, freq=freq, controller=controller)
+    # the guard knows what the controller knows: the design model, not the plant it runs on
+    guard = make_guard([design] * len(variants)) if guard_on else False
+    runs = run_batch(experiment, variants, duration=duration, freq=freq, controller=controller,
+                     warmup_s=warmup_s, guard=guard)
     rows, traces = [], {}
     for label, p, r in zip(labels, variants, runs):
-        m = combine(r.metrics, wire_metrics(r.recording, p))
+        g = r.meta["guard"]
+        m = combine(r.metrics, wire_metrics(r.recording, p),
+                    {k: g[k] for k in ("guard_active_s", "guard_max_cut", "over_limit") if k in g})
         rows.append({"controller": entry.label, "run": run_key(experiment, freq), "plant": label, **m})
         rec = r.recording
         traces[label] = rec["error_deg"][::TRACE_EVERY].copy()
@@ -134,15 +140,20 @@ def update_time_us(entry: Entry, experiment: str, freq, design: JointParams, ref
 
 
 def compare(entries: list[Entry], base: JointParams, design: JointParams, runs=RUNS, which=None,
-            duration=None, jobs=None, progress=None, executor=None) -> dict:
+            duration=None, jobs=None, progress=None, executor=None, warmup_s: float | None = None,
+            guard: bool = True) -> dict:
     """Run the matrix; returns rows (one per controller x run x plant), traces and update times.
     The tasks go through ``executor`` (default: one for this call, of ``jobs`` workers);
-    ``progress(task)`` is called as each finishes."""
+    ``progress(task)`` is called as each finishes. ``warmup_s``: every run's warm-up; ``guard``: the
+    thermal guard (on the design model, with the base plant's ``[control]`` limit and margin)."""
     from smajoint_mj.studies.executor import using
 
     pl = plants(base, which)
     labels, variants = [a for a, _ in pl], [b for _, b in pl]
-    tasks = [(e, exp, f, labels, variants, design, duration) for e in entries for exp, f in runs]
+    import dataclasses
+
+    design = dataclasses.replace(design, control=base.control)  # the limit and margin are the run's
+    tasks = [(e, exp, f, labels, variants, design, duration, warmup_s, guard) for e in entries for exp, f in runs]
     # longest runs first: they are the tail of the parallel map
     from smajoint_mj.experiments.paper import EXPERIMENTS, options
 
@@ -196,6 +207,7 @@ def robustness_table(rows: list[dict], plant_labels: list[str]) -> str:
     head = f"{'controller':10s} {'run':9s} " + " ".join(f"{s:>9s}" for s in short) + f" {'T_max':>6s} {'s_max':>6s}"
     lines = [head, "-" * len(head)]
     keys = list(dict.fromkeys((r["controller"], r["run"]) for r in rows))
+    lines_over: list[str] = []
     for c, run in keys:
         by = {r["plant"]: r for r in rows if r["controller"] == c and r["run"] == run}
         nom = by.get("nominal", {}).get("rmse_deg", math.nan)
@@ -208,8 +220,28 @@ def robustness_table(rows: list[dict], plant_labels: list[str]) -> str:
             mark = ("*" if r["rmse_deg"] > 2 * nom else "") + ("~" if r.get("limit_cycle", 0) > 0 else "")
             cells.append(f"{r['rmse_deg']:.2f}{mark}".rjust(9))
         t_max = max(r["peak_temp_c"] for r in by.values())
+        if any(r.get("over_limit", 0) > 0 for r in by.values()):
+            lines_over.append(f"{c} {run}")
         s_max = max(r["peak_stress_mpa"] for r in by.values())
-        lines.append(f"{c:10s} {run:9s} " + " ".join(cells) + f" {t_max:6.1f} {s_max:6.0f}")
+        lines.append(f"{c:10s} {run:9s} " + " ".join(cells) + f" {t_max:6.1f} {s_max:6.0f}"
+                     + (" !" if lines_over and lines_over[-1] == f"{c} {run}" else ""))
+    return "\n".join(lines)
+
+
+def over_limit_rows(rows: list[dict]) -> list[dict]:
+    """The rows whose true wire temperature passed the limit (``control.wire_limit_c``)."""
+    return [r for r in rows if r.get("over_limit", 0) > 0]
+
+
+def guard_table(rows: list[dict], plant_labels: list[str]) -> str:
+    """Seconds the thermal guard capped a duty, per controller, run and plant ('-': never)."""
+    head = f"{'controller':10s} {'run':9s} " + " ".join(f"{p[:9]:>9s}" for p in plant_labels)
+    lines = [head, "-" * len(head)]
+    for c, run in dict.fromkeys((r["controller"], r["run"]) for r in rows):
+        by = {r["plant"]: r for r in rows if r["controller"] == c and r["run"] == run}
+        cells = [f"{by[p]['guard_active_s']:.2f}" if p in by and by[p].get("guard_active_s", 0) > 0 else "-"
+                 for p in plant_labels]
+        lines.append(f"{c:10s} {run:9s} " + " ".join(f"{x:>9s}" for x in cells))
     return "\n".join(lines)
 
 

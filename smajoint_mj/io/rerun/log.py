@@ -37,6 +37,7 @@ import numpy as np
 import rerun as rr
 
 from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.paper import run_notes
 from smajoint_mj.io.render import VIDEO_SIZE, CameraFrames
 from smajoint_mj.io.rerun.layout import (
     ANGLE_ONLY_NOTE,
@@ -284,6 +285,9 @@ class RerunSink:
         kind = "hardware / emulated run" if mode.hardware else ("simulated run" if mode.kinematic else "run")
         lines = [f"# {self.name}", "", f"*{kind}*", ""]
         lines.append(f"{n} control ticks at {period * 1e3:g} ms." if n is not None else "running ...")
+        notes = run_notes(meta)
+        if notes:  # the warm-up (negative time on the timeline) and the thermal guard (the guard_* series)
+            lines += ["", *(f"- {line}" for line in notes)]
         lines.append(f"Every scalar row is logged on the `{TIMELINE}` timeline; the 3D scene every "
                      f"{self.frame_stride}. tick ({period * self.frame_stride * 1e3:g} ms).")
         if self.camera is not None:
