@@ -49,6 +49,13 @@ class CoSimClock:
         # called after every emulated millisecond with (its start, ms; the harness's reply): a probe
         # of the board's timing (hardware/latency.py), None in a normal run
         self.on_step: Callable[[int, StepResult], None] | None = None
+        # an external torque on the joint's hinge, N m, as a function of this clock's time (set_load)
+        self.load: Callable[[float], float] | None = None
+
+    def set_load(self, torque_at: Callable[[float], float] | None) -> None:
+        """A load disturbance on the simulated joint: ``torque_at(t)`` N m at this clock's ``t`` (s),
+        held over each emulated millisecond (taken at its middle)."""
+        self.load = torque_at
 
     def now(self) -> float:
         return self.t_ms * 1e-3
@@ -61,6 +68,8 @@ class CoSimClock:
             self.on_step(self.t_ms, r)
         o = r.outputs
         self.pwm, self.fan = (o.pwm_left, o.pwm_right), o.fan
+        if self.load is not None:
+            self.joint.set_load_torque(self.load((self.t_ms + 0.5 * STEP_MS) * 1e-3))
         self.joint.advance(STEP_MS * 1e-3, o.pwm_left / 255.0, o.pwm_right / 255.0, o.fan)
         self.t_ms += STEP_MS
         self.steps += 1

@@ -144,6 +144,15 @@ class SerialPlant:
         """On-board mode: the set-point the firmware's PI follows (sent with the next write)."""
         self._ref_cdeg = max(-32768, min(32767, round(theta_ref_deg * 100)))
 
+    def set_load(self, pulse) -> None:
+        """A load disturbance (:class:`~smajoint_mj.core.plant.LoadPulse`, in this plant's time) on the
+        emulated board's simulated joint; a real board's hinge takes none from software (ValueError)."""
+        set_load = getattr(self.clock, "set_load", None)
+        if set_load is None:
+            raise ValueError("a load disturbance is an input of the twin and of the emulated board; on a real "
+                             "board hang the load on the joint (the run has no software input for it)")
+        set_load(None if pulse is None else (lambda t_clock: pulse.torque_at(t_clock - self.t0)))
+
     def wait_until(self, t: float) -> None:
         self._check_link()
         self.clock.advance(self.t0 + t, self.transport)

@@ -257,6 +257,23 @@ def wire_metrics(rec, params) -> dict[str, float]:
     }
 
 
+def disturbance_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, start_s: float, duration_s: float,
+                        band_deg: float) -> dict[str, float]:
+    """A hold with a load pulse from ``start_s`` for ``duration_s``: the error before it (the hold's
+    own: largest over the second before the pulse), the peak error from its start on, and the
+    recovery time from its end until the angle stays within ``band_deg`` (one count) of the
+    reference (NEVER if outside on the last sample)."""
+    err = np.abs(ref - theta)
+    before = (t >= start_s - 1.0) & (t < start_s)
+    after = t >= start_s
+    out = {"hold_error_before_deg": float(np.max(err[before])) if before.any() else math.nan,
+           "disturbance_peak_error_deg": float(np.max(err[after])) if after.any() else math.nan}
+    end = t >= start_s + duration_s
+    out["recovery_s"] = _settle_time(t[end], theta[end], ref[end], start_s + duration_s, band_deg) \
+        if end.any() else math.nan
+    return out
+
+
 def safety_metrics(rec, limit_c: float) -> dict[str, float]:
     """The thermal guard's interventions (where the run has its columns) and, where the plant reports
     the wires' true temperature (simulation), the peak and the time above ``limit_c``.

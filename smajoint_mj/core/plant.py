@@ -39,6 +39,31 @@ def delay_steps(actuation_delay_s: float, timestep_s: float) -> int:
     return round(actuation_delay_s / timestep_s)
 
 
+@dataclass(frozen=True)
+class LoadPulse:
+    """A load disturbance: an external torque ``torque_nm`` (N m, positive towards +theta) on the hinge
+    from ``start_s`` for ``duration_s``, in the plant's clock (0 at the run's first tick); 0 outside.
+
+    An input of a simulated plant (:meth:`smajoint_mj.sim.plant.JointPlant.set_load`) and of the
+    emulated board's joint (:meth:`hardware.serial_plant.SerialPlant.set_load`); a real board takes
+    none from software."""
+
+    torque_nm: float
+    start_s: float
+    duration_s: float
+
+    def torque_at(self, t: float) -> float:
+        return self.torque_nm if self.start_s <= t < self.start_s + self.duration_s else 0.0
+
+    def edges(self) -> tuple[float, float]:
+        """The instants the torque changes, s."""
+        return self.start_s, self.start_s + self.duration_s
+
+    def shifted(self, dt_s: float) -> LoadPulse:
+        """The same pulse ``dt_s`` later (a warm-up before the reference starts)."""
+        return LoadPulse(self.torque_nm, self.start_s + dt_s, self.duration_s)
+
+
 @dataclass(frozen=True, slots=True)
 class Sample:
     """One sensor reading: the plant's clock and the measured joint angle."""

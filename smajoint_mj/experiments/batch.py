@@ -8,6 +8,7 @@ from smajoint_mj.experiments.loop import run_loop
 from smajoint_mj.experiments.paper import (
     EXPERIMENTS,
     RunResult,
+    apply_load,
     compute_metrics,
     default_controller,
     make_guard,
@@ -39,6 +40,8 @@ def run_batch(name: str, variants: list[JointParams], duration: float | None = N
     period = variants[0].control.period_s
     controller = controller if controller is not None else default_controller(name, opts)
     guard = make_guard(list(variants)) if guard is True else (guard or None)
+    if exp.load is not None:  # one pulse for every variant: the first's holding torque
+        apply_load(exp, opts, variants[0], plant)
     rec = run_loop(plant, controller, exp.reference(opts), duration, period, fan=exp.fan,
                    on_tick=None if on_tick is None else lambda k, row: on_tick(k), keep_partial=False,
                    guard=guard, warmup_s=opts.warmup_s)

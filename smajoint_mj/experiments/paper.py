@@ -21,7 +21,13 @@ import numpy as np
 
 from controllers import PI_PRESETS
 from controllers.registry import make_controller as make_named_controller
-from smajoint_mj.core.metrics import open_loop_metrics, safety_metrics, step_metrics, tracking_metrics
+from smajoint_mj.core.metrics import (
+    disturbance_metrics,
+    open_loop_metrics,
+    safety_metrics,
+    step_metrics,
+    tracking_metrics,
+)
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.core.plant import Plant
 from smajoint_mj.core.sensor import one_count_deg
@@ -98,6 +104,32 @@ def excite_metrics(rec, opts, params=None) -> dict[str, float]:
     return out
 
 
+# The load-disturbance run (issue's benchmark protocol, not the paper's): a hold, then a torque pulse.
+DISTURBANCE_HOLD_DEG = 10.0  # the hold: the first level of Section 4.3's staircase
+DISTURBANCE_START_S = 8.0  # the pulse starts once the hold has settled
+DISTURBANCE_PULSE_S = 0.5
+DISTURBANCE_DURATION_S = 15.0
+DISTURBANCE_FRACTION = 0.2  # of one bundle's holding torque at the hold
+
+
+def holding_torque_nm(params: JointParams, theta_deg: float = DISTURBANCE_HOLD_DEG) -> float:
+    """One bundle's torque on the hinge at a hold at ``theta_deg``, N m: its tension n A sigma at the
+    stress the quasi-static model gives there (the stretched antagonist, cold martensite:
+    sigma = sigma_0 + E_M (r1 - r2)/2 theta / l, Eq. 10-12) times the moment arm (r1 - r2)/2 (Eq. 11)."""
+    si = params.si()
+    arm = 0.5 * (si.r1 - si.r2)
+    sigma = si.prestress + si.E_M * arm * abs(math.radians(theta_deg)) / si.length
+    return si.n_wires * si.area * sigma * arm
+
+
+def disturbance_pulse(opts: RunOptions, params: JointParams):
+    """The pulse of the disturbance run: 20 % of one bundle's holding torque, against the hold
+    (towards -theta), for 0.5 s from t = 8 s."""
+    from smajoint_mj.core.plant import LoadPulse
+
+    return LoadPulse(-DISTURBANCE_FRACTION * holding_torque_nm(params), DISTURBANCE_START_S, DISTURBANCE_PULSE_S)
+
+
 # --- the registry: one entry per experiment ---------------------------------------------
 EXPERIMENTS = Registry([
     Experiment(
@@ -138,6 +170,17 @@ EXPERIMENTS = Registry([
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
         title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
+    Experiment(
+        "disturbance", "a 10 deg hold with a load pulse on the hinge (20 % of a bundle's holding torque, 0.5 s at 8 s)",
+        "", duration_s=lambda o: DISTURBANCE_DURATION_S,
+        reference=lambda o: lambda t: DISTURBANCE_HOLD_DEG,
+        metrics=lambda rec, o, p: {
+            **tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
+            **disturbance_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"], DISTURBANCE_START_S,
+                                  DISTURBANCE_PULSE_S, one_count_deg(p.sensor))},
+        controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
+        sweep_metric="disturbance_peak_error_deg", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: "Load disturbance during a 10 deg hold", load=disturbance_pulse),
     Experiment(
         "excite", "identification: seeded pulses, holds, fan-off cooling and PRBS in duty (open loop)", "",
         duration_s=lambda o: EXCITE_DURATION_S,
@@ -227,9 +270,21 @@ def run_experiment(
     duration = duration if duration is not None else exp.duration_s(opts)
     controller = controller if controller is not None else default_controller(name, opts, params)
     guard = make_guard(params) if guard is True else (guard or None)
+    apply_load(exp, opts, params, plant)
     rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
                    fan=exp.fan, on_tick=on_tick, guard=guard, warmup_s=opts.warmup_s)
     return RunResult(name, rec, compute_metrics(name, rec, opts, params), run_meta(name, opts, duration, params, rec, guard))
+
+
+def apply_load(exp: Experiment, opts: RunOptions, params: JointParams, plant) -> None:
+    """Give ``plant`` the experiment's load disturbance (if it has one), moved by the warm-up into the
+    plant's clock; a plant without a load input (a real board) is a ValueError."""
+    if exp.load is None:
+        return
+    set_load = getattr(plant, "set_load", None)
+    if set_load is None:
+        raise ValueError(f"the {exp.name} experiment needs a plant with a load input (the twin, the emulated board)")
+    set_load(exp.load(opts, params).shifted(opts.warmup_s or 0.0))
 
 
 def make_guard(params: JointParams | list[JointParams]):

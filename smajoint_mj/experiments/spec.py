@@ -44,6 +44,9 @@ class Experiment:
     full_power_s: float | None = None  # continuous full power per side the run needs on a board
     fan: bool = True  # Section 4: the fan runs in every experiment
     paper_runs: tuple[RunOptions, ...] = ()  # the runs `smajoint paper` makes (longest first)
+    # a load disturbance on the hinge, (RunOptions, JointParams) -> core.plant.LoadPulse in the
+    # reference's time (None: none); the plant must take one (the twin, the emulated board)
+    load: Callable[[RunOptions, Any], Any] | None = None
 
     def resolve(self, opts: RunOptions | None = None) -> RunOptions:
         """``opts`` with the experiment's defaults filled in; options it does not take are refused."""

@@ -84,6 +84,8 @@ class BatchJoint:
             m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_{name}")] for i in range(self.n)]
             for name in ("pulley_hinge", "pulley_1_slide", "pulley_2_slide")])
         self.hinge_qpos = self.pose_qpos[0]
+        self.hinge_dof = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"j{i}_pulley_hinge")]
+                                   for i in range(self.n)])
         self.dt = m.opt.timestep
 
     def set_drive(self, duty_left, duty_right, fan) -> None:
@@ -101,6 +103,14 @@ class BatchJoint:
 
     def run(self, n_steps: int) -> None:
         self.wires.run(n_steps, self.compiled)
+
+    def set_load_torque(self, torque_nm) -> None:
+        """An external torque on every hinge (N m, positive towards +theta; one value or an array of N),
+        as :meth:`~smajoint_mj.sim.joint.SimJoint.set_load_torque`."""
+        if self.data is None:
+            self.wires.set_load_torque(torque_nm)
+        else:
+            self.data.qfrc_applied[self.hinge_dof] = torque_nm
 
     def reset_joint(self, i: int, si) -> None:
         """Joint ``i`` back to its initial pose at rest, its wires fresh with the constants of ``si``

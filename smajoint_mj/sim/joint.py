@@ -168,6 +168,15 @@ class SimJoint:
         """``n_steps`` physics steps with the drive held: compiled, or one Python call per step."""
         self.wires.run(n_steps, self.compiled)
 
+    def set_load_torque(self, torque_nm: float) -> None:
+        """An external torque on the hinge, N m, positive towards +theta (a load disturbance), held
+        until set again: the full scheme's ``qfrc_applied`` on the hinge dof, the slaved scheme's
+        generalised force in its equation of motion (:mod:`smajoint_mj.sim.slaved`)."""
+        if self.scheme == "slaved":
+            self.wires.set_load_torque(torque_nm)
+        else:
+            self.data.qfrc_applied[self.hinge_dof] = torque_nm
+
     def advance(self, duration_s: float, duty_left: float, duty_right: float, fan: bool = True) -> None:
         """Step the physics for ``duration_s`` (rounded to whole steps) with the duties held."""
         self.set_drive(duty_left, duty_right, fan)

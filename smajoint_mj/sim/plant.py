@@ -94,6 +94,7 @@ class JointPlant:
         self.delay_steps = delay_steps(actuation_delay_s, joint.dt)
         self._check = check
         self._pending: tuple | None = None  # a drive on its way to the pins
+        self.load = None  # a LoadPulse on the hinge (set_load), None: no external torque
         self._degrees = math.degrees if isinstance(joint.theta_rad, float) else np.degrees  # floats stay floats
 
     def read(self) -> Sample:
@@ -118,13 +119,34 @@ class JointPlant:
         self.fan = drive[2]
         self.joint.set_drive(*drive)
 
+    def set_load(self, pulse) -> None:
+        """A load disturbance (:class:`~smajoint_mj.core.plant.LoadPulse`, in this plant's clock) on every
+        joint's hinge: the physics steps switch the torque at the pulse's edges (to the physics step)."""
+        self.load = pulse
+
+    def _run(self, n_steps: int) -> None:
+        joint, load = self.joint, self.load
+        if load is None:
+            joint.run(n_steps)
+            return
+        while n_steps > 0:  # piecewise: the torque is held between the pulse's edges
+            t = joint.time_s
+            joint.set_load_torque(load.torque_at(t + 0.5 * joint.dt))
+            m = n_steps
+            for edge in load.edges():
+                k = round((edge - t) / joint.dt)
+                if 0 < k < m:
+                    m = k
+            joint.run(m)
+            n_steps -= m
+
     def wait_until(self, t: float) -> None:
         joint = self.joint
         if self._pending is not None:  # the previous drive holds while the command travels to the pins
-            joint.run(min(self.delay_steps, round((t - joint.time_s) / joint.dt)))
+            self._run(min(self.delay_steps, round((t - joint.time_s) / joint.dt)))
             self._apply(self._pending)
             self._pending = None
-        joint.run(round((t - joint.time_s) / joint.dt))
+        self._run(round((t - joint.time_s) / joint.dt))
         if self._check is not None:
             self._check(joint)
 

@@ -15,7 +15,10 @@ tabulated with their derivatives and interpolated by cubic Hermite splines. The 
 follows Lagrange's equation with the pulleys as slaved coordinates::
 
     M(theta) omega' + (1/2) M'(theta) omega^2 = -sum T dL/dtheta - sum b (dL/dtheta)^2 omega - sum m g dz/dtheta
+                                                + tau_load
     M(theta) = J_1 + sum m_1 (dz/dtheta)^2                          (Eq. 15's reflected inertia)
+
+with ``tau_load`` an external torque on the hinge (an input, 0 unless set: a load disturbance).
 
 Per step, in the full model's order: the SMA state advances once from the strain at the
 step's start (the same compiled kernel, :func:`smajoint_mj.core.sma._step`), then semi-implicit
@@ -52,8 +55,9 @@ T_L, T_DL, T_Z, T_DZ = range(4)
 # the drive (duty, fan) and output (tension). Few arrays, because numba's dispatch costs ~0.35 us
 # per array argument, paid once per control tick.
 B_L0, B_LENGTH, B_STRAIN0, B_MASS, B_WEIGHT, B_DAMPING, B_STRAIN, B_ARM, B_DUTY, B_FAN, B_TENSION = range(11)
-# Rows of the per-joint array: the state (theta, omega), then constants.
-J_THETA, J_OMEGA, J_INERTIA, J_THETA0, J_INV_H, J_LIMIT = range(6)
+# Rows of the per-joint array: the state (theta, omega), then constants, then the external torque
+# on the hinge (an input, N m, positive towards +theta: :meth:`SlavedJoints.set_load_torque`).
+J_THETA, J_OMEGA, J_INERTIA, J_THETA0, J_INV_H, J_LIMIT, J_LOAD = range(7)
 
 
 def _tendon_state(model, data, mujoco, qpos):
@@ -165,7 +169,7 @@ def _run_py(n_steps, dt, clock, jt, bd, tab, state, consts, qpos, qvel, qadr):
         _step(state, consts, dt, strain, duty, fan, tension)
         # 2. the hinge: semi-implicit Euler, the wire damping implicit
         for j in range(nj):
-            inertia, coriolis, torque, damping = jt[J_INERTIA, j], 0.0, 0.0, 0.0
+            inertia, coriolis, torque, damping = jt[J_INERTIA, j], 0.0, jt[J_LOAD, j], 0.0
             for b in range(2 * j, 2 * j + 2):
                 _, dz, ddz = _hermite(tab, b, T_Z, jt[J_THETA0, j], jt[J_INV_H, j], jt[J_THETA, j])
                 arm = bd[B_ARM, b]
@@ -233,17 +237,18 @@ class SlavedJoints:
         tables = [_geometry_table(_geometry_key(p)) for p in variants]
         g = max(t[0].shape[2] for t in tables)
         self.tables = np.zeros((2 * n, 4, g))
-        self.joints = np.zeros((6, n))
+        self.joints = np.zeros((7, n))
         for j, (p, (tab, theta0, h)) in enumerate(zip(variants, tables)):
             si = p.si()
             self.tables[2 * j:2 * j + 2, :, :tab.shape[2]] = tab
-            self.joints[J_INERTIA:, j] = (si.inertia, theta0, 1.0 / h, si.theta_limit)
+            self.joints[J_INERTIA:J_LOAD, j] = (si.inertia, theta0, 1.0 / h, si.theta_limit)
             centre = (tab.shape[2] - 1) // 2  # theta = 0
             for k in range(2):
                 self.bundles[:B_STRAIN, 2 * j + k] = (
                     tab[k, T_L, centre], si.length, si.initial_strain, si.pulley_mass * p.sim.pulley_mass_scale,
                     si.pulley_mass * si.gravity, si.damping)
         self.theta, self.omega = self.joints[J_THETA], self.joints[J_OMEGA]
+        self.load_torque = self.joints[J_LOAD]  # N m on each hinge (a view: set_load_torque writes it)
         self.strain0 = self.bundles[B_STRAIN0]  # eps_0 per bundle (a view: writable, as SmaTendons')
         self.clock = np.zeros(1)
         self.model, self.data = model, data
@@ -273,6 +278,11 @@ class SlavedJoints:
 
     def step(self) -> None:
         self.run(1, compiled=False)
+
+    def set_load_torque(self, torque_nm) -> None:
+        """An external torque on every hinge (N m, positive towards +theta; one value or one per joint),
+        a generalised force in the hinge's equation of motion, held by the next :meth:`run`."""
+        self.load_torque[:] = torque_nm
 
     @property
     def time_s(self) -> float:
