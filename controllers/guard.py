@@ -12,10 +12,16 @@ estimate at or below the limit by the next tick (:meth:`~controllers.thermal.Hea
 What it guarantees: a plant whose convection is at least ``guard_conv_margin`` times the design's
 (h0 and h2, fan on or off) and whose ambient is the design's stays below the limit, whatever the
 controller asks; an ambient higher by dT is covered as long as
-``guard_conv_margin <= 1 - dT / (limit - ambient)`` (0.85 for +15 K at 120 C), because at a hold the
-power the guard allows is ``margin h(T_lim) S (T_lim - T_amb)``. The wire model has no latent heat
-(Section 3.1), so the temperature estimate does not depend on the angle; the angle sets the
+``guard_conv_margin <= 1 - dT / (limit - ambient)`` (0.8 covers +20 K at 120 C), because at a hold
+the power the guard allows is ``margin h(T_lim) S (T_lim - T_amb)``. The wire model has no latent
+heat (Section 3.1), so the temperature estimate does not depend on the angle; the angle sets the
 observer's stress estimate, logged beside it.
+
+What it costs: on a plant that cools faster than the design (h0 x2), the estimate runs far ahead
+of the wire and the cap starves it (docs/guard.md has the numbers). A bound on the temperature
+from the angle (a wire still partly martensite is below A_f + sigma / C_A) was tried and left
+out: it needs the other wire's state, which outside the margin the observer gets wrong, and there
+it let wires reach 254 C where the heat law alone held them at 144 C.
 
 It only ever lowers a duty (``min(asked, cap)``, a NaN stays NaN and the plant applies 0) and never
 raises one. The firmware's full-power budget stays the last line below it (:mod:`hardware.protocol`).

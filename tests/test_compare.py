@@ -51,3 +51,10 @@ def test_compare_command_rows_equal_single_runs(tmp_path, capsys):
     row = next(r for r in rows if r["controller"] == "cascade" and r["plant"] == "h0x2")
     assert float(row["rmse_deg"]) == pytest.approx(m["rmse_deg"], abs=1e-6)
     assert float(row["energy_j"]) == pytest.approx(m["energy_j"], rel=1e-9)
+
+
+def test_the_default_runs_are_the_benchmarks_runs():
+    from smajoint_mj.cli.control import DEFAULT_RUNS
+    from smajoint_mj.studies.compare import RUNS, runs_text
+
+    assert DEFAULT_RUNS == runs_text(RUNS) and ("disturbance", None) in RUNS and ("sine", 0.2) in RUNS

@@ -35,6 +35,7 @@ from smajoint_mj.io.output import json_safe
 # compare-controllers' exit status when every run finished but the true wire temperature of at least
 # one (controller, run, plant) passed control.wire_limit_c (the tables are written either way)
 OVER_LIMIT = 3
+DEFAULT_RUNS = "step,sine-0.05,sine-0.1,sine-0.2,disturbance"  # studies.compare.RUNS (runs_text)
 
 
 def _design_params(args, fallback):
@@ -65,7 +66,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("compare-controllers",
                        help="every controller on the staircase and the sines, nominal and perturbed plants")
-    p.add_argument("--runs", default="step,sine-0.05,sine-0.1", help="runs (default: step,sine-0.05,sine-0.1)")
+    p.add_argument("--runs", default=DEFAULT_RUNS, help=f"runs (default: {DEFAULT_RUNS})")
     p.add_argument("--plants", help="plants, comma-separated (default: all; see docs/controllers.md)")
     p.add_argument("--add", action="append", default=[], metavar="LABEL=NAME[:FILE.toml]",
                    help="another controller row (repeatable)")
@@ -259,14 +260,14 @@ def cmd_compare(args) -> int:
     if docs is not None:
         from smajoint_mj.io.results_page import code, write_page
 
-        given = [f"--runs {args.runs}" if args.runs != "step,sine-0.05,sine-0.1" else "",
+        given = [f"--runs {args.runs}" if args.runs != DEFAULT_RUNS else "",
                  f"--plants {args.plants}" if args.plants else "", *(f"--add {a}" for a in args.add),
                  f"--only {args.only}" if args.only else "",
                  f"--design-params {args.design_params}" if args.design_params else "",
                  f"--duration {args.duration:g}" if args.duration is not None else "",
                  f"--warmup {args.warmup:g}" if args.warmup else "", "--no-guard" if args.no_guard else ""]
         write_page(docs, "The controller benchmark", command_line("compare-controllers", args, *filter(None, given)),
-                   "Every controller row on the staircase and both sines, on the nominal plant and on the plants "
+                   "Every controller row on the staircase, the sines and the load pulse, on the nominal plant and on the plants "
                    "moved away from the design model; what the rows and columns are: "
                    "[controllers](../controllers.md#the-benchmark).",
                    f"## Nominal plant (10-bit ADC, {start}; {guard_line})", code(nominal),

@@ -32,7 +32,9 @@ PERTURBATIONS: tuple[tuple[str, dict], ...] = (
     ("prestress100", {"wire.prestress_mpa": ("=", 100.0)}),
     ("noise1count", {"sensor.noise_v_rms": ("=", 5.0 / 1024)}),  # one ADC count RMS (5 V / 2^10)
 )
-RUNS: tuple[tuple[str, float | None], ...] = (("step", None), ("sine", 0.05), ("sine", 0.1))
+# the staircase, the sines of Section 4.4 and a faster one, and the load pulse during a hold
+RUNS: tuple[tuple[str, float | None], ...] = (("step", None), ("sine", 0.05), ("sine", 0.1), ("sine", 0.2),
+                                              ("disturbance", None))
 TRACE_EVERY = 5  # ticks between the points kept for the figure
 
 
@@ -92,6 +94,11 @@ def default_entries(runs=RUNS) -> list[Entry]:
             # ours: one gain set for every run, the registry's (bias-pi's tuned 0.1 Hz gains, rounded)
             Entry("safe-bias", "safe-bias-pi", {}, "registry defaults"),
             tuned_entry("safe-tuned", "safe-bias-pi", runs)]
+
+
+def runs_text(runs=RUNS) -> str:
+    """``step,sine-0.05,...``: runs as ``--runs`` takes them."""
+    return ",".join(run_key(e, f) for e, f in runs)
 
 
 def run_key(experiment: str, freq: float | None) -> str:
@@ -178,6 +185,8 @@ NOMINAL_COLUMNS = (
     ("settle_to_ref_max_s", "t_1cnt", "{:.2f}"), ("peak_temp_c", "T_peak", "{:.1f}"),
     ("peak_stress_mpa", "s_peak", "{:.0f}"),
     ("energy_j", "energy_J", "{:.0f}"),
+    ("disturbance_peak_error_deg", "d_peak", "{:.2f}"), ("recovery_s", "t_recov", "{:.2f}"),
+    ("guard_active_s", "guard_s", "{:.2f}"),
 )
 
 
