@@ -50,3 +50,20 @@ def test_a_load_pulse_on_the_emulated_board_moves_the_joint_as_on_the_twin():
     b, t = board.metrics, twin.metrics
     assert b["disturbance_peak_error_deg"] > b["hold_error_before_deg"] + 1.0  # the pulse acted
     assert b["disturbance_peak_error_deg"] == pytest.approx(t["disturbance_peak_error_deg"], abs=one_count_deg(p.sensor))
+
+
+def test_hil_takes_the_warm_up_and_reports_the_guard(tmp_path, capsys):
+    import csv
+    import json
+
+    from smajoint_mj.cli.main import main
+
+    out = tmp_path / "hil"
+    assert main(["hil", "step", "--emulate", "--duration", "1", "--warmup", "1", "--no-figure", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "warm-up: 1 s" in text and "thermal guard: on" in text
+    meta = json.loads((out / "summary.json").read_text())["meta"]
+    assert meta["warmup_s"] == 1.0 and meta["guard"]["on"]
+    with open(out / "step.csv") as f:
+        times = [float(r["time_s"]) for r in csv.DictReader(f)]
+    assert times[0] == pytest.approx(-1.0) and times[100] == 0.0 and times[-1] == pytest.approx(1.0)

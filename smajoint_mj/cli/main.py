@@ -24,6 +24,7 @@ from smajoint_mj.cli.common import (
     UserError,
     add_common,
     add_docs,
+    add_guard,
     add_jobs,
     add_param_options,
     add_ray,
@@ -65,6 +66,7 @@ def register(sub) -> None:
     add_common(p, duration=False)
     add_jobs(p, default="one per core, at most 4")
     add_docs(p, "the comparison table")
+    add_guard(p)
     p.set_defaults(handler=cmd_paper)
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=list(EXPERIMENTS))
@@ -140,13 +142,13 @@ def _paper_job(task):
 
     from smajoint_mj.io.output import write_run
 
-    name, opts, params, folder, rrd, spawn, connect, video, figure, position = task
+    name, opts, params, folder, rrd, spawn, connect, video, figure, position, guard = task
     if name == "design-sweep":
         run = design_sweep(params)
     else:
         sink = make_sink(Namespace(rrd=rrd, spawn=spawn, connect=connect, video=video), params, folder.name)
         run = run_simulated(name, params, freq=opts.freq_hz, seed=opts.seed, label=folder.name, sink=sink,
-                            position=position)
+                            position=position, guard=guard)
     write_run(run, folder, params, figure=figure)
     if run.recording.stopped_by:
         raise KeyboardInterrupt(run.recording.stopped_by)
@@ -175,9 +177,9 @@ def cmd_paper(args) -> int:
         # --rrd NAME writes NAME into each experiment's folder.
         rrd = folder / args.rrd.name if args.rrd else None
         tasks.append((name, opts, params, folder, rrd, args.spawn, args.connect, args.video, not args.no_figure,
-                      i % jobs))
+                      i % jobs, not args.no_guard))
     tasks.append(("design-sweep", None, params, out / "design-sweep", None, False, False, None, not args.no_figure,
-                  0))
+                  0, False))
     with Executor(jobs) as ex:
         # a signal: every worker ends its run at the next tick and writes what it has; runs not begun are dropped
         done = ex.map(_paper_job, tasks, keep=True)
@@ -195,7 +197,7 @@ def cmd_paper(args) -> int:
         return 1
     print_paper_table(runs)
     if docs is not None:
-        write_paper_page(docs, runs, command_line("paper", args), args.preset)
+        write_paper_page(docs, runs, command_line("paper", args, *(["--no-guard"] if args.no_guard else [])), args.preset)
     print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/"
           + (f" and {docs}" if docs is not None else ""))
     return 0

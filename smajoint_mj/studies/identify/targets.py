@@ -40,7 +40,9 @@ def _run(args):
 
     key, freq, variants = args
     name = key.split("-0")[0] if key.startswith("sine") else key
-    return [r.metrics for r in run_batch(name, variants, freq=freq, on_tick=lambda k: signals.check_stop())]
+    # the paper's runs as the paper made them: no thermal guard (its open loop holds full power 2 s)
+    return [r.metrics for r in run_batch(name, variants, freq=freq, on_tick=lambda k: signals.check_stop(),
+                                         guard=False)]
 
 
 def paper_metrics(variants: list[JointParams], executor) -> list[dict[str, dict[str, float]]]:
