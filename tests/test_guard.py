@@ -151,3 +151,10 @@ def test_a_batch_run_has_the_guard_on_by_default():
     p = JointParams()
     runs = run_batch("sine", [p, p], duration=2.0, freq=0.1)
     assert all(r.meta["guard"]["on"] for r in runs) and "guard_cap_left" in runs[0].recording.columns
+
+
+def test_a_run_cut_before_its_first_tick_has_a_guard_summary_without_numbers():
+    from smajoint_mj.core.metrics import safety_metrics
+    from smajoint_mj.experiments.loop import Recording
+
+    assert safety_metrics(Recording(), LIMIT_C) == {}

@@ -281,7 +281,9 @@ def safety_metrics(rec, limit_c: float) -> dict[str, float]:
     ``guard_active_s``: time during which the guard lowered a duty; ``guard_first_active_s``: the
     ``time_s`` of its first intervention (NaN: never); ``guard_max_cut``: the largest duty it took away;
     ``peak_temp_c`` and ``over_limit_s`` from the plant's ``temp_*_c`` telemetry; ``over_limit``
-    is 1.0 if the true temperature passed the limit."""
+    is 1.0 if the true temperature passed the limit. A run cut before its first tick has none."""
+    if len(rec) == 0:
+        return {}
     t = rec["time_s"]
     period = float(t[1] - t[0]) if len(t) > 1 else 0.0
     out: dict[str, float] = {}
