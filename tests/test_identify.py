@@ -158,9 +158,12 @@ def test_shift_and_efficiency_act_as_stated():
 
 
 # --- fits (slow: each runs the twin many times) ------------------------------------------------
-def _excite_log(tmp_path, name, params_toml_text, duration, experiment="excite", preset=None, seed=None):
+def _excite_log(tmp_path, name, params_toml_text, duration, experiment="excite", preset=None, seed=None,
+                guard=True):
     folder = tmp_path / name
     args = [experiment, "--out", str(folder), "--no-figure", "--duration", str(duration)]
+    if not guard:
+        args.append("--no-guard")
     if params_toml_text:
         (tmp_path / f"{name}.toml").write_text(params_toml_text)
         args += ["--params", str(tmp_path / f"{name}.toml")]
@@ -237,8 +240,10 @@ def check_recovery(report: dict) -> None:
 
 @pytest.mark.slow
 def test_recovery_of_a_moved_joint_and_a_held_out_staircase(tmp_path):
-    excite = _excite_log(tmp_path, "truth", TRUTH_TOML, 60)
-    stair = _excite_log(tmp_path, "truth-step", TRUTH_TOML, 30, experiment="step")
+    # the program as designed (the thermal guard caps its hottest pulses on this joint, 1.6 x h0 and
+    # 20 % of the drive lost: the recovery holds with it too, but no longer inside its own 95 % interval)
+    excite = _excite_log(tmp_path, "truth", TRUTH_TOML, 60, guard=False)
+    stair = _excite_log(tmp_path, "truth-step", TRUTH_TOML, 30, experiment="step", guard=False)
     out = tmp_path / "fit"
     proc = smajoint("identify", str(excite), "--validate", str(stair), "--out", str(out),
                     "--fit", ",".join(TRUTH), "--no-figure")

@@ -91,7 +91,7 @@ def test_compare_and_the_env_count_the_same_energy_with_efficiency_below_one():
     from smajoint_mj.sim.plant import SimPlant
 
     p = JointParams().with_overrides({"drive.efficiency": 0.8})
-    run = run_experiment("open-loop", SimPlant(p), p, duration=3.0)
+    run = run_experiment("open-loop", SimPlant(p), p, duration=3.0, guard=False)  # the 2 s at full duty, uncut
     rec = run.recording
     compare_j = M.wire_metrics(rec, p)["energy_j"]
     env = JointEnv(params=p, reference="staircase", episode_s=3.0)

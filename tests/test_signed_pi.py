@@ -82,7 +82,9 @@ def test_no_thermal_runaway_where_the_per_side_pi_runs_away():
     gains = {"kp": 0.817, "ki": 0.4993}  # the tuned PI's 0.1 Hz gains (controllers/tuned/pi-sine-0.1.toml)
     peak = {}
     for name in ("pi", "signed-pi"):
-        run = run_batch("sine", [hot], duration=20.0, freq=0.1, controller=make_controller(name, gains))[0]
+        # the controllers themselves: without the thermal guard, which would cap the runaway
+        run = run_batch("sine", [hot], duration=20.0, freq=0.1, controller=make_controller(name, gains),
+                        guard=False)[0]
         rec = run.recording
         peak[name] = (max(rec["temp_left_c"].max(), rec["temp_right_c"].max()),
                       max(rec["stress_left_mpa"].max(), rec["stress_right_mpa"].max()), run.metrics["rmse_deg"])

@@ -23,6 +23,7 @@ from smajoint_mj.sim.slaved import (
     B_STRAIN0,
     B_WEIGHT,
     J_INERTIA,
+    J_LOAD,
     J_INV_H,
     J_LIMIT,
     J_THETA0,
@@ -90,7 +91,8 @@ def test_the_constants_of_each_bundle_and_joint():
         assert col[B_L0] == tab[b, T_L, centre] and col[B_LENGTH] == si.length and col[B_STRAIN0] == 0.02
         assert col[B_MASS] == pytest.approx(3 * 2.56e-3) and col[B_WEIGHT] == pytest.approx(2.56e-3 * 9.81)
         assert col[B_DAMPING] == 2.0
-    assert tuple(sj.joints[J_INERTIA:, 0]) == pytest.approx((1.52e-6, theta0, 1 / h, math.radians(100)))
+    assert tuple(sj.joints[J_INERTIA:J_LOAD, 0]) == pytest.approx((1.52e-6, theta0, 1 / h, math.radians(100)))
+    assert sj.joints[J_LOAD, 0] == 0.0  # no external torque unless one is set
     np.testing.assert_allclose(sj.tension, 2 * si.area * 50e6, rtol=1e-12)  # n A sigma_0
     np.testing.assert_array_equal(sj.fan, [1.0, 1.0])
     sj.strain0[1] = 0.015  # eps_0 is writable through the view

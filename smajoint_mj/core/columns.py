@@ -61,6 +61,12 @@ COLUMNS: tuple[Column, ...] = (
     Column("i_left", "", "I left", "pi/i_left", LIGHT_RED),
     Column("p_right", "", "P right", "pi/p_right", BLUE),
     Column("i_right", "", "I right", "pi/i_right", LIGHT_BLUE),
+    # the thermal guard under every controller (controllers/guard.py ThermalGuard.terms)
+    *_sides("guard_cap", "", "guard's duty cap {side}", "guard/cap"),
+    *_sides("guard_cut", "", "duty the guard took off {side}", "guard/cut"),
+    Column("guard_active", "", "guard capped a duty", "guard/active", BLACK),
+    *_sides("t_guard", "c", "guard's T estimate {side} (°C)", "wire/guard_estimate"),
+    *_sides("sigma_guard", "mpa", "guard's σ estimate {side} (MPa)", "guard/stress"),
     # the serial plant (hardware/serial_plant.py): duties the board reports it applied
     Column("duty_left_applied", "", "duty left, applied by the board", "duty/left_applied", LIGHT_RED),
     Column("duty_right_applied", "", "duty right, applied by the board", "duty/right_applied", LIGHT_BLUE),
