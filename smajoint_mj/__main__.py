@@ -3,7 +3,7 @@
 From this module's first lines until the process has exited, SIGINT, SIGTERM and SIGHUP never
 meet the default disposition (docs/errors-signals.md has what each moment leaves):
 
-- while the command's modules load (numba, MuJoCo and matplotlib take most of a second), before
+- while the command's modules load (MuJoCo and the command's own: a few tenths of a second), before
   :func:`smajoint_mj.cli.common.run_main` installs the signal policy: one line, exit 130; nothing
   has been opened or written, so there is nothing to flush or to leave at zero duty;
 - while the command runs: the policy of :mod:`smajoint_mj.core.signals`;
@@ -102,6 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     exit is :func:`_last_exit_handler`'s). Call it only as a process's entry point."""
     _install()
     try:
+        from smajoint_mj.io import figure_process  # os, pickle, signal: nothing heavy
+
+        # a command that draws a figure: matplotlib starts loading in a forked process right now
+        figure_process.start_early(sys.argv[1:] if argv is None else list(argv))
         signals.moment("start")
         from smajoint_mj.cli.main import main as cli_main
 
@@ -114,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             _exit["code"] = 1  # an uncaught error: Python prints its traceback, then the exit handler runs
             raise
+    finally:
+        if "smajoint_mj.io.figure_process" in sys.modules:  # one a failed command never took
+            sys.modules["smajoint_mj.io.figure_process"].discard()
     _exit["code"] = code
     return code
 

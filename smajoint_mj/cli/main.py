@@ -17,7 +17,11 @@ from pathlib import Path
 import smajoint_mj.cli.control  # noqa: F401  (registers tune and compare-controllers)
 import smajoint_mj.cli.hardware  # noqa: F401  (registers the board commands: hil, firmware, calibrate, jog)
 import smajoint_mj.cli.identify  # noqa: F401  (registers identify)
-from smajoint_mj.cli import env  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+from smajoint_mj.cli import (
+    env,  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
+    mechanisms,  # registers `smajoint mechanisms`; --mechanism on the experiments
+    shadow,  # registers `smajoint shadow`; --shadow and --fault on the experiments
+)
 from smajoint_mj.cli.checks import check_viewer, path_arg
 from smajoint_mj.cli.common import (
     MAX_DURATION_S,
@@ -50,6 +54,7 @@ from smajoint_mj.cli.common import (
 from smajoint_mj.core import signals
 from smajoint_mj.core.params import JointParams, param_table
 from smajoint_mj.experiments.paper import EXPERIMENTS, design_sweep
+from smajoint_mj.io import figure_process
 
 
 @command_group(order=0)
@@ -58,6 +63,10 @@ def register(sub) -> None:
         p = sub.add_parser(name, help=exp.summary)
         add_common(p)
         add_run_options(p, name)
+        if name in mechanisms.MECHANISM_EXPERIMENTS:
+            mechanisms.add_mechanism_options(p)
+        shadow.add_fault_options(p)
+        shadow.add_shadow_options(p)
         p.set_defaults(handler=cmd_experiment, experiment=name)
     p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
     add_common(p, duration=False)
@@ -90,15 +99,26 @@ def register(sub) -> None:
 
 
 def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
-                  position: int = 0, seed=None, controller=None, warmup_s=None, guard=True):
-    """One experiment on a fresh simulated joint."""
+                  position: int = 0, seed=None, controller=None, faults=None, wrap=None, warmup_s=None,
+                  guard=True):
+    """One experiment on a fresh simulated joint (with ``faults``, a FaultSchedule, injected;
+    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it; ``warmup_s``
+    and ``guard`` as :func:`~smajoint_mj.experiments.paper.run_experiment` takes them)."""
     from smajoint_mj.sim.plant import SimPlant
 
-    return run_with_progress(name, SimPlant(params), params, duration, freq, label, sink, position,
+    plant = SimPlant(params)
+    if faults:
+        from smajoint_mj.sim.faults import FaultInjector
+
+        plant.faults = FaultInjector(faults)
+    plant = wrap(plant) if wrap is not None else plant
+    return run_with_progress(name, plant, params, duration, freq, label, sink, position,
                              seed=seed, controller=controller, warmup_s=warmup_s, guard=guard)
 
 
 def cmd_experiment(args) -> int:
+    if getattr(args, "mechanism", None) or getattr(args, "channel", None):
+        return mechanisms.cmd_mechanism_experiment(args)
     name = args.experiment
     exp = EXPERIMENTS[name]
     params = load_params(args)
@@ -108,12 +128,22 @@ def cmd_experiment(args) -> int:
     check_run_length(name, params, args.duration, **opts, warmup_s=warmup)
     controller = controller_from_args(args, name, params)
     guard = guard_from_args(args, params)
+    faults = shadow.faults_from_args(args)
+    twin = shadow.shadow_twin(args)
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
-    sink = make_sink(args, params, label)
-    run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller, **opts,
-                        warmup_s=warmup, guard=guard)
-    return finish(run, out, params, args)
+    figures = None if args.no_figure else figure_process.take()  # matplotlib loads beside the run
+    try:
+        sink = make_sink(args, params, label)
+        plants = []  # the plant the loop ran (the shadow's summary is on it)
+        run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller,
+                            faults=faults, wrap=lambda p: plants.append(shadow.shadowed(p, twin, args)) or plants[0],
+                            **opts, warmup_s=warmup, guard=guard)
+        shadow.record(run, plants[0], faults, args)
+        return finish(run, out, params, args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
 
 
 def _opts(opts: dict):
@@ -125,8 +155,13 @@ def _opts(opts: dict):
 def cmd_design_sweep(args) -> int:
     params = load_params(args)
     out = out_dir(args, "design-sweep")
-    run = design_sweep(params)
-    return finish(run, out, params, args)
+    figures = None if args.no_figure else figure_process.take()
+    try:
+        run = design_sweep(params)
+        return finish(run, out, params, args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
 
 
 def paper_plan() -> list[tuple[str, object]]:
