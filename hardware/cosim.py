@@ -51,6 +51,13 @@ class CoSimClock:
         self.on_step: Callable[[int, StepResult], None] | None = None
         # a FaultInjector (smajoint_mj/sim/faults.py): the joint's and the encoder's faults, set every millisecond
         self.faults = None
+        # an external torque on the joint's hinge, N m, as a function of this clock's time (set_load)
+        self.load: Callable[[float], float] | None = None
+
+    def set_load(self, torque_at: Callable[[float], float] | None) -> None:
+        """A load disturbance on the simulated joint: ``torque_at(t)`` N m at this clock's ``t`` (s),
+        held over each emulated millisecond (taken at its middle)."""
+        self.load = torque_at
 
     def now(self) -> float:
         return self.t_ms * 1e-3
@@ -65,6 +72,8 @@ class CoSimClock:
             self.on_step(self.t_ms, r)
         o = r.outputs
         self.pwm, self.fan = (o.pwm_left, o.pwm_right), o.fan
+        if self.load is not None:
+            self.joint.set_load_torque(self.load((self.t_ms + 0.5 * STEP_MS) * 1e-3))
         self.joint.advance(STEP_MS * 1e-3, o.pwm_left / 255.0, o.pwm_right / 255.0, o.fan)
         self.t_ms += STEP_MS
         self.steps += 1

@@ -28,6 +28,7 @@ from smajoint_mj.cli.common import (
     UserError,
     add_common,
     add_docs,
+    add_guard,
     add_jobs,
     add_param_options,
     add_ray,
@@ -38,6 +39,7 @@ from smajoint_mj.cli.common import (
     controller_from_args,
     docs_page,
     finish,
+    guard_from_args,
     load_params,
     make_sink,
     number,
@@ -46,6 +48,7 @@ from smajoint_mj.cli.common import (
     run_main,
     run_options,
     run_with_progress,
+    warmup_arg,
     write_paper_page,
 )
 from smajoint_mj.core import signals
@@ -72,6 +75,7 @@ def register(sub) -> None:
     add_common(p, duration=False)
     add_jobs(p, default="one per core, at most 4")
     add_docs(p, "the comparison table")
+    add_guard(p)
     p.set_defaults(handler=cmd_paper)
     p = sub.add_parser("sweep", help="run an experiment over combinations of parameters, on all cores")
     p.add_argument("experiment", choices=list(EXPERIMENTS))
@@ -95,9 +99,11 @@ def register(sub) -> None:
 
 
 def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
-                  position: int = 0, seed=None, controller=None, faults=None, wrap=None):
+                  position: int = 0, seed=None, controller=None, faults=None, wrap=None, warmup_s=None,
+                  guard=True):
     """One experiment on a fresh simulated joint (with ``faults``, a FaultSchedule, injected;
-    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it)."""
+    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it; ``warmup_s``
+    and ``guard`` as :func:`~smajoint_mj.experiments.paper.run_experiment` takes them)."""
     from smajoint_mj.sim.plant import SimPlant
 
     plant = SimPlant(params)
@@ -107,7 +113,7 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
         plant.faults = FaultInjector(faults)
     plant = wrap(plant) if wrap is not None else plant
     return run_with_progress(name, plant, params, duration, freq, label, sink, position,
-                             seed=seed, controller=controller)
+                             seed=seed, controller=controller, warmup_s=warmup_s, guard=guard)
 
 
 def cmd_experiment(args) -> int:
@@ -117,9 +123,11 @@ def cmd_experiment(args) -> int:
     exp = EXPERIMENTS[name]
     params = load_params(args)
     opts = run_options(args, name)
+    warmup = warmup_arg(args, name)
     label = exp.label(exp.resolve(_opts(opts)))
-    check_run_length(name, params, args.duration, **opts)
+    check_run_length(name, params, args.duration, **opts, warmup_s=warmup)
     controller = controller_from_args(args, name, params)
+    guard = guard_from_args(args, params)
     faults = shadow.faults_from_args(args)
     twin = shadow.shadow_twin(args)
     check_viewer(args)
@@ -130,7 +138,7 @@ def cmd_experiment(args) -> int:
         plants = []  # the plant the loop ran (the shadow's summary is on it)
         run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller,
                             faults=faults, wrap=lambda p: plants.append(shadow.shadowed(p, twin, args)) or plants[0],
-                            **opts)
+                            **opts, warmup_s=warmup, guard=guard)
         shadow.record(run, plants[0], faults, args)
         return finish(run, out, params, args, figures)
     finally:
@@ -169,13 +177,13 @@ def _paper_job(task):
 
     from smajoint_mj.io.output import write_run
 
-    name, opts, params, folder, rrd, spawn, connect, video, figure, position = task
+    name, opts, params, folder, rrd, spawn, connect, video, figure, position, guard = task
     if name == "design-sweep":
         run = design_sweep(params)
     else:
         sink = make_sink(Namespace(rrd=rrd, spawn=spawn, connect=connect, video=video), params, folder.name)
         run = run_simulated(name, params, freq=opts.freq_hz, seed=opts.seed, label=folder.name, sink=sink,
-                            position=position)
+                            position=position, guard=guard)
     write_run(run, folder, params, figure=figure)
     if run.recording.stopped_by:
         raise KeyboardInterrupt(run.recording.stopped_by)
@@ -204,9 +212,9 @@ def cmd_paper(args) -> int:
         # --rrd NAME writes NAME into each experiment's folder.
         rrd = folder / args.rrd.name if args.rrd else None
         tasks.append((name, opts, params, folder, rrd, args.spawn, args.connect, args.video, not args.no_figure,
-                      i % jobs))
+                      i % jobs, not args.no_guard))
     tasks.append(("design-sweep", None, params, out / "design-sweep", None, False, False, None, not args.no_figure,
-                  0))
+                  0, False))
     with Executor(jobs) as ex:
         # a signal: every worker ends its run at the next tick and writes what it has; runs not begun are dropped
         done = ex.map(_paper_job, tasks, keep=True)
@@ -224,7 +232,7 @@ def cmd_paper(args) -> int:
         return 1
     print_paper_table(runs)
     if docs is not None:
-        write_paper_page(docs, runs, command_line("paper", args), args.preset)
+        write_paper_page(docs, runs, command_line("paper", args, *(["--no-guard"] if args.no_guard else [])), args.preset)
     print(f"\nwall time {wall:.1f} s on {jobs} process{'es' if jobs > 1 else ''}; wrote {out}/"
           + (f" and {docs}" if docs is not None else ""))
     return 0
@@ -253,6 +261,9 @@ def cmd_sweep(args) -> int:
     opts = run_options(args, args.experiment)
     if args.controller or args.controller_params:
         raise UserError("sweep runs the experiment's own controller; --controller is not supported here yet")
+    if getattr(args, "warmup", None) or getattr(args, "no_guard", False):
+        raise UserError("sweep runs each variant as the experiment defines it (the guard on, no warm-up); "
+                        "--warmup and --no-guard are not supported here yet")
     params = load_params(args)
     axes = [parse_axis(v) for v in args.vary]
     settings, variants = make_variants(params, axes)
