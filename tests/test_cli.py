@@ -156,3 +156,17 @@ def test_a_closed_stdout_is_not_an_error_line():
         os.close(write_end)
     assert proc.stderr == ""
     assert proc.returncode == 1
+
+
+def test_every_commands_help_is_printed(capsys):
+    """`smajoint --help` and `smajoint CMD --help` for every command: argparse formats help texts
+    with %, so a text with a bare % (an experiment's summary) would end in a traceback."""
+    from smajoint_mj.cli.common import build_parser
+    from smajoint_mj.cli.main import main
+
+    sub = next(a for a in build_parser("x")._actions if a.dest == "command")
+    for argv in (["--help"], *([name, "--help"] for name in sub.choices)):
+        with pytest.raises(SystemExit) as done:
+            main(argv)
+        assert done.value.code == 0, argv
+        assert "usage: smajoint" in capsys.readouterr().out

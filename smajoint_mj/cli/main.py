@@ -60,7 +60,7 @@ from smajoint_mj.io import figure_process
 @command_group(order=0)
 def register(sub) -> None:
     for name, exp in EXPERIMENTS.items():
-        p = sub.add_parser(name, help=exp.summary)
+        p = sub.add_parser(name, help=exp.summary.replace("%", "%%"))  # argparse formats help with %
         add_common(p)
         add_run_options(p, name)
         if name in mechanisms.MECHANISM_EXPERIMENTS:
