@@ -203,3 +203,36 @@ def load_controller_file(path: Path) -> tuple[str | None, dict[str, float]]:
             raise ControllerParamError(f"{path}: 'name' must be a controller name, got {name!r}")
         return name, {k: v for k, v in table.items() if k != "name"}
     return None, data
+
+
+# The gains a running controller can take without a restart (the operator page): the PI laws'
+# own gains, which act on the next tick. The others shape a model's bias or observer and are set
+# at the start (--controller-params).
+LIVE_GAINS = ("kp", "ki", "kc", "kff")
+
+
+def live_gains(name: str) -> tuple[str, ...]:
+    """The gains of controller ``name`` that :func:`retune` changes in a running controller."""
+    if not spec(name).closed_loop:
+        return ()
+    return tuple(k for k in LIVE_GAINS if k in spec(name).gains)
+
+
+def retune(controller, name: str, gains: Mapping[str, float]) -> None:
+    """Set ``gains`` (checked against controller ``name``'s bounds) in a running ``controller``.
+
+    The integral keeps its value, so the duty does not jump. Unless ``kc`` is given, the
+    back-calculation gain follows the new kI / kP (Section 3.3's rule)."""
+    s = spec(name)
+    s.check(gains)
+    unknown = [k for k in gains if k not in live_gains(name)]
+    if unknown:
+        raise ControllerParamError(f"'{unknown[0]}' of controller '{name}' cannot be changed while it runs")
+    target = getattr(controller, "pi", controller)  # the model-based laws run a PI inside
+    laws = [target.left, target.right] if hasattr(target, "left") else [target]
+    for law in laws:
+        for k, v in gains.items():
+            if k != "kc":
+                setattr(law, k, float(v))
+        kc = gains.get("kc", math.nan)
+        law.kc = float(back_calculation_gain(law.kp, law.ki, kc))

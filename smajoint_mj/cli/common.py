@@ -251,12 +251,14 @@ def progress_bar(total: int, label: str, position: int = 0, unit: str = "tick"):
 
 
 def run_with_progress(name: str, plant, params: JointParams, duration=None, freq=None, label=None,
-                      sink=None, position: int = 0, runner=None, stream=None, seed=None, controller=None):
+                      sink=None, position: int = 0, runner=None, stream=None, seed=None, controller=None,
+                      page=None, commands=None):
     """One experiment on ``plant`` with a progress bar and, if given, a rerun sink.
 
     ``runner`` (default ``run_experiment``) is called as runner(name, plant, params, duration=...,
     freq=..., seed=..., controller=..., on_tick=...); ``smajoint hil`` passes its own. ``stream`` (a
-    :class:`~smajoint_mj.io.output.RowStreamer`) gets every row as it comes.
+    :class:`~smajoint_mj.io.output.RowStreamer`) gets every row as it comes; so does ``page`` (the
+    operator page, :mod:`smajoint_mj.io.serve`), whose ``commands`` the loop reads once per tick.
     """
     runner = runner or run_experiment
     bar = progress_bar(n_ticks(name, params, duration, freq, seed), label or name, position)
@@ -268,14 +270,19 @@ def run_with_progress(name: str, plant, params: JointParams, duration=None, freq
             sink.on_tick(k, row)
         if stream is not None:
             stream.on_tick(k, row)
+        if page is not None:
+            page.on_tick(k, row)
 
+    extra = {"commands": commands} if commands is not None else {}
     try:
         run = runner(name, plant, params, duration=duration, freq=freq, seed=seed, controller=controller,
-                     on_tick=on_tick)
+                     on_tick=on_tick, **extra)
     finally:
         bar.close()
     if sink is not None:
         sink.finish(run)
+    if page is not None:
+        page.finish(run)
     return run
 
 

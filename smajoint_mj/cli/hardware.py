@@ -17,7 +17,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from smajoint_mj.cli import shadow
+from smajoint_mj.cli import serve, shadow
 from smajoint_mj.cli.checks import check_out_dir, check_out_file, check_viewer, path_arg
 from smajoint_mj.cli.common import (
     UserError,
@@ -80,6 +80,7 @@ def register(subparsers) -> None:
                         "more where the experiment needs it, e.g. open-loop: 2.2 s)")
     shadow.add_shadow_options(p)
     shadow.add_fault_options(p)
+    serve.add_serve_option(p)
     p.set_defaults(handler=cmd_hil)
 
     p = subparsers.add_parser("firmware", help="build or flash the UNO firmware")
@@ -191,9 +192,15 @@ def cmd_hil(args) -> int:
     out = check_out_dir(args.out if args.out is not None else new_run_dir(f"hil-{name}"))
     sink = make_sink(args, params, f"hil-{name}", hardware=True)
     # samples_csv: the plant streams every sample there as it comes (memory stays flat; hw branch)
-    ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
-                       samples_csv=out / "samples.csv")
-    plant = shadow.shadowed(board, twin, args)  # the board itself without --shadow
+    page, commands = serve.operator_page(args, args.experiment, f"hil {name}")
+    try:
+        ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
+                           samples_csv=out / "samples.csv")
+    except BaseException:
+        if page is not None:
+            page.close()
+        raise
+    plant = shadow.shadowed(board, twin, args, page)  # the board itself without --shadow
     # every row on disk as it comes: a run on the bench that dies still leaves its data
     stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
@@ -201,13 +208,19 @@ def cmd_hil(args) -> int:
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
         run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq, seed=seed,
                                 label=f"hil {name}", sink=sink, stream=stream, controller=controller,
-                                runner=functools.partial(run_hil, onboard=args.onboard))
+                                runner=functools.partial(run_hil, onboard=args.onboard), page=page,
+                                commands=commands)
     finally:
         ctx.__exit__(None, None, None)
         stream.close(keep=True)
     shadow.record(run, plant, faults, args)
-    write_samples(board, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
-    write_run(run, out, params, figure=not args.no_figure)
+    serve.record(run, commands)
+    try:
+        write_samples(board, out / "samples.csv")  # before write_run: its summary, written last, says how it ended
+        write_run(run, out, params, figure=not args.no_figure)
+    finally:
+        if page is not None:
+            page.close()
     stream.path.unlink(missing_ok=True)  # the complete CSV is written
     try:
         print_metrics(run)

@@ -20,6 +20,7 @@ import smajoint_mj.cli.identify  # noqa: F401  (registers identify)
 from smajoint_mj.cli import (
     env,  # noqa: F401  (registers `smajoint env`, the gymnasium environment's baseline)
     mechanisms,  # registers `smajoint mechanisms`; --mechanism on the experiments
+    serve,  # --serve on the experiments: the live operator page
     shadow,  # registers `smajoint shadow`; --shadow and --fault on the experiments
 )
 from smajoint_mj.cli.checks import check_viewer, path_arg
@@ -64,6 +65,7 @@ def register(sub) -> None:
             mechanisms.add_mechanism_options(p)
         shadow.add_fault_options(p)
         shadow.add_shadow_options(p)
+        serve.add_serve_option(p)
         p.set_defaults(handler=cmd_experiment, experiment=name)
     p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
     add_common(p, duration=False)
@@ -95,9 +97,11 @@ def register(sub) -> None:
 
 
 def run_simulated(name: str, params: JointParams, duration=None, freq=None, label=None, sink=None,
-                  position: int = 0, seed=None, controller=None, faults=None, wrap=None):
+                  position: int = 0, seed=None, controller=None, faults=None, wrap=None, page=None,
+                  commands=None):
     """One experiment on a fresh simulated joint (with ``faults``, a FaultSchedule, injected;
-    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it)."""
+    ``wrap(plant)`` gives the plant the loop runs, e.g. with the shadow twin beside it; ``page`` and
+    ``commands``: the operator page's, :mod:`smajoint_mj.cli.serve`)."""
     from smajoint_mj.sim.plant import SimPlant
 
     plant = SimPlant(params)
@@ -107,7 +111,7 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
         plant.faults = FaultInjector(faults)
     plant = wrap(plant) if wrap is not None else plant
     return run_with_progress(name, plant, params, duration, freq, label, sink, position,
-                             seed=seed, controller=controller)
+                             seed=seed, controller=controller, page=page, commands=commands)
 
 
 def cmd_experiment(args) -> int:
@@ -125,15 +129,21 @@ def cmd_experiment(args) -> int:
     check_viewer(args)
     out = out_dir(args, label)  # every check is done before the run: nothing fails only when saving
     figures = None if args.no_figure else figure_process.take()  # matplotlib loads beside the run
+    page = None
     try:
         sink = make_sink(args, params, label)
+        page, commands = serve.operator_page(args, name, label)
         plants = []  # the plant the loop ran (the shadow's summary is on it)
         run = run_simulated(name, params, duration=args.duration, sink=sink, controller=controller,
-                            faults=faults, wrap=lambda p: plants.append(shadow.shadowed(p, twin, args)) or plants[0],
+                            faults=faults, page=page, commands=commands,
+                            wrap=lambda p: plants.append(shadow.shadowed(p, twin, args, page)) or plants[0],
                             **opts)
         shadow.record(run, plants[0], faults, args)
+        serve.record(run, commands)
         return finish(run, out, params, args, figures)
     finally:
+        if page is not None:
+            page.close()
         if figures is not None:
             figures.close()
 

@@ -92,13 +92,19 @@ def shadow_twin(args):
     return twin
 
 
-def shadowed(plant, twin, args):
-    """``plant`` with ``twin`` beside it (alarms said on stderr as they come), or ``plant``."""
+def shadowed(plant, twin, args, page=None):
+    """``plant`` with ``twin`` beside it (alarms said on stderr as they come, and shown on the
+    operator ``page`` if there is one), or ``plant``."""
     if twin is None:
         return plant
     from smajoint_mj.sim.shadow import ShadowedPlant
 
-    return ShadowedPlant(plant, twin, stop=args.shadow_stop, on_alarm=lambda a: say(f"smajoint: {a.line()}"))
+    def on_alarm(alarm) -> None:
+        say(f"smajoint: {alarm.line()}")
+        if page is not None:
+            page.alarm(alarm)
+
+    return ShadowedPlant(plant, twin, stop=args.shadow_stop, on_alarm=on_alarm)
 
 
 def record(run, plant, faults, args) -> None:

@@ -81,6 +81,7 @@ def run_loop(
     on_tick: Callable[[int, dict[str, float]], None] | None = None,
     times=None,
     keep_partial: bool = True,
+    commands=None,
 ) -> Recording:
     """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
 
@@ -100,15 +101,22 @@ def run_loop(
     the controller still gets ``period_s`` as its ``dt``. ``keep_partial=False`` (a study's batched
     run, which has no partial result to write) lets a signal or an error propagate, once the plant
     is closed, and holds no signal.
+
+    ``commands`` (optional, :class:`~smajoint_mj.experiments.operator.OperatorCommands`) are the
+    operator's: applied once per tick, right after the wait (a stop ends the run as Ctrl-C does).
     """
     n_ticks = tick_count(duration_s, period_s) if times is None else len(times)
     rows: _Rows | _BatchRows | None = None
     rec = Recording(planned_ticks=n_ticks)
+    if commands is not None:
+        reference = commands.reference(reference)  # the operator's set-point, once given
     try:
         signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
             t = k * period_s if times is None else float(times[k])
             plant.wait_until(t)
+            if commands is not None:
+                commands.apply(t, controller)
             sample = plant.read()
             theta = sample.theta_rad
             theta_deg = np.degrees(theta) if isinstance(theta, np.ndarray) else math.degrees(theta)
@@ -131,7 +139,7 @@ def run_loop(
         if not keep_partial:
             raise
         rec.interrupted = True
-        rec.stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+        rec.stopped_by = getattr(err, "stopped_by", "") or (str(err) if str(err).startswith("SIG") else "SIGINT")
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
         if not keep_partial:
             raise

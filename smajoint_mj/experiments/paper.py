@@ -118,7 +118,7 @@ EXPERIMENTS = Registry([
                                                STEP_PERIOD_S, STEP_PHASES, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
-        title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),)),
+        title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),), setpoint=True),
     Experiment(
         "sine", "Fig. 10-11: 30 deg sinusoid tracking", "Fig. 10-11",
         duration_s=lambda o: 2.0 / o.freq_hz,  # two periods
@@ -137,7 +137,7 @@ EXPERIMENTS = Registry([
                                                STEP_PERIOD_S, {"step": range(0, 1)}, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
-        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
+        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)", setpoint=True),
     Experiment(
         "excite", "identification: seeded pulses, holds, fan-off cooling and PRBS in duty (open loop)", "",
         duration_s=lambda o: EXCITE_DURATION_S,
@@ -212,17 +212,19 @@ def run_experiment(
     controller=None,
     on_tick: Callable[[int, dict], None] | None = None,
     seed: int | None = None,
+    commands=None,
 ) -> RunResult:
     """Run experiment ``name`` on ``plant`` and compute its metrics.
 
-    ``controller`` is a controller object (default: the experiment's own, fresh).
+    ``controller`` is a controller object (default: the experiment's own, fresh); ``commands``
+    the operator's (:class:`~smajoint_mj.experiments.operator.OperatorCommands`), if any.
     """
     exp = EXPERIMENTS[name]
     opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
     duration = duration if duration is not None else exp.duration_s(opts)
     controller = controller if controller is not None else default_controller(name, opts, params)
     rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
-                   fan=exp.fan, on_tick=on_tick)
+                   fan=exp.fan, on_tick=on_tick, commands=commands)
     meta = {"experiment": name, "duration_s": duration, "period_s": params.control.period_s,
             "interrupted": rec.interrupted, "error": rec.error}
     for key in exp.options:

@@ -41,6 +41,7 @@ class Experiment:
     full_power_s: float | None = None  # continuous full power per side the run needs on a board
     fan: bool = True  # Section 4: the fan runs in every experiment
     paper_runs: tuple[RunOptions, ...] = ()  # the runs `smajoint paper` makes (longest first)
+    setpoint: bool = False  # a set-point run (piecewise-constant reference): the operator may move it
 
     def resolve(self, opts: RunOptions | None = None) -> RunOptions:
         """``opts`` with the experiment's defaults filled in; options it does not take are refused."""
