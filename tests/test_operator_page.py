@@ -14,7 +14,6 @@ import json
 import os
 
 import pytest
-
 from browser_support import ROOT, Served, launch
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
