@@ -104,8 +104,8 @@ class OperatorPage:
             else f"tab {next(self._ids)}"
         queue: asyncio.Queue = asyncio.Queue()
         await websocket.send_text(json.dumps(self._hello(tab)))
-        for row in list(self._history):
-            queue.put_nowait(row)
+        for row in list(self._history):  # what came before the tab opened (not timed by the page)
+            queue.put_nowait({**row, "history": True})
         self._tabs[tab] = queue
         sender = asyncio.create_task(self._send(websocket, queue))
         try:

@@ -11,7 +11,7 @@ window.smajoint = state;                 // the browser tests read it
 
 function plot(el, title, series, yRange) {
   const opts = {
-    title, width: Math.min(window.innerWidth - 40, 1100), height: 200,
+    title, width: Math.min(window.innerWidth - 40, 1100), height: 170,
     scales: { x: { time: false }, y: yRange ? { range: yRange } : {} },
     axes: [{ label: "t, s" }, {}],
     series: [{ label: "t" }, ...series.map(([label, stroke]) => ({ label, stroke, width: 1.5, spanGaps: true }))],
@@ -30,8 +30,10 @@ function push(key, v) {
 }
 function onRow(m) {
   const received = performance.timeOrigin + performance.now();   // this machine's clock, ms
-  state.latencies.push(received - m.wall_ms);
-  if (state.latencies.length > 20000) state.latencies.shift();
+  if (!m.history) {                      // a live row: its tick -> this page, on the one machine clock
+    state.latencies.push(received - m.wall_ms);
+    if (state.latencies.length > 100000) state.latencies.shift();
+  }
   if (state.lastSeq >= 0) {
     if (m.seq <= state.lastSeq) state.outOfOrder += 1;
     else if (m.seq !== state.lastSeq + 1) state.gaps += 1;
@@ -95,10 +97,10 @@ function gainInputs(bounds, current) {
 
 const ws = new WebSocket(`ws://${location.host}/ws`);
 function send(m) { ws.send(JSON.stringify(m)); }
-function syncClock() {                   // the fastest of a few round trips gives the offset
-  for (let i = 0; i < 10; i++) send({ type: "ping", t0: performance.timeOrigin + performance.now() });
+function ping() {                        // the fastest round trip so far gives the clock offset
+  if (ws.readyState === WebSocket.OPEN) send({ type: "ping", t0: performance.timeOrigin + performance.now() });
 }
-ws.onopen = () => { $("state").textContent = "live"; syncClock(); };
+ws.onopen = () => { $("state").textContent = "live"; ping(); setInterval(ping, 500); };
 ws.onclose = () => { if (!state.ended) $("state").textContent = "disconnected"; updateRole(); };
 ws.onmessage = (ev) => {
   const m = JSON.parse(ev.data);
