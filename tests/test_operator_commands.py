@@ -132,6 +132,12 @@ def test_serve_mistakes_are_one_line(value, message, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("smajoint: error:") and message in lines[0], proc.stderr
 
 
+def test_serve_is_refused_on_a_mechanism_run(tmp_path):
+    proc = smajoint("open-loop", "--mechanism", "finger", "--duration", "0.1", "--serve", "0",
+                    "--out", str(tmp_path / "r"), "--no-figure")
+    assert proc.returncode == 2 and proc.stderr.startswith("smajoint: error: --serve does not apply"), proc.stderr
+
+
 def test_a_run_without_serve_imports_no_web_stack(tmp_path):
     code = ("import sys; from smajoint_mj.cli.main import main; code = main(sys.argv[1:]); "
             "web = sorted(m for m in sys.modules if m.split('.')[0] in ('fastapi', 'uvicorn', 'starlette') "

@@ -116,6 +116,8 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
 
 def cmd_experiment(args) -> int:
     if getattr(args, "mechanism", None) or getattr(args, "channel", None):
+        if getattr(args, "serve", None) is not None:
+            raise UserError("--serve does not apply to a --mechanism run (it serves the joint's own runs)")
         return mechanisms.cmd_mechanism_experiment(args)
     name = args.experiment
     exp = EXPERIMENTS[name]
