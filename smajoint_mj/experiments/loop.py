@@ -93,6 +93,7 @@ def run_loop(
     keep_partial: bool = True,
     guard=None,
     warmup_s: float = 0.0,
+    commands=None,
 ) -> Recording:
     """Run ``controller`` on ``plant`` for ``duration_s`` at ``period_s``; always leaves zero duty.
 
@@ -123,6 +124,9 @@ def run_loop(
     negative ``time_s`` (the reference's own time base; ``plant_time_s`` is the plant's clock,
     which starts at the first warm-up tick), so metrics over ``time_s >= 0``
     (:meth:`Recording.since`) see the reference's own run only.
+
+    ``commands`` (optional, :class:`~smajoint_mj.experiments.operator.OperatorCommands`) are the
+    operator's: applied once per tick, right after the wait (a stop ends the run as Ctrl-C does).
     """
     n_warm = round(warmup_s / period_s) if warmup_s > 0 else 0
     if n_warm and times is not None:
@@ -130,12 +134,16 @@ def run_loop(
     n_ticks = (tick_count(duration_s, period_s) if times is None else len(times)) + n_warm
     rows: _Rows | _BatchRows | None = None
     rec = Recording(planned_ticks=n_ticks)
+    if commands is not None:
+        reference = commands.reference(reference)  # the operator's set-point, once given
     try:
         signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
             t_plant = k * period_s if times is None else float(times[k])
             t = (k - n_warm) * period_s if times is None else t_plant  # the reference's time: < 0 in the warm-up
             plant.wait_until(t_plant)
+            if commands is not None:
+                commands.apply(t, controller)
             sample = plant.read()
             theta = sample.theta_rad
             theta_deg = np.degrees(theta) if isinstance(theta, np.ndarray) else math.degrees(theta)
@@ -160,7 +168,7 @@ def run_loop(
         if not keep_partial:
             raise
         rec.interrupted = True
-        rec.stopped_by = str(err) if str(err).startswith("SIG") else "SIGINT"
+        rec.stopped_by = getattr(err, "stopped_by", "") or (str(err) if str(err).startswith("SIG") else "SIGINT")
     except (OSError, RuntimeError) as err:  # a lost port, an emulator that died
         if not keep_partial:
             raise

@@ -150,7 +150,7 @@ EXPERIMENTS = Registry([
                                                STEP_PERIOD_S, STEP_PHASES, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="rmse_deg", panels=("angle", "error", "duty", "wire"),
-        title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),)),
+        title=lambda o: "Step response (cf. Fig. 9)", paper_runs=(RunOptions(),), setpoint=True),
     Experiment(
         "sine", "Fig. 10-11: 30 deg sinusoid tracking", "Fig. 10-11",
         duration_s=lambda o: 2.0 / o.freq_hz,  # two periods
@@ -169,7 +169,7 @@ EXPERIMENTS = Registry([
                                                STEP_PERIOD_S, {"step": range(0, 1)}, one_count_deg(p.sensor)),
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="response_time_mean_s", panels=("angle", "error", "duty", "wire"),
-        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)"),
+        title=lambda o: "A single 10 deg step (cf. Fig. 9, first step)", setpoint=True),
     Experiment(
         "disturbance", "a 10 deg hold with a load pulse on the hinge (20 % of a bundle's holding torque, 0.5 s at 8 s)",
         "", duration_s=lambda o: DISTURBANCE_DURATION_S,
@@ -257,13 +257,15 @@ def run_experiment(
     seed: int | None = None,
     warmup_s: float | None = None,
     guard=True,
+    commands=None,
 ) -> RunResult:
     """Run experiment ``name`` on ``plant`` and compute its metrics.
 
     ``controller`` is a controller object (default: the experiment's own, fresh). ``warmup_s``:
     seconds before the reference starts (:class:`~smajoint_mj.experiments.spec.RunOptions`).
     ``guard``: True (the thermal guard on ``params``, :func:`make_guard`), False (off) or a
-    :class:`~controllers.guard.ThermalGuard` (e.g. on a design model).
+    :class:`~controllers.guard.ThermalGuard` (e.g. on a design model). ``commands``: the
+    operator's (:class:`~smajoint_mj.experiments.operator.OperatorCommands`), if any.
     """
     exp = EXPERIMENTS[name]
     opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed, warmup_s=warmup_s))
@@ -272,7 +274,8 @@ def run_experiment(
     guard = make_guard(params) if guard is True else (guard or None)
     apply_load(exp, opts, params, plant)
     rec = run_loop(plant, controller, exp.reference(opts), duration, params.control.period_s,
-                   fan=exp.fan, on_tick=on_tick, guard=guard, warmup_s=opts.warmup_s)
+                   fan=exp.fan, on_tick=on_tick, guard=guard, warmup_s=opts.warmup_s,
+                   commands=commands)
     return RunResult(name, rec, compute_metrics(name, rec, opts, params), run_meta(name, opts, duration, params, rec, guard))
 
 

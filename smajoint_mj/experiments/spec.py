@@ -47,6 +47,7 @@ class Experiment:
     # a load disturbance on the hinge, (RunOptions, JointParams) -> core.plant.LoadPulse in the
     # reference's time (None: none); the plant must take one (the twin, the emulated board)
     load: Callable[[RunOptions, Any], Any] | None = None
+    setpoint: bool = False  # a set-point run (piecewise-constant reference): the operator may move it
 
     def resolve(self, opts: RunOptions | None = None) -> RunOptions:
         """``opts`` with the experiment's defaults filled in; options it does not take are refused."""
