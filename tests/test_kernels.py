@@ -71,3 +71,21 @@ def test_a_short_run_never_loads_numba():
     short = run("auto", calls=50)  # 2,000 bundle-steps
     assert short["switched_at"] is None
     assert not short["numba"]
+
+
+def test_a_module_imported_after_the_switch_runs_compiled_too():
+    """compile_all() before the slaved joint's module is imported (a bench, a pool's parent): its
+    kernels are compiled as they are defined, and give the same bits."""
+    probe = r"""
+import json, sys
+from smajoint_mj.core import kernels
+assert kernels.compile_all() and "smajoint_mj.sim.slaved" not in sys.modules
+from smajoint_mj.sim import slaved
+print(json.dumps({"run": type(slaved._run).__name__, "hermite": type(slaved._hermite).__name__,
+                  "stamped": slaved.CACHE_TRACKS_SMA}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, check=True)
+    assert json.loads(out.stdout) == {"run": "CPUDispatcher", "hermite": "CPUDispatcher", "stamped": True}
+    late = subprocess.run([sys.executable, "-c", "from smajoint_mj.core import kernels; kernels.compile_all()\n"
+                           + RUN, "300"], capture_output=True, text=True, timeout=300, check=True)
+    assert np.array_equal(np.array(json.loads(late.stdout)["rows"]), np.array(run("python")["rows"]))

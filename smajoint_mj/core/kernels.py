@@ -36,8 +36,14 @@ _state = {"work": 0, "compiled": False, "available": True}
 
 
 def kernel(fn: Callable) -> Callable:
-    """Mark ``fn`` as a kernel: plain Python until :func:`compile_all`, then numba (``cache=True``)."""
+    """Mark ``fn`` as a kernel: plain Python until :func:`compile_all`, then numba (``cache=True``).
+    A kernel defined once the process has compiled (its module imported later) is compiled at once:
+    its callees, imported from modules that were rebound, are dispatchers already."""
     _KERNELS.append(fn)
+    if _state["compiled"]:
+        from numba import njit
+
+        return njit(cache=True)(fn)
     return fn
 
 
