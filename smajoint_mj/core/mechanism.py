@@ -41,8 +41,12 @@ BUNDLE_LINKS = ("tendon", "channel", "fan", "material")
 # initial state, nor the tendon's damping (the MJCF's own, like every mechanical property).
 MATERIAL_KEYS = tuple(f.name for f in dataclasses.fields(WireParams)
                       if f.name not in {*BUNDLE_WIRE_KEYS.values(), "damping_n_s_per_m"})
-JOINT_LINKS = ("mjcf_joint", "flexor", "extensor")
+JOINT_LINKS = ("mjcf_joint", "flexor", "extensor", "reference_span_deg", "reference_span_mm")
 SLIDE_RANGE_KEY = "encoder_range_mm"  # a slide's sensor spans millimetres where a hinge's spans degrees
+# The reference an experiment gives a joint spans this much (deg or mm) unless its table says:
+# Section 4.3-4.4's +-30 deg (the staircase's top level, the sine's amplitude).
+DEFAULT_REFERENCE_SPAN = 30.0
+MAX_REFERENCE_SPAN = 3600.0
 MECHANISM_KEYS = ("name", "summary", "mjcf", "timestep_s", "control_period_s", "actuation_delay_s")
 SECTIONS = ("mechanism", "material", "channel", "fan", "bundle", "joint")
 
@@ -76,6 +80,17 @@ class MeasuredJoint:
     extensor: str
     sensor: SensorParams
     slide: bool  # the sensor's range was given in mm (``encoder_range_mm``): a slide joint
+    reference_span: float = DEFAULT_REFERENCE_SPAN  # deg (hinge) or mm (slide): an experiment's reference
+
+    @property
+    def unit(self) -> str:
+        """The unit the joint's position is in at the edges: "mm" for a slide, "deg" for a hinge."""
+        return "mm" if self.slide else "deg"
+
+    @property
+    def one_sided(self) -> bool:
+        """Driven one way only (a spring returns it): its references stay in [0, span]."""
+        return not (self.flexor and self.extensor)
 
 
 @dataclass(frozen=True)
@@ -93,6 +108,15 @@ class Mechanism:
     fans: tuple[str, ...]
     bundles: tuple[Bundle, ...]
     joints: tuple[MeasuredJoint, ...]
+    overrides: tuple[tuple[str, Any], ...] = ()  # the values given over the file's (a sweep's, a fit's)
+
+    def with_overrides(self, overrides: dict[str, Any], origin: str = "override") -> Mechanism:
+        """The mechanism read again with ``{"bundle.NAME.key": value, ...}`` over its file's values
+        (checked as the file is; an error names ``origin`` and the key)."""
+        return read_mechanism(self.folder, {**dict(self.overrides), **overrides}, origin)
+
+    def joint_index(self, name: str) -> int:
+        return [j.name for j in self.joints].index(name)
 
     def channel_index(self, name: str) -> int:
         return self.channels.index(name)
@@ -172,13 +196,43 @@ def _pick(tables: dict, name: str, key: str, what: str, where: str):
     return tables[name]
 
 
-def read_mechanism(folder: str | Path) -> Mechanism:
+def apply_overrides(data: dict, overrides: dict[str, Any], origin: str, where: str) -> dict:
+    """``data`` (a description as read) with ``{"section.NAME.key": value}`` (``mechanism.key``
+    for the head) put over it; a key must name a table the file has."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if parts[0] == "mechanism" and len(parts) == 2:
+            data.setdefault("mechanism", {})[parts[1]] = value
+            continue
+        if len(parts) != 3 or parts[0] not in SECTIONS[1:]:
+            raise ParamError(f"{origin}: '{key}' is not SECTION.NAME.KEY of a mechanism (sections: "
+                             f"{', '.join(SECTIONS[1:])}; or mechanism.KEY)")
+        section, name, field_name = parts
+        tables = data.get(section, {})
+        if section == "material" and name not in tables:  # a named material not in the file: a preset's
+            tables = data.setdefault("material", {})
+            tables[name] = {"base": name}
+        if name not in tables:
+            raise ParamError(f"{origin}: '{key}': {where} has no [{section}.{name}] "
+                             f"({section} tables: {', '.join(tables) or 'none'})")
+        tables[name][field_name] = value
+    return data
+
+
+def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
+                   origin: str = "override") -> Mechanism:
     """The mechanism in ``folder`` (its ``mechanism.toml``), checked; a :class:`ParamError` of one
-    line naming the key otherwise."""
+    line naming the key otherwise. ``overrides`` (``{"bundle.NAME.length_mm": 250.0}``) go over the
+    file's values and are checked as they are."""
     folder = Path(folder)
     path = folder / DESCRIPTION
     where = str(path)
     data = read_toml(path, "mechanism description", ParamError)
+    if overrides:
+        data = apply_overrides(data, overrides, origin, where)
     for section in data:
         if section not in SECTIONS:
             raise ParamError(f"{where}: unknown section [{section}] (sections: {', '.join(SECTIONS)})")
@@ -229,8 +283,9 @@ def read_mechanism(folder: str | Path) -> Mechanism:
         fan_name = _string(table, "fan", prefix, where, required=bool(fans)) if fans else ""
         thermal = _pick(fans, fan_name, f"{prefix}.fan", "fan", where) if fans else ThermalParams()
         material = _string(table, "material", prefix, where, required=False) or "table2"
+        # a bundle may also set any material constant of its own (a fit per bundle)
         wire = _fields(WireParams, wire_values, prefix, where, rename=BUNDLE_WIRE_KEYS,
-                       allowed=tuple(BUNDLE_WIRE_KEYS), base=_pick(materials, material, f"{prefix}.material",
+                       allowed=(*BUNDLE_WIRE_KEYS, *MATERIAL_KEYS), base=_pick(materials, material, f"{prefix}.material",
                                                                    "material", where))
         try:
             params = JointParams(wire=wire, thermal=thermal, drive=drive)
@@ -257,6 +312,7 @@ def read_mechanism(folder: str | Path) -> Mechanism:
                 _pick(channels, links[key], f"{prefix}.{key}", "channel", where)
         sensor_values = {k: v for k, v in table.items() if k not in JOINT_LINKS}
         slide = SLIDE_RANGE_KEY in sensor_values
+        span = _reference_span(table, prefix, slide, where)
         if slide and "encoder_range_deg" in sensor_values:
             raise ParamError(f"{where}: '{prefix}' gives both 'encoder_range_deg' and '{SLIDE_RANGE_KEY}'; "
                              "a hinge's sensor spans degrees, a slide's millimetres")
@@ -264,7 +320,7 @@ def read_mechanism(folder: str | Path) -> Mechanism:
         if sensor.encoder_zero_v > sensor.adc_vref_v:
             raise ParamError(f"{where}: '{prefix}.encoder_zero_v' = {sensor.encoder_zero_v:g} must not exceed "
                              f"'{prefix}.adc_vref_v' = {sensor.adc_vref_v:g}")
-        joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide))
+        joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide, span))
     if not joints:
         raise ParamError(f"{where}: no measured joint: add a [joint.NAME] table with its 'mjcf_joint'")
     driven: dict[str, str] = {}
@@ -279,4 +335,16 @@ def read_mechanism(folder: str | Path) -> Mechanism:
     order = tuple(channels)
     return Mechanism(name=name, summary=summary, folder=folder, mjcf=mjcf, timestep_s=timestep, control=control,
                      channels=order, fans=tuple(fans) or ("fan",), bundles=tuple(bundles[c] for c in order),
-                     joints=tuple(joints))
+                     joints=tuple(joints), overrides=tuple((overrides or {}).items()))
+
+
+def _reference_span(table: dict, prefix: str, slide: bool, where: str) -> float:
+    """``reference_span_deg`` (a hinge) or ``reference_span_mm`` (a slide), checked."""
+    key, other = ("reference_span_mm", "reference_span_deg") if slide else ("reference_span_deg", "reference_span_mm")
+    if other in table:
+        raise ParamError(f"{where}: '{prefix}.{other}': this joint's position is in "
+                         f"{'mm (a slide)' if slide else 'deg (a hinge)'}; give '{key}'")
+    value = table.get(key, DEFAULT_REFERENCE_SPAN)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_REFERENCE_SPAN:
+        raise ParamError(f"{where}: '{prefix}.{key}' = {value!r} must be a number in (0, {MAX_REFERENCE_SPAN:g}]")
+    return float(value)

@@ -107,14 +107,15 @@ def load_model(mech: Mechanism) -> mujoco.MjModel:
         raise ParamError(f"{mech.mjcf}: MuJoCo cannot compile it ({str(err).splitlines()[0]})") from None
 
 
-def motor_names(model: mujoco.MjModel, mech: Mechanism) -> list[str]:
-    """Each bundle's motor (the actuator on its tendon), in bundle order."""
+def motor_names(model: mujoco.MjModel, mech: Mechanism, prefix: str = "") -> list[str]:
+    """Each bundle's motor (the actuator on its tendon), in bundle order, without ``prefix`` (a
+    variant's in a batch's world)."""
     out = []
     for b in mech.bundles:
-        tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, b.tendon)
+        tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, prefix + b.tendon)
         ids = [a for a in range(model.nu) if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_TENDON
                and model.actuator_trnid[a, 0] == tid]
-        out.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, ids[0]))
+        out.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, ids[0])[len(prefix):])
     return out
 
 
@@ -148,13 +149,18 @@ def max_stable_timestep(model: mujoco.MjModel, mech: Mechanism) -> float:
     is on the safe side. On the paper joint this is the full scheme's limit (the SMA tendon sees the
     movable pulley's m_1 alone): 0.211 ms for Table 2.
     """
+    return _stable_timestep(model, [b.tendon for b in mech.bundles], wire_stiffness(mech))
+
+
+def _stable_timestep(model: mujoco.MjModel, tendons: list[str], k: np.ndarray) -> float:
+    """``1.6 / omega_max`` for SMA bundles of stiffness ``k`` on the named ``tendons`` of ``model``."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     jac = tendon_jacobian(model, data)
     stiffness = np.zeros((model.nv, model.nv))
-    for b, k in zip(mech.bundles, wire_stiffness(mech)):
-        row = jac[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, b.tendon)]
-        stiffness += k * np.outer(row, row)
+    for tendon, kb in zip(tendons, k):
+        row = jac[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, tendon)]
+        stiffness += kb * np.outer(row, row)
     for t in range(model.ntendon):
         if model.tendon_stiffness[t] > 0:
             stiffness += model.tendon_stiffness[t] * np.outer(jac[t], jac[t])
@@ -168,14 +174,49 @@ def max_stable_timestep(model: mujoco.MjModel, mech: Mechanism) -> float:
     return math.inf if omega2 <= 0 else STABILITY_MARGIN / math.sqrt(omega2)
 
 
-def check_timestep(model: mujoco.MjModel, mech: Mechanism) -> None:
-    """A :class:`~smajoint_mj.core.params.ParamError` if the model's time step is above the limit."""
-    limit = max_stable_timestep(model, mech)
+def check_timestep(model: mujoco.MjModel, mech: Mechanism, limit: float | None = None) -> None:
+    """A :class:`~smajoint_mj.core.params.ParamError` if the model's time step is above the limit
+    (``limit``: already computed, e.g. over a batch's variants)."""
+    limit = max_stable_timestep(model, mech) if limit is None else limit
     dt = model.opt.timestep
     if dt > limit * (1 + 1e-9):
         raise ParamError(f"{mech.folder / DESCRIPTION}: the time step {dt:g} s is above the stable limit {limit:.3g} s "
                          f"of {mech.name} (its stiffest SMA bundle on the inertia it moves); set a smaller "
                          "'mechanism.timestep_s'")
+
+
+VARIANT_PREFIX = "v{}_"  # variant i's names in a batch's world
+SPACING_M = 0.2  # variants sit 20 cm apart on a grid (only for looking at the model)
+
+
+def check_variants(variants: list[Mechanism]) -> None:
+    """Variants step together in one world: they must share the MJCF, the time step, the control loop,
+    and their channels, bundles' tendons and joints."""
+    first = variants[0]
+    for v in variants[1:]:
+        same = (v.mjcf == first.mjcf and v.timestep_s == first.timestep_s and v.control == first.control
+                and v.channels == first.channels and [b.tendon for b in v.bundles] == [b.tendon for b in first.bundles]
+                and [j.mjcf_joint for j in v.joints] == [j.mjcf_joint for j in first.joints])
+        if not same:
+            raise ParamError(f"variants of {first.name} step together: they must share its MJCF, time step, "
+                             "control loop, channels, tendons and joints (vary the bundles, channels, fans, sensors)")
+
+
+def build_variants_model(variants: list[Mechanism]) -> mujoco.MjModel:
+    """One world with every variant's MJCF attached (prefix ``v<i>_``); the variants do not touch."""
+    first = load_spec(variants[0])
+    world = mujoco.MjSpec()
+    for attr in ("timestep", "integrator", "gravity", "disableflags", "enableflags", "cone", "jacobian"):
+        setattr(world.option, attr, getattr(first.option, attr))
+    world.compiler.autolimits = True
+    cols = max(1, math.ceil(math.sqrt(len(variants))))
+    for i, v in enumerate(variants):
+        frame = world.worldbody.add_frame(pos=[SPACING_M * (i % cols), SPACING_M * (i // cols), 0.0])
+        world.attach(first if i == 0 else load_spec(v), prefix=VARIANT_PREFIX.format(i), frame=frame)
+    try:
+        return world.compile()
+    except ValueError as err:
+        raise ParamError(f"{variants[0].mjcf}: MuJoCo cannot compile its variants ({str(err).splitlines()[0]})") from None
 
 
 class MechanismSim:
@@ -185,28 +226,44 @@ class MechanismSim:
     With two channels it is also a :class:`~smajoint_mj.sim.drive.WireDrive` of ``n = 1``:
     ``set_drive(duty_left, duty_right, fan)`` drives channels 0 and 1, ``theta_rad`` is the first
     measured joint, and :meth:`telemetry` names each bundle's state after the bundle
-    (``temp_<bundle>_c`` ...; the paper joint's bundles are ``left`` and ``right``)."""
+    (``temp_<bundle>_c`` ...; the paper joint's bundles are ``left`` and ``right``).
+
+    Given a list of mechanisms (variants of one: the same MJCF, other bundles, channels, fans or
+    sensors; a sweep's or a fit's), it steps them all in one world (:func:`build_variants_model`),
+    one compiled call over every variant's bundles: channels, bundles and measured joints are then
+    variant by variant (variant ``i``'s channel ``c`` is ``i * n_channels + c``), and
+    :meth:`telemetry` gives arrays of one value per variant."""
 
     n = 1
     scheme = "full"
 
-    def __init__(self, mechanism: Mechanism, stepping: str = "compiled", check: bool = True,
+    def __init__(self, mechanism: Mechanism | list[Mechanism], stepping: str = "compiled", check: bool = True,
                  model: mujoco.MjModel | None = None) -> None:
         from smajoint_mj.sim import fast
 
-        self.mechanism = mech = mechanism
-        self.model = model if model is not None else load_model(mech)
+        variants = list(mechanism) if isinstance(mechanism, list | tuple) else [mechanism]
+        self.variants = variants
+        self.n_variants = nv = len(variants)
+        self.mechanism = mech = variants[0]
+        if nv > 1:
+            check_variants(variants)
+        prefixes = [VARIANT_PREFIX.format(i) if nv > 1 else "" for i in range(nv)]
+        self.model = model if model is not None else (load_model(mech) if nv == 1 else build_variants_model(variants))
+        tendons = [p + b.tendon for p, v in zip(prefixes, variants) for b in v.bundles]
         if check:
-            check_timestep(self.model, mech)
+            k = np.concatenate([wire_stiffness(v) for v in variants])
+            check_timestep(self.model, mech, _stable_timestep(self.model, tendons, k))
         self.data = mujoco.MjData(self.model)
         self.dt = self.model.opt.timestep
-        self.wires = SmaTendons(self.model, self.data, [b.tendon for b in mech.bundles], motor_names(self.model, mech),
-                                [b.si() for b in mech.bundles])
+        motors = [p + m for p, v in zip(prefixes, variants) for m in motor_names(self.model, v, p)]
+        self.wires = SmaTendons(self.model, self.data, tendons, motors, [b.si() for v in variants for b in v.bundles])
         self.compiled = stepping == "compiled" and fast.AVAILABLE
-        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j.mjcf_joint) for j in mech.joints]
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, p + j.mjcf_joint)
+               for p, v in zip(prefixes, variants) for j in v.joints]
         self.joint_qpos = np.array([self.model.jnt_qposadr[i] for i in ids])
         self.joint_dof = np.array([self.model.jnt_dofadr[i] for i in ids])
-        self.fan_of_bundle = np.array([mech.fans.index(b.fan) if b.fan in mech.fans else 0 for b in mech.bundles])
+        self.fan_of_bundle = np.array([i * len(v.fans) + (v.fans.index(b.fan) if b.fan in v.fans else 0)
+                                       for i, v in enumerate(variants) for b in v.bundles])
         self.fan = True
         # quantity by quantity, bundle by bundle: the joint's own column order for its left and right
         self._telemetry_names = [[pattern.format(b.name) for b in mech.bundles] for pattern in
@@ -215,9 +272,8 @@ class MechanismSim:
     # --- the drive --------------------------------------------------------------------------
     def set_channels(self, duties, fan=True) -> None:
         """One duty per channel (clipped to [0, 1]); ``fan``: every fan alike (a bool), or one per fan."""
-        duty = self.wires.duty
-        for i, d in enumerate(duties):
-            duty[i] = min(max(float(d), 0.0), 1.0)
+        duties = np.asarray(duties, float).ravel()
+        np.clip(duties, 0.0, 1.0, out=self.wires.duty[:duties.size])
         if isinstance(fan, bool | int | float):
             if bool(fan) != self.fan:
                 self.wires.fan[:] = 1.0 if fan else 0.0
@@ -286,7 +342,15 @@ class MechanismSim:
         return self.wires.tension
 
     def telemetry(self) -> dict[str, float]:
-        """Every bundle's state in the units of the output files, named after the bundle."""
+        """Every bundle's state in the units of the output files, named after the bundle (for
+        variants: an array of one value per variant)."""
+        if self.n_variants > 1:
+            nb = len(self.mechanism.bundles)
+            a = self.wires.state.array[:4].reshape(4, self.n_variants, nb)
+            values = (a[0] - ZERO_C_K, a[1], np.maximum(a[2], 0.0) * 1e-6, a[3],
+                      self.wires.tension.reshape(self.n_variants, nb))
+            return {name: v[:, b].copy() for names, v in zip(self._telemetry_names, values)
+                    for b, name in enumerate(names)}
         temp, xi, stress, strain = self.wires.state.array[:4].tolist()
         values = ([t - ZERO_C_K for t in temp], xi, [max(s, 0.0) * 1e-6 for s in stress], strain,
                   self.wires.tension.tolist())

@@ -31,7 +31,10 @@ SLIDE_SCALE = math.radians(1e3)  # m -> the "rad" whose degrees are mm
 class MechanismPlant(JointPlant):
     """The measured joints ``joints`` (names; default all) of ``sim``, each with its flexor and
     extensor channel (``drives``: one (flexor, extensor) pair of channel names per joint, "" for
-    none; default the description's)."""
+    none; default the description's).
+
+    On a :class:`~smajoint_mj.sim.mechanism.MechanismSim` of N variants the arrays are variant by
+    variant, joint by joint (N x the joints): a controller per joint of every variant."""
 
     def __init__(self, sim: MechanismSim, joints: list[str] | None = None,
                  drives: list[tuple[str, str]] | None = None, actuation_delay_s: float | None = None) -> None:
@@ -41,22 +44,32 @@ class MechanismPlant(JointPlant):
         drives = drives or [(j.flexor, j.extensor) for j in chosen]
         self.sim = sim
         self.joint_names = [j.name for j in chosen]
-        self.single = len(chosen) == 1
-        self._qpos = np.array([sim.joint_qpos[names.index(j.name)] for j in chosen])
-        self._scale = np.array([SLIDE_SCALE if j.slide else 1.0 for j in chosen])
-        self._flex = np.array([mech.channel_index(f) if f else -1 for f, _ in drives])
-        self._ext = np.array([mech.channel_index(e) if e else -1 for _, e in drives])
+        nv, nj, nc = sim.n_variants, len(names), len(mech.channels)
+        self.single = nv == 1 and len(chosen) == 1
+        self._qpos = np.array([sim.joint_qpos[v * nj + names.index(j.name)] for v in range(nv) for j in chosen])
+        self._scale = np.array([SLIDE_SCALE if j.slide else 1.0 for _ in range(nv) for j in chosen])
+
+        def channels(k: int) -> np.ndarray:
+            return np.array([v * nc + mech.channel_index(d[k]) if d[k] else -1 for v in range(nv) for d in drives])
+
+        self._flex, self._ext = channels(0), channels(1)
 
         def levels(idx):
-            return np.array([mech.bundles[i].params.drive.pwm_levels if i >= 0 else 1 for i in idx])
+            return np.array([mech.bundles[i % nc].params.drive.pwm_levels if i >= 0 else 1 for i in idx])
 
         self._levels_flex, self._levels_ext = levels(self._flex), levels(self._ext)
-        self._channels = np.zeros(len(mech.channels))
-        encoders = [Encoder(j.sensor) for j in chosen]
+        # where each joint's duty goes: the channels it has (a joint without an extensor has none)
+        self._targets = [(idx[idx >= 0], idx >= 0) for idx in (self._flex, self._ext)]
+        self._channels = np.zeros(nv * nc)
+        sensors = [v.joints[names.index(j.name)].sensor for v in sim.variants for j in chosen]
+        encoders = Encoder(sensors[0]) if all(sp == sensors[0] for sp in sensors) else [Encoder(sp) for sp in sensors]
         delay = mech.control.actuation_delay_s if actuation_delay_s is None else actuation_delay_s
+        if self.single and isinstance(encoders, Encoder):
+            encoders = [encoders]
         super().__init__(sim, encoders[0] if self.single else encoders, int(self._levels_flex[0]), delay,
                          check=lambda s: check_physics(s.data))
         self._degrees = math.degrees if self.single else np.degrees  # floats stay floats
+        self.n = len(self._qpos)
 
     def _true(self):
         x = self.sim.data.qpos[self._qpos] * self._scale
@@ -71,10 +84,9 @@ class MechanismPlant(JointPlant):
                 duty_flex = quantize_duty(duty_flex, int(self._levels_flex[0]))
                 duty_ext = quantize_duty(duty_ext, int(self._levels_ext[0]))
             else:
-                duty_flex = quantize_duty(np.broadcast_to(np.asarray(duty_flex, float), self._flex.shape),
-                                          self._levels_flex)
-                duty_ext = quantize_duty(np.broadcast_to(np.asarray(duty_ext, float), self._ext.shape),
-                                         self._levels_ext)
+                zeros = np.zeros(self.n)
+                duty_flex = quantize_duty(zeros + duty_flex, self._levels_flex)
+                duty_ext = quantize_duty(zeros + duty_ext, self._levels_ext)
         drive = (duty_flex, duty_ext, fan if isinstance(fan, np.ndarray) else bool(fan))
         if self.delay_steps:
             self._pending = drive
@@ -84,10 +96,9 @@ class MechanismPlant(JointPlant):
     def _apply(self, drive: tuple) -> None:
         flex, ext, fan = drive
         ch = self._channels
-        for idx, duty in ((self._flex, flex), (self._ext, ext)):
-            duty = np.broadcast_to(np.asarray(duty, float), idx.shape)
-            sel = idx >= 0
-            ch[idx[sel]] = duty[sel]
+        for (target, sel), duty in zip(self._targets, (flex, ext)):
+            if target.size:
+                ch[target] = duty if np.ndim(duty) == 0 else np.asarray(duty, float)[sel]
         self.fan = fan
         self.sim.set_channels(ch, fan)
 
