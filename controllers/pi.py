@@ -65,8 +65,9 @@ class PIController:
         self.p_term = self.kp * error
         self.i_term = self.integral
         u = self.p_term + self.i_term + extra
-        # np.clip so that arrays of errors (many joints at once) work with the same code
-        u_s = np.clip(u, self.u_min, self.u_max) if isinstance(u, np.ndarray) else min(max(u, self.u_min), self.u_max)
+        # ufuncs (not np.clip, which costs more than the rest of the update) for arrays of errors
+        u_s = np.minimum(np.maximum(u, self.u_min), self.u_max) if isinstance(u, np.ndarray) else \
+            min(max(u, self.u_min), self.u_max)
         # Back-calculation: while saturated, (u_s - u) pulls the integral back.
         self.integral = self.integral + dt * (self.ki * error + self.kc * (u_s - u))  # a new array: i_term keeps the old
         self.unsaturated, self.output = u, u_s

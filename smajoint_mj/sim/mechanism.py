@@ -273,7 +273,8 @@ class MechanismSim:
     def set_channels(self, duties, fan=True) -> None:
         """One duty per channel (clipped to [0, 1]); ``fan``: every fan alike (a bool), or one per fan."""
         duties = np.asarray(duties, float).ravel()
-        np.clip(duties, 0.0, 1.0, out=self.wires.duty[:duties.size])
+        duty = self.wires.duty[:duties.size]
+        np.minimum(np.maximum(duties, 0.0, out=duty), 1.0, out=duty)  # ufuncs: np.clip costs a tick ~10 us
         if isinstance(fan, bool | int | float):
             if bool(fan) != self.fan:
                 self.wires.fan[:] = 1.0 if fan else 0.0

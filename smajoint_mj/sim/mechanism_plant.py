@@ -23,9 +23,19 @@ import numpy as np
 from smajoint_mj.core.plant import Sample, quantize_duty
 from smajoint_mj.core.sensor import Encoder
 from smajoint_mj.sim.mechanism import MechanismSim
-from smajoint_mj.sim.plant import JointPlant, check_physics
+from smajoint_mj.sim.plant import _BAD_PHYSICS, JointPlant, check_physics
 
 SLIDE_SCALE = math.radians(1e3)  # m -> the "rad" whose degrees are mm
+
+
+_ALARMS = [int(w) for w in _BAD_PHYSICS]
+
+
+def _check(sim) -> None:
+    """:func:`~smajoint_mj.sim.plant.check_physics`, with one read of MuJoCo's counters a tick."""
+    counts = sim.data.warning.number
+    if counts[_ALARMS].any():
+        check_physics(sim.data)
 
 
 class MechanismPlant(JointPlant):
@@ -67,16 +77,21 @@ class MechanismPlant(JointPlant):
         if self.single and isinstance(encoders, Encoder):
             encoders = [encoders]
         super().__init__(sim, encoders[0] if self.single else encoders, int(self._levels_flex[0]), delay,
-                         check=lambda s: check_physics(s.data))
+                         check=_check)
         self._degrees = math.degrees if self.single else np.degrees  # floats stay floats
         self.n = len(self._qpos)
+        self._true_at, self._true_value = math.nan, None
 
     def _true(self):
-        x = self.sim.data.qpos[self._qpos] * self._scale
-        return float(x[0]) if self.single else x
+        data = self.sim.data
+        if data.time != self._true_at:  # read and telemetry of one tick share it
+            x = data.qpos[self._qpos] * self._scale
+            self._true_value = float(x[0]) if self.single else x
+            self._true_at = data.time
+        return self._true_value
 
     def read(self) -> Sample:
-        return Sample(self.sim.time_s, self._measure(self._true()))
+        return Sample(self.sim.data.time, self._measure(self._true()))
 
     def write(self, duty_flex, duty_ext, fan) -> None:
         if self.quantize:
