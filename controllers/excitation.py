@@ -108,3 +108,29 @@ class ExcitationProgram:
         self._ends.clear()
         self._segments.clear()
         self._rng = np.random.default_rng(self.seed)
+
+
+class JointPrograms:
+    """The excitation program on ``n`` joints at once (a mechanism's, ``smajoint excite --mechanism``):
+    joint ``j`` plays the program of seed ``seed + j`` on its flexor (``left``) and extensor
+    (``right``) channel, so every channel gets its own pulses, holds and PRBS. One fan serves them
+    all: it follows joint 0's program (its fan-off cooling is every joint's)."""
+
+    def __init__(self, n: int, seed: int = 0) -> None:
+        self.programs = [ExcitationProgram(seed + j) for j in range(n)]
+        self.fan: bool | None = True
+
+    def update(self, theta_ref_deg, theta_deg, dt: float):
+        duties = [p.update(0.0, 0.0, dt) for p in self.programs]
+        self.fan = self.programs[0].fan
+        if len(duties) == 1:
+            return duties[0]
+        return np.array([d[0] for d in duties]), np.array([d[1] for d in duties])
+
+    def terms(self) -> dict[str, float]:
+        return self.programs[0].terms()
+
+    def reset(self) -> None:
+        for p in self.programs:
+            p.reset()
+        self.fan = True

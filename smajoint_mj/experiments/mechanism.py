@@ -1,0 +1,257 @@
+"""The experiments on any mechanism (docs/mechanisms.md): open loop on one channel; step, sine
+and excite on its measured joints, a controller per joint; many variants of one mechanism at once.
+
+The experiments are the paper's (:data:`~smajoint_mj.experiments.paper.EXPERIMENTS`), moved onto a
+joint by its reference span (``reference_span_deg`` / ``_mm`` in its table, default 30: Section
+4.3-4.4's +-30 deg). The paper's reference r (deg, within +-30) becomes, on a joint of span s,
+
+* ``r * s / 30`` on a joint with a flexor and an extensor (both ways, as the paper's joint);
+* ``(r + 30) * s / 60`` on a joint driven one way (a spring returns it): the same shape in [0, s].
+
+Each joint's controller is the experiment's own with the registry's gains divided by the same
+scale (the gains are per degree of the paper's reference), so a joint of span 30 driven both
+ways runs the paper's controller as it is. Several joints run as arrays of one per joint (the
+loop's batch form); :func:`joint_columns` names every column after its joint or channel
+(``theta_<joint>_deg``, ``position_<joint>_mm``, ``duty_<channel>``: :mod:`smajoint_mj.core.columns`),
+and the metrics of a joint are named ``<joint>.<metric>`` when there are several (``_mm`` for
+``_deg`` on a slide). Nothing here is compared with the paper's numbers.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from smajoint_mj.core.mechanism import Mechanism, MeasuredJoint
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.loop import Recording, run_loop
+from smajoint_mj.experiments.paper import (
+    EXPERIMENTS,
+    SINE_AMPLITUDE_DEG,
+    RunResult,
+    compute_metrics,
+    make_controller,
+)
+from smajoint_mj.experiments.spec import RunOptions
+
+MECHANISM_EXPERIMENTS = ("open-loop", "step", "sine", "excite")
+PAPER_SPAN = SINE_AMPLITUDE_DEG  # the paper's references span +-30 deg (Section 4.3-4.4)
+
+
+def unit_per_paper_deg(joint: MeasuredJoint) -> float:
+    """How far the joint's reference moves (deg or mm) per degree of the paper's."""
+    return joint.reference_span / (2 * PAPER_SPAN if joint.one_sided else PAPER_SPAN)
+
+
+def joint_reference(name: str, opts: RunOptions, joints: list[MeasuredJoint]) -> Callable[[float], float | np.ndarray]:
+    """The experiment's reference on each joint (a float for one joint, an array for several)."""
+    paper = EXPERIMENTS[name].reference(opts)
+    scale = np.array([unit_per_paper_deg(j) for j in joints])
+    offset = np.array([PAPER_SPAN if j.one_sided else 0.0 for j in joints])
+    if len(joints) == 1:
+        s, o = float(scale[0]), float(offset[0])
+        return lambda t: (paper(t) + o) * s
+    return lambda t: (paper(t) + offset) * scale
+
+
+def joint_controller(name: str, joints: list[MeasuredJoint], opts: RunOptions, n_variants: int = 1):
+    """The experiment's own controller for every joint (of every variant): the registry's gains
+    over :func:`unit_per_paper_deg`; ``excite``: one seeded program per joint."""
+    exp = EXPERIMENTS[name]
+    if name == "excite":
+        from controllers.excitation import JointPrograms
+
+        return JointPrograms(len(joints) * n_variants, opts.seed or 0)
+    if not exp.closed_loop:
+        return make_controller(name)
+    from controllers.registry import spec
+
+    scale = np.tile([unit_per_paper_deg(j) for j in joints], n_variants)
+    s = spec(exp.controller)
+    sets = [s.check({k: (v / x if k in ("kp", "ki") else v) for k, v in exp.gains.items()}) for x in scale]
+    if len(sets) == 1:
+        return s.make(None, **sets[0])
+    return s.make(None, **{k: np.array([g[k] for g in sets]) for k in sets[0]})  # one gain set per joint
+
+
+def joint_params(mech: Mechanism, joint: int = 0) -> JointParams:
+    """The parameter set a joint's metrics read (its sensor's one-count band) and the loop's period."""
+    return mech.joint_params(joint)
+
+
+def metric_key(key: str, joint: MeasuredJoint, several: bool) -> str:
+    key = key.replace("_deg", "_mm") if joint.slide else key
+    return f"{joint.name}.{key}" if several else key
+
+
+def joint_metrics(name: str, rec: Recording, opts: RunOptions, mech: Mechanism,
+                  joints: list[MeasuredJoint]) -> dict[str, float]:
+    """Each joint's metrics of experiment ``name`` (the loop's recording, before :func:`joint_columns`)."""
+    out: dict[str, float] = {}
+    several = len(joints) > 1
+    for i, j in enumerate(joints):
+        one = rec.variant(i) if several else rec
+        if name == "excite":  # the program's coverage per joint; the wire temperature over every bundle
+            t, theta = one["time_s"], one["theta_deg"]
+            on = (one["duty_left"] > 0) | (one["duty_right"] > 0)
+            m = {"angle_min_deg": float(np.min(theta)), "angle_max_deg": float(np.max(theta)),
+                 "heated_fraction": float(np.mean(on))}
+        else:
+            m = compute_metrics(name, one, opts, joint_params(mech, mech.joint_index(j.name)))
+        out.update({metric_key(k, j, several): v for k, v in m.items()})
+    temps = [rec[f"temp_{b.name}_c"] for b in mech.bundles if f"temp_{b.name}_c" in rec.columns]
+    if temps:
+        out["peak_wire_temp_c"] = float(np.max([np.max(t) for t in temps]))
+    return out
+
+
+def _position(joint: MeasuredJoint) -> tuple[str, str]:
+    return ("position", "mm") if joint.slide else ("theta", "deg")
+
+
+def joint_columns(rec: Recording, joints: list[MeasuredJoint], drives: list[tuple[str, str]]) -> dict[str, np.ndarray]:
+    """The loop's columns named after the mechanism: a joint's position ``theta_<joint>_deg`` (a
+    hinge) or ``position_<joint>_mm`` (a slide), its ``..._ref_...``, ``error_<joint>_<unit>`` and
+    ``..._true_...``; the duties ``duty_<channel>`` (a joint's missing extensor: none); any other
+    per-joint column (a controller's terms) ``<column>_<joint>``; the rest as they are."""
+    several = len(joints) > 1
+    out: dict[str, np.ndarray] = {}
+    for name, col in rec.columns.items():
+        per_joint = col.ndim == 2 if several else name in _JOINT_NAMED or name in ("duty_left", "duty_right")
+        if not per_joint:
+            out[name] = col
+            continue
+        for i, (j, (flex, ext)) in enumerate(zip(joints, drives)):
+            x = col[:, i] if several else col
+            pos, unit = _position(j)
+            if name in _JOINT_NAMED:
+                out[_JOINT_NAMED[name].format(pos=pos, joint=j.name, unit=unit)] = x
+            elif name == "duty_left":
+                out[f"duty_{flex}"] = x
+            elif name == "duty_right":
+                if ext:
+                    out[f"duty_{ext}"] = x
+            else:
+                out[f"{name}_{j.name}"] = x
+    return out
+
+
+_JOINT_NAMED = {"theta_deg": "{pos}_{joint}_{unit}", "theta_ref_deg": "{pos}_ref_{joint}_{unit}",
+                "error_deg": "error_{joint}_{unit}", "theta_true_deg": "{pos}_true_{joint}_{unit}"}
+
+
+def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, channel: str | None = None,
+                  duration: float | None = None, freq: float | None = None, seed: int | None = None,
+                  on_tick=None, sim=None) -> RunResult:
+    """Experiment ``name`` on ``mech``: open loop on ``channel`` (the joint it drives measured),
+    or closed loop / excite on ``joints`` (names; default every measured joint)."""
+    from smajoint_mj.sim.mechanism import MechanismSim
+    from smajoint_mj.sim.mechanism_plant import MechanismPlant
+
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    duration = duration if duration is not None else exp.duration_s(opts)
+    if name == "open-loop":
+        index, channel = open_loop_drive(mech, channel)
+        chosen, drives = [mech.joints[index]], [(channel, "")]
+    else:
+        chosen = [mech.joints[mech.joint_index(n)] for n in joints] if joints else list(mech.joints)
+        drives = [(j.flexor, j.extensor) for j in chosen]
+    sim = sim if sim is not None else MechanismSim(mech)
+    plant = MechanismPlant(sim, joints=[j.name for j in chosen], drives=drives)
+    controller = joint_controller(name, chosen, opts)
+    reference = joint_reference(name, opts, chosen)
+    period = mech.control.period_s
+    rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=on_tick)
+    metrics = joint_metrics(name, rec, opts, mech, chosen) if len(rec) else {}
+    meta = {"experiment": name, "duration_s": duration, "period_s": period, "interrupted": rec.interrupted,
+            "error": rec.error, "mechanism": mech.name, "joints": [j.name for j in chosen],
+            "units": [_position(j)[1] for j in chosen], "channels": [c for d in drives for c in d if c],
+            "bundles": [b.name for b in mech.bundles], "closed_loop": exp.closed_loop}
+    if channel is not None and name == "open-loop":
+        meta.update(channel=channel, joint=chosen[0].name)
+    for key in exp.options:
+        meta[key] = getattr(opts, key)
+    named = dataclasses.replace(rec, columns=joint_columns(rec, chosen, drives))
+    return RunResult(name, named, metrics, meta)
+
+
+def open_loop_drive(mech: Mechanism, channel: str | None) -> tuple[int, str]:
+    """(measured joint index, channel) of an open-loop run on ``channel`` (default: the first
+    joint's flexor); a ValueError naming the channels if it is not one."""
+    if channel is None:
+        first = mech.joints[0]
+        return 0, first.flexor or first.extensor or mech.channels[0]
+    if channel not in mech.channels:
+        raise ValueError(f"{channel}: not a channel of {mech.name} (channels: {', '.join(mech.channels)})")
+    for i, j in enumerate(mech.joints):
+        if channel in (j.flexor, j.extensor):
+            return i, channel
+    return 0, channel
+
+
+def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | None = None,
+                        freq: float | None = None, seed: int | None = None, on_tick=None) -> list[RunResult]:
+    """Experiment ``name`` on every variant of a mechanism at once (one world, one compiled call
+    a step over every variant's bundles); one RunResult per variant, its metrics as a run alone.
+    Open loop runs the first joint's flexor; the others run every measured joint. A signal or an
+    error propagates (a study's batch keeps nothing partial)."""
+    from smajoint_mj.sim.mechanism import MechanismSim
+    from smajoint_mj.sim.mechanism_plant import MechanismPlant
+
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    duration = duration if duration is not None else exp.duration_s(opts)
+    mech = variants[0]
+    if name == "open-loop":
+        index, channel = open_loop_drive(mech, None)
+        chosen, drives = [mech.joints[index]], [(channel, "")]
+    else:
+        chosen, drives = list(mech.joints), [(j.flexor, j.extensor) for j in mech.joints]
+    sim = MechanismSim(variants)
+    plant = MechanismPlant(sim, joints=[j.name for j in chosen], drives=drives)
+    n, nj = len(variants), len(chosen)
+    reference = joint_reference(name, opts, chosen * n if nj * n > 1 else chosen)
+    period = mech.control.period_s
+    rec = run_loop(plant, joint_controller(name, chosen, opts, n), reference, duration, period, fan=exp.fan,
+                   on_tick=None if on_tick is None else lambda k, row: on_tick(k), keep_partial=False)
+    out = []
+    for v, variant in enumerate(variants):
+        cols = {}
+        for key, col in rec.columns.items():
+            if col.ndim == 2 and col.shape[1] == n * nj:  # per joint of every variant
+                cols[key] = col[:, v * nj:(v + 1) * nj] if nj > 1 else col[:, v]
+            elif col.ndim == 2 and col.shape[1] == n:  # per variant (a bundle's state)
+                cols[key] = col[:, v]
+            else:
+                cols[key] = col
+        one = Recording(cols, planned_ticks=rec.planned_ticks)
+        meta = {"experiment": name, "duration_s": duration, "period_s": period, "batch_index": v,
+                "batch_size": n, "mechanism": mech.name}
+        out.append(RunResult(name, one, joint_metrics(name, one, opts, variant, chosen), meta))
+    return out
+
+
+def metric_names(name: str, mech: Mechanism, duration=None, freq=None, seed=None) -> list[str]:
+    """The metrics experiment ``name`` reports on ``mech`` (every joint; open loop: the first), without running it."""
+    from smajoint_mj.studies.sweep import metric_names as joint_names
+
+    joints = [mech.joints[open_loop_drive(mech, None)[0]]] if name == "open-loop" else list(mech.joints)
+    several = len(joints) > 1
+    if name == "excite":
+        keys = ["angle_min_deg", "angle_max_deg", "heated_fraction"]
+    else:
+        keys = joint_names(name, joint_params(mech, mech.joint_index(joints[0].name)), duration, freq, seed)
+    return [metric_key(k, j, several) for j in joints for k in keys] + ["peak_wire_temp_c"]
+
+
+def is_finite_run(rec: Recording) -> str:
+    """The first non-finite column of a mechanism's run, and when ("" if none)."""
+    for key, col in rec.columns.items():
+        if np.issubdtype(col.dtype, np.floating):
+            bad = np.argwhere(~np.isfinite(col))
+            if bad.size:
+                return f"{key} non-finite at t = {rec.columns['time_s'][bad[0][0]]:.3f} s"
+    return ""
+
