@@ -293,9 +293,9 @@ def print_metrics(run, file=None) -> None:
     file = file or sys.stdout
     paper = PAPER_VALUES.get(run.paper_key, {})
     print(f"{run.paper_key}:", file=file)
-    print(f"  {'metric':32s} {'ours':>10s} {'paper':>10s}", file=file)
+    print(f"  {'metric':32s} {'ours':>10s}" + (f" {'paper':>10s}" if paper else ""), file=file)
     for k, v in run.metrics.items():
-        p = f"{paper[k][0]:10.3g}" if k in paper else f"{'':10s}"
+        p = f"{paper[k][0]:10.3g}" if k in paper else (f"{'':10s}" if paper else "")
         # inf: never (a step that never settled); NaN: undefined (e.g. no step was complete)
         ours = f"{v:10.3f}" if math.isfinite(v) else f"{'never' if v == math.inf else 'undefined':>10s}"
         print(f"  {k:32s} {ours} {p}", file=file)

@@ -60,7 +60,7 @@ def register(sub) -> None:
         add_common(p)
         add_run_options(p, name)
         if name in mechanisms.MECHANISM_EXPERIMENTS:
-            mechanisms.add_mechanism_options(p)
+            mechanisms.add_mechanism_options(p, name)
         p.set_defaults(handler=cmd_experiment, experiment=name)
     p = sub.add_parser("design-sweep", help="Fig. 3: rotation vs wire length and radius difference")
     add_common(p, duration=False)
@@ -101,7 +101,7 @@ def run_simulated(name: str, params: JointParams, duration=None, freq=None, labe
 
 
 def cmd_experiment(args) -> int:
-    if getattr(args, "mechanism", None) or getattr(args, "channel", None):
+    if getattr(args, "mechanism", None) or getattr(args, "channel", None) or getattr(args, "joint", None):
         return mechanisms.cmd_mechanism_experiment(args)
     name = args.experiment
     exp = EXPERIMENTS[name]

@@ -1,12 +1,12 @@
-"""``smajoint mechanisms`` (the shipped mechanisms) and ``--mechanism NAME|DIR`` on the open-loop
-experiment: the experiment's pulse on one channel of any mechanism (docs/mechanisms.md)."""
+"""``smajoint mechanisms`` (the shipped mechanisms) and ``--mechanism NAME|DIR`` on the experiments:
+open loop on one channel, step, sine and excite on the measured joints (docs/mechanisms.md)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
-from smajoint_mj.cli.common import UserError, command_group, finish, out_dir, run_with_progress
-
-MECHANISM_EXPERIMENTS = ("open-loop",)  # the experiments that take --mechanism so far
+from smajoint_mj.cli.common import MAX_TICKS, UserError, command_group, finish, out_dir
+from smajoint_mj.experiments.mechanism import MECHANISM_EXPERIMENTS
 
 
 @command_group(order=5)
@@ -15,14 +15,18 @@ def register(sub) -> None:
     p.set_defaults(handler=cmd_mechanisms)
 
 
-def add_mechanism_options(p: argparse.ArgumentParser) -> None:
+def add_mechanism_options(p: argparse.ArgumentParser, experiment: str | None = None) -> None:
     g = p.add_argument_group("any mechanism (docs/mechanisms.md)")
     g.add_argument("--mechanism", metavar="NAME|DIR",
                    help="run on a mechanism: a shipped one's name (smajoint mechanisms) or a folder with "
                         "mechanism.toml, instead of the paper's joint")
-    g.add_argument("--channel", metavar="NAME",
-                   help="with --mechanism: the channel the pulse heats (default: the first joint's flexor); "
-                        "the joint it drives is the one measured")
+    if experiment in (None, "open-loop"):
+        g.add_argument("--channel", metavar="NAME",
+                       help="open-loop with --mechanism: the channel the pulse heats (default: the first joint's "
+                            "flexor); the joint it drives is the one measured")
+    if experiment != "open-loop":
+        g.add_argument("--joint", metavar="NAME[,NAME...]",
+                       help="with --mechanism: the measured joints to run, a controller each (default: all)")
 
 
 def cmd_mechanisms(args) -> int:
@@ -35,42 +39,84 @@ def cmd_mechanisms(args) -> int:
     return 0
 
 
-def _drive(mech, channel: str | None):
-    """(measured joint index, channel) of an open-loop run on ``channel``."""
-    if channel is None:
-        first = mech.joints[0]
-        return 0, first.flexor or first.extensor or mech.channels[0]
-    if channel not in mech.channels:
-        raise UserError(f"--channel {channel}: not a channel of {mech.name} (channels: {', '.join(mech.channels)})")
-    for i, j in enumerate(mech.joints):
-        if channel in (j.flexor, j.extensor):
-            return i, channel
-    return 0, channel
+def refuse_joint_options(args, command: str) -> None:
+    """The paper joint's options that a mechanism does not take: one line each."""
+    for flag, given in (("--params", getattr(args, "params", None)), ("--preset", getattr(args, "preset", None)),
+                        ("--set", getattr(args, "set", None))):
+        if given:
+            raise UserError(f"{flag}: a mechanism's parameters are its mechanism.toml's; edit that file instead")
+    for flag in ("controller", "controller_params", "design_params"):
+        if getattr(args, flag, None):
+            raise UserError(f"--{flag.replace('_', '-')}: {command} on a mechanism runs the experiment's own "
+                            "controller on each joint (docs/mechanisms.md)")
+    for flag in ("rrd", "spawn", "connect", "video"):
+        if getattr(args, flag, None):
+            raise UserError(f"--{flag}: rerun logging does not run on a mechanism yet")
+
+
+def mechanism_from_args(args):
+    from smajoint_mj.sim.mechanism import load_mechanism
+
+    return load_mechanism(args.mechanism)
+
+
+def joints_from_args(args, mech) -> list[str] | None:
+    text = getattr(args, "joint", None)
+    if not text:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    known = [j.name for j in mech.joints]
+    for n in names:
+        if n not in known:
+            raise UserError(f"--joint {n}: not a measured joint of {mech.name} (joints: {', '.join(known)})")
+    return names
 
 
 def cmd_mechanism_experiment(args) -> int:
     """An experiment of :data:`MECHANISM_EXPERIMENTS` on ``args.mechanism``."""
-    import dataclasses
-
-    from smajoint_mj.sim.mechanism import MechanismSim, load_mechanism
-    from smajoint_mj.sim.mechanism_plant import MechanismPlant
+    from smajoint_mj.cli.common import progress_bar
+    from smajoint_mj.core import signals
+    from smajoint_mj.experiments.loop import tick_count
+    from smajoint_mj.experiments.mechanism import open_loop_drive, run_mechanism
+    from smajoint_mj.experiments.paper import EXPERIMENTS, RunOptions
 
     name = args.experiment
     if not args.mechanism:
         raise UserError("--channel: only with --mechanism (the paper's joint is driven by its controller)")
     if name not in MECHANISM_EXPERIMENTS:
-        raise UserError(f"--mechanism: {name} does not run on a mechanism yet (only {', '.join(MECHANISM_EXPERIMENTS)})")
-    for flag, given in (("--params", args.params), ("--preset", args.preset), ("--set", args.set)):
-        if given:
-            raise UserError(f"{flag}: a mechanism's parameters are its mechanism.toml's; edit that file instead")
-    for flag in ("rrd", "spawn", "connect", "video"):
-        if getattr(args, flag, None):
-            raise UserError(f"--{flag}: rerun logging does not run on a mechanism yet")
-    mech = load_mechanism(args.mechanism)
-    joint, channel = _drive(mech, args.channel)
-    params = dataclasses.replace(mech.bundle_on(channel).params, control=mech.control, sensor=mech.joints[joint].sensor)
-    out = out_dir(args, f"{mech.name}-{name}")
-    plant = MechanismPlant(MechanismSim(mech), joints=[mech.joints[joint].name], drives=[(channel, "")])
-    run = run_with_progress(name, plant, params, duration=args.duration, label=f"{mech.name} {name}")
-    run.meta.update(mechanism=mech.name, channel=channel, joint=mech.joints[joint].name)
+        raise UserError(f"--mechanism: {name} does not run on a mechanism (only {', '.join(MECHANISM_EXPERIMENTS)})")
+    refuse_joint_options(args, name)
+    mech = mechanism_from_args(args)
+    joints = joints_from_args(args, mech)
+    channel = getattr(args, "channel", None)
+    if name == "open-loop":
+        try:
+            joint, channel = open_loop_drive(mech, channel)
+        except ValueError as err:
+            raise UserError(f"--channel {err}") from None
+        params = dataclasses.replace(mech.bundle_on(channel).params, control=mech.control,
+                                     sensor=mech.joints[joint].sensor)
+    else:
+        params = mech.joint_params()
+    freq, seed = getattr(args, "freq", None), getattr(args, "seed", None)
+    exp = EXPERIMENTS[name]
+    opts = exp.resolve(RunOptions(freq_hz=freq, seed=seed))
+    if freq is not None and freq > 0.5 / mech.control.period_s:
+        raise UserError(f"--freq {freq:g} Hz is above half the control rate ({0.5 / mech.control.period_s:g} Hz)")
+    duration = args.duration if args.duration is not None else exp.duration_s(opts)
+    ticks = tick_count(duration, mech.control.period_s)
+    if ticks > MAX_TICKS:
+        raise UserError(f"the run would be {ticks:.3g} control ticks; at most {MAX_TICKS} (give a shorter --duration)")
+    out = out_dir(args, f"{mech.name}-{exp.label(opts)}")
+    bar = progress_bar(ticks, f"{mech.name} {name}")
+
+    def on_tick(k, row):
+        signals.check_stop()
+        bar.update(1)
+
+    try:
+        run = run_mechanism(name, mech, joints=joints, channel=channel, duration=args.duration, freq=freq,
+                            seed=seed, on_tick=on_tick)
+    finally:
+        bar.close()
     return finish(run, out, params, args)

@@ -166,7 +166,9 @@ class RunResult:
         exp = EXPERIMENTS.get(self.name)
         if exp is None:
             return self.name
-        return exp.key(RunOptions(freq_hz=self.meta.get("freq_hz")))
+        key = exp.key(RunOptions(freq_hz=self.meta.get("freq_hz")))
+        # a run on a mechanism is not the paper's experiment: no paper value is its reference
+        return f"{self.meta['mechanism']} {key}" if self.meta.get("mechanism") else key
 
 
 def options(name: str, freq: float | None = None, seed: int | None = None) -> RunOptions:

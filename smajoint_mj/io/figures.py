@@ -40,15 +40,21 @@ def _colour(name: str):
     return CATALOGUE[name].matplotlib_colour
 
 
-def _wire_panel(ax, c) -> None:
-    for side in ("left", "right"):
+def _colour_or(name: str, i: int):
+    """The catalogue's colour of a column, else matplotlib's i-th (a mechanism's own bundle names)."""
+    return _colour(name) if name in CATALOGUE else f"C{i % 10}"
+
+
+def _wire_panel(ax, c, bundles=("left", "right")) -> None:
+    """Every bundle's temperature and martensite fraction (the paper joint's: left and right)."""
+    for i, side in enumerate(bundles):
         if f"temp_{side}_c" in c:
-            ax.plot(c["time_s"], c[f"temp_{side}_c"], color=_colour(f"temp_{side}_c"), label=f"T {side}")
+            ax.plot(c["time_s"], c[f"temp_{side}_c"], color=_colour_or(f"temp_{side}_c", i), label=f"T {side}")
     ax.set_ylabel("wire temp (°C)")
     ax2 = ax.twinx()
-    for side in ("left", "right"):
+    for i, side in enumerate(bundles):
         if f"xi_{side}" in c:
-            ax2.plot(c["time_s"], c[f"xi_{side}"], color=_colour(f"xi_{side}"), ls=":", label=f"ξ {side}")
+            ax2.plot(c["time_s"], c[f"xi_{side}"], color=_colour_or(f"xi_{side}", i), ls=":", label=f"ξ {side}")
     ax2.set_ylabel("martensite fraction ξ")
     ax2.set_ylim(-0.05, 1.05)
     ax.legend(loc="upper left", fontsize=8)
@@ -135,10 +141,41 @@ def warm_up() -> None:
     fig.savefig(io.BytesIO(), dpi=110, format="png")
 
 
+def _plot_mechanism(run: RunResult):
+    """A run on a mechanism (docs/mechanisms.md): one panel per measured joint (its position, the
+    reference of a closed-loop run), the duty of every channel, the state of every bundle."""
+    c = run.recording.columns
+    joints, units = run.meta["joints"], run.meta["units"]
+    rows = len(joints) + 2
+    fig = _figure(8, 1.9 * rows + 0.6)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax, joint, unit in zip(axes, joints, units):
+        pos = "position" if unit == "mm" else "theta"
+        if run.meta.get("closed_loop") and f"{pos}_ref_{joint}_{unit}" in c:
+            ax.plot(c["time_s"], c[f"{pos}_ref_{joint}_{unit}"], "k--", label="desired")
+        ax.plot(c["time_s"], c[f"{pos}_{joint}_{unit}"], color=_colour("theta_deg"), label="measured")
+        ax.set_ylabel(f"{joint} ({unit})")
+        ax.legend(fontsize=8, loc="upper right")
+    for i, channel in enumerate(run.meta["channels"]):
+        axes[-2].plot(c["time_s"], c[f"duty_{channel}"], color=_colour_or(f"duty_{channel}", i), label=channel)
+    axes[-2].set_ylabel("duty cycle")
+    axes[-2].legend(fontsize=8, loc="upper right")
+    _wire_panel(axes[-1], c, run.meta["bundles"])
+    exp = EXPERIMENTS[run.name]
+    what = exp.title(exp.resolve(RunOptions(freq_hz=run.meta.get("freq_hz"), seed=run.meta.get("seed"))))
+    axes[0].set_title(f"{run.meta['mechanism']}: {what.split(' (cf.')[0]}")
+    axes[-1].set_xlabel("time (s)")
+    _fixed_margins(fig, rows)
+    return fig
+
+
 def plot_run(run: RunResult, path: Path) -> None:
-    """The figure of ``run``: its experiment's panels (registry entry), or Fig. 3 for the design sweep."""
+    """The figure of ``run``: its experiment's panels (registry entry), Fig. 3 for the design sweep,
+    or a mechanism's panels (one per joint)."""
     if run.name == "design-sweep":
         fig = _plot_design_sweep(run)
+    elif run.meta.get("mechanism"):
+        fig = _plot_mechanism(run)
     else:
         exp = EXPERIMENTS[run.name]
         c = run.recording.columns
