@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from smajoint_mj.core.mechanism import Mechanism, MeasuredJoint
+from smajoint_mj.core.mechanism import MeasuredJoint, Mechanism
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.experiments.loop import Recording, run_loop
 from smajoint_mj.experiments.paper import (
@@ -93,7 +93,7 @@ def joint_metrics(name: str, rec: Recording, opts: RunOptions, mech: Mechanism,
     for i, j in enumerate(joints):
         one = rec.variant(i) if several else rec
         if name == "excite":  # the program's coverage per joint; the wire temperature over every bundle
-            t, theta = one["time_s"], one["theta_deg"]
+            theta = one["theta_deg"]
             on = (one["duty_left"] > 0) | (one["duty_right"] > 0)
             m = {"angle_min_deg": float(np.min(theta)), "angle_max_deg": float(np.max(theta)),
                  "heated_fraction": float(np.mean(on))}
