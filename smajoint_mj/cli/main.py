@@ -81,6 +81,9 @@ def register(sub) -> None:
     add_param_options(p)
     p.add_argument("--duration", type=number("--duration", hi=MAX_DURATION_S), help="simulated seconds")
     add_run_options(p)
+    p.add_argument("--mechanism", metavar="NAME|DIR",
+                   help="sweep a mechanism (docs/mechanisms.md): --vary its description's keys, e.g. "
+                        "bundle.mcp.length_mm=200:300:3")
     p.set_defaults(handler=cmd_sweep)
     p = sub.add_parser("params", help="print every parameter with its value and source")
     add_param_options(p)
@@ -237,19 +240,23 @@ def cmd_sweep(args) -> int:
     opts = run_options(args, args.experiment)
     if args.controller or args.controller_params:
         raise UserError("sweep runs the experiment's own controller; --controller is not supported here yet")
-    params = load_params(args)
     axes = [parse_axis(v) for v in args.vary]
-    settings, variants = make_variants(params, axes)
-    dt = common_stable_timestep(variants)
-    ticks = check_run_length(args.experiment, variants[0], args.duration, **opts)
+    metric = args.metric or EXPERIMENTS[args.experiment].sweep_metric
+    if args.mechanism:  # variants of a mechanism's description, stepped in one world per chunk
+        settings, variants, names, metric, ticks = mechanisms.sweep_variants(args, axes, opts, metric)
+        dt = None
+    else:
+        params = load_params(args)
+        settings, variants = make_variants(params, axes)
+        dt = common_stable_timestep(variants)
+        ticks = check_run_length(args.experiment, variants[0], args.duration, **opts)
+        names = metric_names(args.experiment, variants[0], args.duration, opts["freq"], opts["seed"])
     if ticks * len(variants) > MAX_VARIANT_TICKS:
         raise UserError(f"{len(variants)} variants x {ticks} ticks is too much for one sweep (at most "
                         f"{MAX_VARIANT_TICKS:.3g}); vary fewer values or give a shorter --duration")
-    names = metric_names(args.experiment, variants[0], args.duration, opts["freq"], opts["seed"])
-    metric = args.metric or EXPERIMENTS[args.experiment].sweep_metric
     if metric not in names:  # checked before any work, from the metrics a run of this length reports
         raise UserError(f"--metric {metric}: not a metric of {args.experiment} ({', '.join(names)})")
-    out = out_dir(args, f"sweep-{args.experiment}")
+    out = out_dir(args, f"sweep-{args.mechanism + '-' if args.mechanism else ''}{args.experiment}")
     if dt is not None:
         print(f"note: time step lowered to {dt:.4g} s, stable for every variant", file=sys.stderr)
         variants = [v.with_overrides({"sim": {"timestep_s": dt}}) for v in variants]

@@ -120,3 +120,29 @@ def cmd_mechanism_experiment(args) -> int:
     finally:
         bar.close()
     return finish(run, out, params, args)
+
+
+def sweep_variants(args, axes, opts: dict, metric: str):
+    """``smajoint sweep --mechanism``: (settings, variants, metric names, the metric, ticks), checked."""
+    from smajoint_mj.experiments.loop import tick_count
+    from smajoint_mj.experiments.mechanism import metric_key, open_loop_drive
+    from smajoint_mj.experiments.paper import EXPERIMENTS, RunOptions
+    from smajoint_mj.studies.sweep import make_mechanism_variants, mechanism_metric_names
+
+    name = args.experiment
+    if name not in MECHANISM_EXPERIMENTS:
+        raise UserError(f"--mechanism: {name} does not run on a mechanism (only {', '.join(MECHANISM_EXPERIMENTS)})")
+    refuse_joint_options(args, "sweep")
+    mech = mechanism_from_args(args)
+    settings, variants = make_mechanism_variants(mech, axes)
+    names = mechanism_metric_names(name, mech, args.duration, opts["freq"], opts["seed"])
+    if not args.metric:  # the experiment's metric on the first joint it measures
+        first = mech.joints[open_loop_drive(mech, None)[0]] if name == "open-loop" else mech.joints[0]
+        metric = metric_key(metric, first, name != "open-loop" and len(mech.joints) > 1)
+    exp = EXPERIMENTS[name]
+    duration = args.duration if args.duration is not None else exp.duration_s(
+        exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"])))
+    ticks = tick_count(duration, mech.control.period_s)
+    if ticks > MAX_TICKS:
+        raise UserError(f"the run would be {ticks:.3g} control ticks; at most {MAX_TICKS} (give a shorter --duration)")
+    return settings, variants, names, metric, ticks

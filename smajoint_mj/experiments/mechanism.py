@@ -233,19 +233,6 @@ def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | 
     return out
 
 
-def metric_names(name: str, mech: Mechanism, duration=None, freq=None, seed=None) -> list[str]:
-    """The metrics experiment ``name`` reports on ``mech`` (every joint; open loop: the first), without running it."""
-    from smajoint_mj.studies.sweep import metric_names as joint_names
-
-    joints = [mech.joints[open_loop_drive(mech, None)[0]]] if name == "open-loop" else list(mech.joints)
-    several = len(joints) > 1
-    if name == "excite":
-        keys = ["angle_min_deg", "angle_max_deg", "heated_fraction"]
-    else:
-        keys = joint_names(name, joint_params(mech, mech.joint_index(joints[0].name)), duration, freq, seed)
-    return [metric_key(k, j, several) for j in joints for k in keys] + ["peak_wire_temp_c"]
-
-
 def is_finite_run(rec: Recording) -> str:
     """The first non-finite column of a mechanism's run, and when ("" if none)."""
     for key, col in rec.columns.items():

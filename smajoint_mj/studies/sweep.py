@@ -114,6 +114,43 @@ def metric_names(name: str, params: JointParams, duration=None, freq=None, seed=
     return list(exp.metrics(Recording(cols), opts, params))
 
 
+def make_mechanism_variants(mech, axes: list[Axis]) -> tuple[list[dict], list]:
+    """The cartesian product of the axes over a mechanism's description (``bundle.NAME.key``,
+    ``channel.NAME.key``, ``fan.NAME.key``, ``joint.NAME.key``), each variant read and checked as
+    its file is, and stable at the mechanism's time step (variants step together)."""
+    from smajoint_mj.sim.mechanism import _stable_timestep, load_model, wire_stiffness
+
+    total = math.prod(len(a.values) for a in axes)
+    if total > MAX_VARIANTS:
+        raise ParamError(f"--vary: {total} combinations; at most {MAX_VARIANTS} variants per sweep")
+    settings, variants = [], []
+    for combo in itertools.product(*(a.values for a in axes)):
+        overrides = {a.key: v for a, v in zip(axes, combo)}
+        variants.append(mech.with_overrides(overrides, origin="--vary"))
+        settings.append(overrides)
+    model = load_model(variants[0])
+    for s, v in zip(settings, variants):
+        limit = _stable_timestep(model, [b.tendon for b in v.bundles], wire_stiffness(v))
+        if model.opt.timestep > limit * (1 + 1e-9):
+            raise ParamError(f"--vary: the variant {s} is stable only below {limit:.3g} s, under the mechanism's time "
+                             f"step {model.opt.timestep:g} s; add --vary mechanism.timestep_s=... (it divides "
+                             "the control period) or narrow the values")
+    return settings, variants
+
+
+def mechanism_metric_names(name: str, mech, duration=None, freq=None, seed=None) -> list[str]:
+    """The metrics experiment ``name`` reports on ``mech`` (every joint; open loop: its first
+    flexor's joint), without running it (:func:`metric_names` per joint)."""
+    from smajoint_mj.experiments.mechanism import metric_key, open_loop_drive
+
+    joints = [mech.joints[open_loop_drive(mech, None)[0]]] if name == "open-loop" else list(mech.joints)
+    if name == "excite":
+        keys = ["angle_min_deg", "angle_max_deg", "heated_fraction"]
+    else:
+        keys = metric_names(name, mech.joint_params(mech.joint_index(joints[0].name)), duration, freq, seed)
+    return [metric_key(k, j, len(joints) > 1) for j in joints for k in keys] + ["peak_wire_temp_c"]
+
+
 def non_finite(rec) -> str:
     """The first state quantity of ``rec`` that is not finite, and when ("" if none)."""
     from smajoint_mj.core.plant import STATE_COLUMNS
@@ -130,6 +167,14 @@ def _run_chunk(args):
     """Metrics and the first non-finite quantity of every variant of a chunk (one executor task)."""
     name, variants, duration, freq, seed = args
     from smajoint_mj.core import signals
+    from smajoint_mj.core.mechanism import Mechanism
+
+    if isinstance(variants[0], Mechanism):  # variants of a mechanism: one world of them
+        from smajoint_mj.experiments.mechanism import is_finite_run, run_mechanism_batch
+
+        results = run_mechanism_batch(name, variants, duration=duration, freq=freq, seed=seed,
+                                      on_tick=lambda k: signals.check_stop())
+        return [(r.metrics, is_finite_run(r.recording)) for r in results]
     from smajoint_mj.experiments.batch import run_batch
 
     results = run_batch(name, variants, duration=duration, freq=freq, seed=seed,
