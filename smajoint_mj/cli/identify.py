@@ -42,6 +42,8 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--no-figure", action="store_true", help="skip identify.png")
     add_param_options(p)
+    p.add_argument("--mechanism", metavar="NAME|DIR",
+                   help="identify a mechanism's bundles from its runs (docs/mechanisms.md); writes fitted/mechanism.toml")
     p.set_defaults(handler=cmd_identify)
 
 
@@ -57,6 +59,8 @@ def cmd_identify(args) -> int:
     from smajoint_mj.studies.identify.fit import parse_fit, run_fit, with_values
     from smajoint_mj.studies.identify.logs import LogError, read_log
 
+    if args.mechanism:
+        return cmd_identify_mechanism(args)
     if args.targets:
         if args.logs or args.validate:
             raise UserError("--targets paper fits the paper's numbers: give no logs")
@@ -188,3 +192,65 @@ def cmd_targets(args) -> int:
     return 0 if result.converged else 1
 
 
+
+
+def cmd_identify_mechanism(args) -> int:
+    """``smajoint identify --mechanism NAME LOG.csv ...``: the bundles' parameters fitted per bundle."""
+    import numpy as np
+
+    from smajoint_mj.cli.mechanisms import mechanism_from_args, refuse_joint_options
+    from smajoint_mj.studies.executor import Executor
+    from smajoint_mj.studies.identify import mechanism as M
+    from smajoint_mj.studies.identify.fit import run_fit, with_values
+    from smajoint_mj.studies.identify.logs import LogError
+    from smajoint_mj.studies.identify.report import print_table, write_json
+
+    if args.targets:
+        raise UserError("--targets paper: the paper's numbers are the paper joint's, not a mechanism's")
+    if not args.logs:
+        raise UserError("identify --mechanism needs at least one LOG.csv (a run of the mechanism)")
+    refuse_joint_options(args, "identify")
+    mech = mechanism_from_args(args)
+    fit = M.parse_fit(args.fit, mech)
+    try:
+        logs = [M.read_mechanism_log(p, mech) for p in args.logs]
+        val_logs = [M.read_mechanism_log(p, mech) for p in args.validate]
+    except LogError as err:
+        raise UserError(str(err)) from None
+    out = out_dir(args, f"identify-{mech.name}")
+    with Executor(args.jobs, args.ray) as ex:
+        problem = M.mechanism_problem(mech, fit, logs, ex)
+        bar = _progress(args.max_evals + 1, f"identify {mech.name}")
+        try:
+            result = run_fit(problem, max_evals=args.max_evals, on_eval=lambda: bar.update(1))
+            fitted = with_values(mech, fit, result.x)
+            val = M.replay([mech, fitted], val_logs, ex) if val_logs else []
+        finally:
+            bar.close()
+    out.mkdir(parents=True, exist_ok=True)
+    status = "converged" if result.converged else "did not converge"
+    (out / "fitted").mkdir(exist_ok=True)
+    (out / "fitted" / "mechanism.toml").write_text(M.description_toml(fitted, [
+        f"smajoint identify --mechanism {mech.name}: fitted to {', '.join(str(p) for p in args.logs)}",
+        f"{status} after {result.n_evals} Jacobians; run it with --mechanism {out / 'fitted'}"]))
+    before, after = M.rms_per_log(result.start.residual, logs), M.rms_per_log(result.best.residual, logs)
+    validation = [{"log": log.name, "rms_before": float(np.sqrt(np.mean((t[0] - log.positions) ** 2))),
+                   "rms_after": float(np.sqrt(np.mean((t[1] - log.positions) ** 2)))} for log, t in zip(val_logs, val)]
+    write_json({"mechanism": mech.name, "logs": [{"path": str(p), "rows": len(log), "rms_before": b, "rms_after": a}
+                                                 for p, log, b, a in zip(args.logs, logs, before, after)],
+                "validation": validation, "converged": result.converged, "message": result.message,
+                "jacobians": result.n_evals, "model_evals": result.model_evals, "wall_s": result.wall_s,
+                "units": {j.name: j.unit for j in mech.joints}, **result.stats}, out / "identify.json")
+    print_table(result.stats)
+    print()
+    units = "/".join(sorted({j.unit for j in mech.joints}))
+    for p, b, a in zip(args.logs, before, after):
+        print(f"fitted on {p}: RMS {b:.3f} {units} before, {a:.3f} {units} after (every joint)")
+    for v in validation:
+        print(f"held out  {v['log']}: RMS {v['rms_before']:.3f} {units} before, {v['rms_after']:.3f} {units} after")
+    print(f"{status}: {result.message}; {result.n_evals} Jacobians, {result.model_evals} model runs, "
+          f"{result.wall_s:.1f} s; wrote {out}/")
+    if not result.converged:
+        print(f"smajoint: warning: the fit did not converge; its best set and report are in {out}/", file=sys.stderr)
+        return 1
+    return 0
