@@ -132,6 +132,20 @@ class Mechanism:
         return dataclasses.replace(b.params, control=self.control, sensor=j.sensor)
 
 
+def models_dir(package_dir: Path = Path(__file__).resolve().parents[1]) -> Path:
+    """The MJCF folder: ``models/`` beside the package in a checkout (and an editable install),
+    else the copy a wheel carries as ``smajoint_mj/models/`` (the package ``smajoint_mj.models``,
+    mapped onto the top-level ``models/`` by pyproject.toml's ``package-dir``)."""
+    checkout = package_dir.parent / "models"
+    return checkout if (checkout / "smajoint.xml").is_file() else package_dir / "models"
+
+
+def shipped_mechanisms(models: Path | None = None) -> dict[str, Path]:
+    """The mechanisms shipped in ``models/``: folder name -> folder, sorted by name."""
+    models = models if models is not None else models_dir()
+    return {p.parent.name: p.parent for p in sorted(models.glob(f"*/{DESCRIPTION}"))}
+
+
 def _table(data: dict, key: str, where: str) -> dict[str, Any]:
     value = data.get(key, {})
     if not isinstance(value, dict):

@@ -38,3 +38,8 @@ def register() -> None:
 
 
 register()
+
+# One id per shipped mechanism (smajoint/Finger-v0 ...) and smajoint/Mechanism-v0: envs/mechanism.py
+from smajoint_mj.envs.mechanism import register_mechanisms  # noqa: E402
+
+register_mechanisms()

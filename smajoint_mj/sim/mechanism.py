@@ -24,15 +24,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from smajoint_mj.core.mechanism import DESCRIPTION, Mechanism, read_mechanism
+from smajoint_mj.core.mechanism import DESCRIPTION, Mechanism, read_mechanism, shipped_mechanisms
 from smajoint_mj.core.params import ZERO_C_K, ParamError
 from smajoint_mj.sim.joint import STABILITY_MARGIN, SmaTendons
-from smajoint_mj.sim.model import MODELS_DIR
-
-
-def shipped_mechanisms(models_dir: Path = MODELS_DIR) -> dict[str, Path]:
-    """The mechanisms shipped in ``models/``: folder name -> folder, sorted by name."""
-    return {p.parent.name: p.parent for p in sorted(models_dir.glob(f"*/{DESCRIPTION}"))}
 
 
 def find_mechanism(name_or_dir: str | Path) -> Path:

@@ -10,21 +10,12 @@ defaults reproduce the file exactly).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from smajoint_mj.core.mechanism import models_dir
 from smajoint_mj.core.params import JointParams
-
-
-def models_dir(package_dir: Path = Path(__file__).resolve().parents[1]) -> Path:
-    """The MJCF folder: ``models/`` beside the package in a checkout (and an editable install),
-    else the copy a wheel carries as ``smajoint_mj/models/`` (the package ``smajoint_mj.models``,
-    mapped onto the top-level ``models/`` by pyproject.toml's ``package-dir``)."""
-    checkout = package_dir.parent / "models"
-    return checkout if (checkout / "smajoint.xml").is_file() else package_dir / "models"
-
 
 MODELS_DIR = models_dir()
 SCENE_XML = MODELS_DIR / "scene.xml"
