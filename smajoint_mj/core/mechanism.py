@@ -81,6 +81,7 @@ class MeasuredJoint:
     sensor: SensorParams
     slide: bool  # the sensor's range was given in mm (``encoder_range_mm``): a slide joint
     reference_span: float = DEFAULT_REFERENCE_SPAN  # deg (hinge) or mm (slide): an experiment's reference
+    span_key: str = "reference_span_deg"  # the key it was given as (checked against the MJCF's joint)
 
     @property
     def unit(self) -> str:
@@ -326,7 +327,7 @@ def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
                 _pick(channels, links[key], f"{prefix}.{key}", "channel", where)
         sensor_values = {k: v for k, v in table.items() if k not in JOINT_LINKS}
         slide = SLIDE_RANGE_KEY in sensor_values
-        span = _reference_span(table, prefix, slide, where)
+        span, span_key = _reference_span(table, prefix, slide, where)
         if slide and "encoder_range_deg" in sensor_values:
             raise ParamError(f"{where}: '{prefix}' gives both 'encoder_range_deg' and '{SLIDE_RANGE_KEY}'; "
                              "a hinge's sensor spans degrees, a slide's millimetres")
@@ -334,7 +335,7 @@ def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
         if sensor.encoder_zero_v > sensor.adc_vref_v:
             raise ParamError(f"{where}: '{prefix}.encoder_zero_v' = {sensor.encoder_zero_v:g} must not exceed "
                              f"'{prefix}.adc_vref_v' = {sensor.adc_vref_v:g}")
-        joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide, span))
+        joints.append(MeasuredJoint(jname, mjcf_joint, links["flexor"], links["extensor"], sensor, slide, span, span_key))
     if not joints:
         raise ParamError(f"{where}: no measured joint: add a [joint.NAME] table with its 'mjcf_joint'")
     driven: dict[str, str] = {}
@@ -352,13 +353,14 @@ def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
                      joints=tuple(joints), overrides=tuple((overrides or {}).items()))
 
 
-def _reference_span(table: dict, prefix: str, slide: bool, where: str) -> float:
-    """``reference_span_deg`` (a hinge) or ``reference_span_mm`` (a slide), checked."""
-    key, other = ("reference_span_mm", "reference_span_deg") if slide else ("reference_span_deg", "reference_span_mm")
-    if other in table:
-        raise ParamError(f"{where}: '{prefix}.{other}': this joint's position is in "
-                         f"{'mm (a slide)' if slide else 'deg (a hinge)'}; give '{key}'")
+def _reference_span(table: dict, prefix: str, slide: bool, where: str) -> tuple[float, str]:
+    """``reference_span_deg`` (a hinge) or ``reference_span_mm`` (a slide), checked; which of the
+    two matches the joint is checked against the MJCF with the sensor's range (sim/mechanism.py)."""
+    given = [k for k in ("reference_span_deg", "reference_span_mm") if k in table]
+    if len(given) > 1:
+        raise ParamError(f"{where}: '{prefix}' gives both 'reference_span_deg' and 'reference_span_mm'")
+    key = given[0] if given else ("reference_span_mm" if slide else "reference_span_deg")
     value = table.get(key, DEFAULT_REFERENCE_SPAN)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_REFERENCE_SPAN:
         raise ParamError(f"{where}: '{prefix}.{key}' = {value!r} must be a number in (0, {MAX_REFERENCE_SPAN:g}]")
-    return float(value)
+    return float(value), key

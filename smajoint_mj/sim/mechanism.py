@@ -88,6 +88,10 @@ def load_spec(mech: Mechanism) -> mujoco.MjSpec:
             kind_name, want = ("slide", "encoder_range_mm") if is_slide else ("hinge", "encoder_range_deg")
             raise ParamError(f"{where}: 'joint.{j.name}' is a {kind_name} in the MJCF: give its sensor's range "
                              f"as '{want}'")
+        want = "reference_span_mm" if is_slide else "reference_span_deg"
+        if j.span_key != want:
+            raise ParamError(f"{where}: 'joint.{j.name}.{j.span_key}': the joint is a "
+                             f"{'slide' if is_slide else 'hinge'} in the MJCF; give '{want}'")
     if mech.timestep_s is not None:
         spec.option.timestep = mech.timestep_s
     return spec
