@@ -9,6 +9,7 @@
     python scripts/bench.py --only identify [--quick]   # only identify: 6 parameters from 3 excite logs
     python scripts/bench.py --only control    # only the controllers' update time against the 10 ms period
     python scripts/bench.py --only sweep      # only the 128-variant sweep on 1 and on 2 cores
+    python scripts/bench.py --only mechanisms # only the finger (x real time) and batched mechanisms
 
 Every number is measured here, now; ratios are between numbers of this same run. Timings are
 the best of 2-3 repeats: this machine's speed varies from second to second.
@@ -258,6 +259,69 @@ SWEEP_ROWS = [
 ]
 
 
+MECHANISM_ROWS = [
+    ("finger step (3 joints, a PI each), x real time", "finger_step_x_realtime", ">= 100"),
+    ("bare mj_step of the finger (C loop), x real time", "finger_bare_mj_step_x_realtime", ""),
+    ("  finger step / bare mj_step", "finger_step_vs_bare", ""),
+    ("finger step batched, N=1: finger-s per wall-s", "finger_batch_variant_s_per_wall_s_N1", ""),
+    ("finger step batched, N=16: finger-s per wall-s", "finger_batch_variant_s_per_wall_s_N16", ""),
+    ("  N=16 / N=1 (finger)", "finger_batch_speedup_16", ""),
+    ("paper joint as a mechanism, batched N=16: joint-s per wall-s", "paper_mechanism_batch_N16", ""),
+    ("paper joint's run_batch (full scheme), N=16: joint-s per wall-s", "joint_batch_full_N16", ""),
+    ("  mechanism / joint's full-scheme batch, per variant", "mechanism_vs_joint_batch_full", ">= 1"),
+    ("paper joint's run_batch (slaved, the default), N=16: joint-s per wall-s", "joint_batch_slaved_N16", ""),
+    ("  mechanism / joint's slaved batch, per variant", "mechanism_vs_joint_batch_slaved", ""),
+]
+
+
+def mechanism_bench(quick: bool, log) -> dict:
+    """The shipped mechanisms on the one simulation path (docs/mechanisms.md): the finger's step
+    with its default controllers on one core, against bare mj_step of its model (interleaved, the
+    best of each), and batched variants per variant against the joint's own batched runs."""
+    from smajoint_mj.experiments.mechanism import run_mechanism, run_mechanism_batch
+    from smajoint_mj.sim.mechanism import load_mechanism, load_model
+
+    r = {}
+    finger = load_mechanism("finger")
+    d_s = 10.0 if quick else 30.0
+    run_mechanism("step", finger, duration=0.5)  # warm up
+    m = load_model(finger)
+    data = mujoco.MjData(m)
+    n_bare = int(d_s / m.opt.timestep)
+    wall, bare = math.inf, math.inf
+    for _ in range(REPEAT):  # interleaved: both see the same moments of a loaded machine
+        wall = min(wall, timed(lambda: run_mechanism("step", finger, duration=d_s))[1])
+        bare = min(bare, timed(lambda: mujoco.mj_step(m, data, nstep=n_bare))[1])
+    r["finger_step_x_realtime"] = d_s / wall
+    r["finger_bare_mj_step_x_realtime"] = d_s / bare
+    r["finger_step_vs_bare"] = bare / wall
+    log(f"finger step {d_s:g} s: {r['finger_step_x_realtime']:.0f}x real time; bare mj_step "
+        f"{r['finger_bare_mj_step_x_realtime']:.0f}x ({r['finger_step_vs_bare']:.2f} of it)")
+    b_s = 2.0 if quick else 5.0
+    lengths = np.linspace(200.0, 300.0, 16)
+    variants = [finger.with_overrides({"bundle.mcp.length_mm": float(v)}) for v in lengths]
+    for n in (1, 16):
+        _, w = timed(lambda n=n: run_mechanism_batch("step", variants[:n], duration=b_s), 2)
+        r[f"finger_batch_variant_s_per_wall_s_N{n}"] = n * b_s / w
+    r["finger_batch_speedup_16"] = r["finger_batch_variant_s_per_wall_s_N16"] / r["finger_batch_variant_s_per_wall_s_N1"]
+    paper = load_mechanism("paper_joint")
+    pv = [paper.with_overrides({"bundle.left.prestress_mpa": float(v)}) for v in np.linspace(40.0, 60.0, 16)]
+    jv = [JointParams().with_overrides({"wire.prestress_mpa": float(v)}) for v in np.linspace(40.0, 60.0, 16)]
+    _, w = timed(lambda: run_mechanism_batch("step", pv, duration=b_s), 2)
+    r["paper_mechanism_batch_N16"] = 16 * b_s / w
+    _, w = timed(lambda: run_batch("step", [full_model(p) for p in jv], duration=b_s), 2)
+    r["joint_batch_full_N16"] = 16 * b_s / w
+    _, w = timed(lambda: run_batch("step", jv, duration=b_s), 2)
+    r["joint_batch_slaved_N16"] = 16 * b_s / w
+    r["mechanism_vs_joint_batch_full"] = r["paper_mechanism_batch_N16"] / r["joint_batch_full_N16"]
+    r["mechanism_vs_joint_batch_slaved"] = r["paper_mechanism_batch_N16"] / r["joint_batch_slaved_N16"]
+    log(f"finger batched: {r['finger_batch_variant_s_per_wall_s_N1']:.1f} (N=1), "
+        f"{r['finger_batch_variant_s_per_wall_s_N16']:.1f} (N=16) finger-s per wall-s; paper joint as a mechanism "
+        f"N=16 {r['paper_mechanism_batch_N16']:.1f} joint-s/s, its run_batch full {r['joint_batch_full_N16']:.1f}, "
+        f"slaved {r['joint_batch_slaved_N16']:.1f}")
+    return r
+
+
 def identify_bench(quick: bool, log) -> dict:
     """Identifying the default 6 parameters from three 60 s excite logs (seeds 0-2) on 2 cores.
 
@@ -340,12 +404,14 @@ def main() -> int:
     ap.add_argument("--docs", type=Path, metavar="PAGE.md",
                     help="also write the table as a docs results page (docs/results/speed.md, or "
                          "control.md etc. with --only), stamped with the commit and the date")
-    ap.add_argument("--only", choices=("all", "learning", "identify", "control", "sweep", "startup"), default="all",
+    ap.add_argument("--only", choices=("all", "learning", "identify", "control", "sweep", "startup", "mechanisms"),
+                    default="all",
                     help="'learning': only the environment and Ray figures (section 8); "
                          "'sweep': only the sweep on 1 and 2 cores (section 6); "
                          "'identify': only the identification (section 9); "
                          "'control': only the controllers' update time (section 10); "
-                         "'startup': only the whole-process start-up (section 7, beside the bare import)")
+                         "'startup': only the whole-process start-up (section 7, beside the bare import); "
+                         "'mechanisms': only the finger and batched mechanisms (docs/mechanisms.md)")
     args = ap.parse_args()
     log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     quick = args.quick
@@ -370,6 +436,9 @@ def main() -> int:
     if args.only == "sweep":
         r.update(sweep_bench(2.0 if quick else 5.0, log))
         return report(r, args, rows=SWEEP_ROWS)
+    if args.only == "mechanisms":
+        r.update(mechanism_bench(quick, log))
+        return report(r, args, rows=MECHANISM_ROWS)
     if args.only == "startup":
         r.update(startup())
         log_startup(r, log)
@@ -506,7 +575,8 @@ def main() -> int:
     r.update(learning_and_cluster(quick, log))
     r.update(identify_bench(quick, log))  # 9. fitting the twin to logs
     r.update(control_bench(log))  # 10. the controllers' update time
-    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS + IDENTIFY_ROWS + control_rows())
+    r.update(mechanism_bench(quick, log))  # 11. any mechanism: the finger, batched mechanisms
+    return report(r, args, rows=MAIN_ROWS + LEARNING_ROWS + IDENTIFY_ROWS + control_rows() + MECHANISM_ROWS)
 
 
 def report(r: dict, args, rows) -> int:
