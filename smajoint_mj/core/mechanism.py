@@ -246,8 +246,16 @@ def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
     path = folder / DESCRIPTION
     where = str(path)
     data = read_toml(path, "mechanism description", ParamError)
-    if overrides:
-        data = apply_overrides(data, overrides, origin, where)
+    if not overrides:
+        return _read(folder, data, where, ())
+    data = apply_overrides(data, overrides, origin, where)
+    try:
+        return _read(folder, data, where, tuple(overrides.items()))
+    except ParamError as err:  # a value given over the file's: say who gave it
+        raise ParamError(f"{origin}: {err}") from None
+
+
+def _read(folder: Path, data: dict, where: str, overrides: tuple) -> Mechanism:
     for section in data:
         if section not in SECTIONS:
             raise ParamError(f"{where}: unknown section [{section}] (sections: {', '.join(SECTIONS)})")
@@ -350,7 +358,7 @@ def read_mechanism(folder: str | Path, overrides: dict[str, Any] | None = None,
     order = tuple(channels)
     return Mechanism(name=name, summary=summary, folder=folder, mjcf=mjcf, timestep_s=timestep, control=control,
                      channels=order, fans=tuple(fans) or ("fan",), bundles=tuple(bundles[c] for c in order),
-                     joints=tuple(joints), overrides=tuple((overrides or {}).items()))
+                     joints=tuple(joints), overrides=overrides)
 
 
 def _reference_span(table: dict, prefix: str, slide: bool, where: str) -> tuple[float, str]:
