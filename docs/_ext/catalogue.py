@@ -113,6 +113,13 @@ def columns() -> str:
     return _table(("column", "unit", "label", "panel (rerun path under `plots/`)"), rows)
 
 
+def column_families() -> str:
+    from smajoint_mj.core.columns import FAMILIES
+
+    rows = [(_code(f.pattern), f.unit or "-", f.label) for f in FAMILIES]
+    return _table(("column", "unit", "label"), rows)
+
+
 def _modules() -> list[str]:
     names = []
     for pkg in PACKAGES:
@@ -157,7 +164,8 @@ def _write(path: Path, text: str) -> None:
 def generate(app=None) -> None:
     include = OUT / "include"
     for name, make in (("parameters", parameters), ("presets", presets), ("experiments", experiments),
-                       ("paper-values", paper_values), ("controllers", controllers), ("columns", columns)):
+                       ("paper-values", paper_values), ("controllers", controllers), ("columns", columns),
+                       ("column-families", column_families)):
         _write(include / f"{name}.md", make())
     api = OUT / "api"
     pages = api_pages()

@@ -73,6 +73,46 @@ if len(CATALOGUE) != len(COLUMNS):  # a name listed twice would silently hide on
 CSV_FIRST: tuple[str, ...] = tuple(c.name for c in COLUMNS[:14])
 
 
+@dataclass(frozen=True)
+class Family:
+    """Columns named after a mechanism's own parts (docs/mechanisms.md): ``pattern`` has one field,
+    ``{joint}``, ``{bundle}`` or ``{channel}``; a hinge's positions are in deg, a slide's in mm."""
+
+    pattern: str
+    unit: str
+    label: str  # with the same field
+
+    def match(self, name: str) -> str | None:
+        """The part's name if ``name`` is of this family, else None."""
+        head, _, tail = self.pattern.partition("{")
+        tail = tail.partition("}")[2]
+        if name.startswith(head) and name.endswith(tail) and len(name) > len(head) + len(tail):
+            return name[len(head):len(name) - len(tail)]
+        return None
+
+
+# A mechanism's columns (smajoint_mj/experiments/mechanism.py joint_columns; the bundles' state
+# from smajoint_mj/sim/mechanism.py MechanismSim.telemetry): the paper joint's columns, named
+# after each joint, channel and bundle. The paper joint as a mechanism has bundles and channels
+# named left and right, so its wire and duty columns are the catalogue's own.
+FAMILIES: tuple[Family, ...] = (
+    Family("theta_{joint}_deg", "deg", "{joint}: measured angle (deg)"),
+    Family("theta_ref_{joint}_deg", "deg", "{joint}: desired angle (deg)"),
+    Family("theta_true_{joint}_deg", "deg", "{joint}: true angle, simulated (deg)"),
+    Family("error_{joint}_deg", "deg", "{joint}: error (deg)"),
+    Family("position_{joint}_mm", "mm", "{joint}: measured position (mm)"),
+    Family("position_ref_{joint}_mm", "mm", "{joint}: desired position (mm)"),
+    Family("position_true_{joint}_mm", "mm", "{joint}: true position, simulated (mm)"),
+    Family("error_{joint}_mm", "mm", "{joint}: error (mm)"),
+    Family("duty_{channel}", "", "duty {channel}"),
+    Family("temp_{bundle}_c", "c", "T {bundle} (°C)"),
+    Family("xi_{bundle}", "", "ξ {bundle}"),
+    Family("stress_{bundle}_mpa", "mpa", "σ {bundle} (MPa)"),
+    Family("strain_{bundle}", "", "ε {bundle}"),
+    Family("tension_{bundle}_n", "n", "tension {bundle} (N)"),
+)
+
+
 def ordered(names) -> list[str]:
     """``names`` in catalogue order for a CSV: the main signals first, then the rest as given."""
     names = list(names)
@@ -82,4 +122,10 @@ def ordered(names) -> list[str]:
 
 def label(name: str) -> str:
     c = CATALOGUE.get(name)
-    return c.label if c else name
+    if c:
+        return c.label
+    for family in sorted(FAMILIES, key=lambda f: -len(f.pattern)):  # theta_ref_{joint}_deg before theta_{joint}_deg
+        part = family.match(name)
+        if part is not None:
+            return family.label.format(joint=part, bundle=part, channel=part)
+    return name
