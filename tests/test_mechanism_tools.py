@@ -94,6 +94,30 @@ def test_batched_variants_move_exactly_as_each_alone():
     assert batch[0].metrics != batch[1].metrics  # the variants differ
 
 
+@pytest.mark.parametrize("mechanism, experiment, options", [
+    ("finger", "step", {}), ("finger", "sine", {"freq": 0.2, "joints": ["pip", "dip"]}),
+    ("bias_spring", "sine", {"freq": 0.2}), ("paper_joint", "step", {})])
+def test_the_compiled_tick_gives_the_python_ticks_numbers_bit_for_bit(mechanism, experiment, options):
+    """sim/mechanism_loop.py against run_loop's tick: every column of the recording, every metric."""
+    mech = load_mechanism(mechanism)
+    fast = run_mechanism(experiment, mech, duration=12.0, **options)
+    slow = run_mechanism(experiment, mech, duration=12.0, accelerate=False, **options)
+    assert list(fast.recording.columns) == list(slow.recording.columns)
+    for name, col in slow.recording.columns.items():
+        np.testing.assert_array_equal(fast.recording.columns[name], col, err_msg=name)
+    assert fast.metrics == slow.metrics
+
+
+def test_the_compiled_tick_runs_batched_variants_as_the_python_tick_does():
+    finger = load_mechanism("finger")
+    variants = [finger.with_overrides({"bundle.pip.length_mm": v}) for v in (250.0, 350.0)]
+    fast = run_mechanism_batch("sine", variants, duration=6.0, freq=0.25)
+    slow = run_mechanism_batch("sine", variants, duration=6.0, freq=0.25, accelerate=False)
+    for a, b in zip(fast, slow):
+        for name, col in b.recording.columns.items():
+            np.testing.assert_array_equal(a.recording.columns[name], col, err_msg=name)
+
+
 def test_a_mechanisms_figure_has_a_panel_per_joint():
     from smajoint_mj.io.figures import _plot_mechanism
 

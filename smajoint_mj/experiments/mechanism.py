@@ -143,9 +143,14 @@ _JOINT_NAMED = {"theta_deg": "{pos}_{joint}_{unit}", "theta_ref_deg": "{pos}_ref
 
 def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, channel: str | None = None,
                   duration: float | None = None, freq: float | None = None, seed: int | None = None,
-                  on_tick=None, sim=None) -> RunResult:
+                  on_tick=None, sim=None, accelerate: bool = True) -> RunResult:
     """Experiment ``name`` on ``mech``: open loop on ``channel`` (the joint it drives measured),
-    or closed loop / excite on ``joints`` (names; default every measured joint)."""
+    or closed loop / excite on ``joints`` (names; default every measured joint).
+
+    A closed-loop run under the experiment's PI runs its ticks compiled
+    (:mod:`smajoint_mj.sim.mechanism_loop`: the same numbers as the loop's Python tick) unless
+    ``accelerate`` is False; a run whose physics diverges there is run again on the Python tick,
+    which ends it at the tick it diverged, as every run does."""
     from smajoint_mj.sim.mechanism import MechanismSim
     from smajoint_mj.sim.mechanism_plant import MechanismPlant
 
@@ -163,7 +168,14 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
     controller = joint_controller(name, chosen, opts)
     reference = joint_reference(name, opts, chosen)
     period = mech.control.period_s
-    rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=on_tick)
+    rec = None
+    if accelerate and exp.closed_loop and exp.fan:
+        rec = _compiled_loop(plant, controller, reference, duration, period, on_tick)
+    if rec is None:
+        if accelerate and exp.closed_loop:  # a fresh plant and controller: the Python tick from the start
+            plant = MechanismPlant(MechanismSim(mech), joints=[j.name for j in chosen], drives=drives)
+            controller = joint_controller(name, chosen, opts)
+        rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=on_tick)
     metrics = joint_metrics(name, rec, opts, mech, chosen) if len(rec) else {}
     meta = {"experiment": name, "duration_s": duration, "period_s": period, "interrupted": rec.interrupted,
             "error": rec.error, "mechanism": mech.name, "joints": [j.name for j in chosen],
@@ -175,6 +187,36 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
         meta[key] = getattr(opts, key)
     named = dataclasses.replace(rec, columns=joint_columns(rec, chosen, drives))
     return RunResult(name, named, metrics, meta)
+
+
+def _compiled_loop(plant, controller, reference, duration: float, period: float, on_tick,
+                   keep_partial: bool = True) -> Recording | None:
+    """The run on :mod:`smajoint_mj.sim.mechanism_loop`'s compiled tick, or None where it does not
+    apply or the physics diverged (the caller runs the Python tick). ``keep_partial=False``: a
+    signal propagates (a study's batch)."""
+    from smajoint_mj.core import signals
+    from smajoint_mj.core.plant import NonFiniteState
+    from smajoint_mj.experiments.loop import tick_count
+    from smajoint_mj.sim import mechanism_loop
+
+    if not mechanism_loop.applies(plant, controller):
+        return None
+    n = tick_count(duration, period)
+    refs = np.array([reference(k * period) for k in range(n)], float)
+    signals.moment("run")
+    try:
+        cols, stopped_by = mechanism_loop.run_ticks(plant, controller, refs, period,
+                                                    None if on_tick is None else lambda k: on_tick(k, None))
+    except NonFiniteState:
+        return None
+    if stopped_by and not keep_partial:
+        raise KeyboardInterrupt(stopped_by)
+    if any(not np.isfinite(c).all() for c in cols.values()):
+        return None
+    if not keep_partial:
+        return Recording(cols, planned_ticks=n)
+    signals.hold()  # as the loop: from here until the results are written, a signal only is noted
+    return Recording(cols, interrupted=bool(stopped_by), stopped_by=stopped_by, planned_ticks=n)
 
 
 def open_loop_drive(mech: Mechanism, channel: str | None) -> tuple[int, str]:
@@ -192,7 +234,8 @@ def open_loop_drive(mech: Mechanism, channel: str | None) -> tuple[int, str]:
 
 
 def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | None = None,
-                        freq: float | None = None, seed: int | None = None, on_tick=None) -> list[RunResult]:
+                        freq: float | None = None, seed: int | None = None, on_tick=None,
+                        accelerate: bool = True) -> list[RunResult]:
     """Experiment ``name`` on every variant of a mechanism at once (one world, one compiled call
     a step over every variant's bundles); one RunResult per variant, its metrics as a run alone.
     Open loop runs the first joint's flexor; the others run every measured joint. A signal or an
@@ -214,8 +257,15 @@ def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | 
     n, nj = len(variants), len(chosen)
     reference = joint_reference(name, opts, chosen * n if nj * n > 1 else chosen)
     period = mech.control.period_s
-    rec = run_loop(plant, joint_controller(name, chosen, opts, n), reference, duration, period, fan=exp.fan,
-                   on_tick=None if on_tick is None else lambda k, row: on_tick(k), keep_partial=False)
+    controller = joint_controller(name, chosen, opts, n)
+    tick = None if on_tick is None else lambda k, row: on_tick(k)
+    rec = _compiled_loop(plant, controller, reference, duration, period, tick, keep_partial=False) \
+        if exp.closed_loop and exp.fan and accelerate else None
+    if rec is None:
+        if exp.closed_loop and accelerate:
+            plant = MechanismPlant(MechanismSim(variants), joints=[j.name for j in chosen], drives=drives)
+            controller = joint_controller(name, chosen, opts, n)
+        rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=tick, keep_partial=False)
     out = []
     for v, variant in enumerate(variants):
         cols = {}
