@@ -169,12 +169,12 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
     reference = joint_reference(name, opts, chosen)
     period = mech.control.period_s
     rec = None
-    if accelerate and exp.closed_loop and exp.fan:
+    if accelerate and exp.closed_loop and exp.fan and _compiled_applies(plant, controller):
         rec = _compiled_loop(plant, controller, reference, duration, period, on_tick)
-    if rec is None:
-        if accelerate and exp.closed_loop:  # a fresh plant and controller: the Python tick from the start
+        if rec is None:  # the physics diverged: the Python tick from the start, on a fresh plant
             plant = MechanismPlant(MechanismSim(mech), joints=[j.name for j in chosen], drives=drives)
             controller = joint_controller(name, chosen, opts)
+    if rec is None:
         rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=on_tick)
     metrics = joint_metrics(name, rec, opts, mech, chosen) if len(rec) else {}
     meta = {"experiment": name, "duration_s": duration, "period_s": period, "interrupted": rec.interrupted,
@@ -189,18 +189,22 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
     return RunResult(name, named, metrics, meta)
 
 
+def _compiled_applies(plant, controller) -> bool:
+    from smajoint_mj.sim import mechanism_loop
+
+    return mechanism_loop.applies(plant, controller)
+
+
 def _compiled_loop(plant, controller, reference, duration: float, period: float, on_tick,
                    keep_partial: bool = True) -> Recording | None:
-    """The run on :mod:`smajoint_mj.sim.mechanism_loop`'s compiled tick, or None where it does not
-    apply or the physics diverged (the caller runs the Python tick). ``keep_partial=False``: a
+    """The run on :mod:`smajoint_mj.sim.mechanism_loop`'s compiled tick (where :func:`_compiled_applies`),
+    or None if the physics diverged (the caller runs the Python tick). ``keep_partial=False``: a
     signal propagates (a study's batch)."""
     from smajoint_mj.core import signals
     from smajoint_mj.core.plant import NonFiniteState
     from smajoint_mj.experiments.loop import tick_count
     from smajoint_mj.sim import mechanism_loop
 
-    if not mechanism_loop.applies(plant, controller):
-        return None
     n = tick_count(duration, period)
     refs = np.array([reference(k * period) for k in range(n)], float)
     signals.moment("run")
@@ -259,12 +263,13 @@ def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | 
     period = mech.control.period_s
     controller = joint_controller(name, chosen, opts, n)
     tick = None if on_tick is None else lambda k, row: on_tick(k)
-    rec = _compiled_loop(plant, controller, reference, duration, period, tick, keep_partial=False) \
-        if exp.closed_loop and exp.fan and accelerate else None
-    if rec is None:
-        if exp.closed_loop and accelerate:
+    rec = None
+    if accelerate and exp.closed_loop and exp.fan and _compiled_applies(plant, controller):
+        rec = _compiled_loop(plant, controller, reference, duration, period, tick, keep_partial=False)
+        if rec is None:  # the physics diverged: the Python tick from the start, on a fresh plant
             plant = MechanismPlant(MechanismSim(variants), joints=[j.name for j in chosen], drives=drives)
             controller = joint_controller(name, chosen, opts, n)
+    if rec is None:
         rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=tick, keep_partial=False)
     out = []
     for v, variant in enumerate(variants):
