@@ -21,9 +21,11 @@ hinge, mm for a slide), then its reference, in the description's joint order
 
 :func:`~smajoint_mj.envs.core.reward` with the error over every joint (the root of the sum of
 the squared errors, each in its joint's unit), the energy every bundle drew during the step, and
-every bundle's temperature over the limit. *Terminated*: a wire above the safety limit
-(:class:`~smajoint_mj.envs.core.SafetyLimits`; the joints' own ranges are the MJCF's limits).
-*Truncated*: the episode's length.
+every bundle's temperature over the limit, the error clipped at the largest sensor range plus
+span. *Terminated*: a wire above the safety limit (:class:`~smajoint_mj.envs.core.SafetyLimits`;
+the joints' own ranges are the MJCF's limits), with the joint env's termination term (the worst
+step's cost for every step left). *Truncated*: the episode's length; a step after the end raises
+:class:`~smajoint_mj.envs.core.EpisodeOver`.
 
 .. rubric:: Arguments
 

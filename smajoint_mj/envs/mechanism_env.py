@@ -9,7 +9,7 @@ import numpy as np
 
 from smajoint_mj.core.params import ZERO_C_K
 from smajoint_mj.core.plant import quantize_duty
-from smajoint_mj.envs.core import RewardWeights, SafetyLimits, bundle_power_w, reward
+from smajoint_mj.envs.core import EpisodeOver, RewardWeights, SafetyLimits, bundle_power_w, reward, step_costs
 from smajoint_mj.envs.mechanism import RANDOM_EPISODE_S
 from smajoint_mj.experiments.mechanism import joint_reference
 from smajoint_mj.experiments.paper import EXPERIMENTS
@@ -42,8 +42,11 @@ class MechanismEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-bound, bound, (2 * nj,), dtype=np.float32)
         self.action_space = gym.spaces.Box(0.0, 1.0, (nc,), dtype=np.float32)
         self._levels = np.array([b.params.drive.pwm_levels for b in mech.bundles])
+        # the farthest a measured position can be from a reference: the error's clip (as the joint env's e_max)
+        self.e_max = float(max(j.sensor.encoder_range_deg + j.reference_span for j in mech.joints))
         self.plant = None
         self._k = 0
+        self._over = ""
 
     def _check_reference(self, kind: str):
         if kind in ("step", "random-steps"):
@@ -87,6 +90,12 @@ class MechanismEnv(gym.Env):
         self.plant = MechanismPlant(self.sim, actuation_delay_s=0.0)
         self.reference = self._make_reference()
         self._k = 0
+        self._over = ""
+        wires = self.sim.wires  # c_max: the worst step (every bundle at full duty and at the safety limit)
+        full_j = float(bundle_power_w(wires.constants.array, np.ones(len(wires.duty))).sum() * self.period)
+        self.c_max = float(sum(step_costs(np.array([self.e_max]), np.array([full_j]),
+                                          np.full((1, len(wires.duty)), self.safety.temp_c), self.weights,
+                                          self.safety, self.e_max).values())[0])
         return self._observe(), {}
 
     def _positions(self) -> np.ndarray:
@@ -99,6 +108,8 @@ class MechanismEnv(gym.Env):
     def step(self, action):
         if self.plant is None:
             raise RuntimeError("call reset() before step()")
+        if self._over:
+            raise EpisodeOver(f"step() after {self._over}: call reset() first")
         a = np.asarray(action, dtype=float).reshape(-1)
         duties = quantize_duty(np.fmin(np.fmax(a, 0.0), 1.0), self._levels)
         self.sim.set_channels(duties, True)
@@ -112,10 +123,12 @@ class MechanismEnv(gym.Env):
         error = obs[nj:] - obs[:nj]
         temps = wires.state.temp - ZERO_C_K
         r = float(reward(np.array([math.sqrt(float(error @ error))]), np.array([energy]), temps[None, :],
-                         self.weights)[0])
+                         self.weights, self.safety, self.e_max)[0])
         terminated = bool((temps > self.safety.temp_c).any())
-        if terminated:
-            r -= self.safety.violation_cost_per_step * (self.n_steps - self._k)
+        if terminated:  # the joint env's termination term: the worst step for every step left
+            r -= self.c_max * (self.n_steps - self._k)
         truncated = self._k >= self.n_steps and not terminated
+        if terminated or truncated:
+            self._over = "termination" if terminated else "truncation"
         info = {"error": error.astype(float), "energy_j": energy, "temps_c": temps.copy()}
         return obs, r, terminated, truncated, info
