@@ -294,6 +294,7 @@ def test_a_mechanisms_mistakes_are_one_line(lever, tmp_path):
     for args, message in (
             (["step", "--mechanism", str(lever), "--joint", "knee"], "not a measured joint of lever"),
             (["step", "--mechanism", str(lever), "--controller", "pi"], "runs the experiment's own controller"),
+            (["step", "--mechanism", str(lever), "--fault", "stuck"], "not on a mechanism yet"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.rope.length_mm=1,2"], "no [bundle.rope]"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.wire.length_mm=5,10"], "stable only below"),
             (["identify", "--mechanism", str(lever), "--fit", "wire.length_mm", str(lever / "lever.xml")],

@@ -52,6 +52,10 @@ def refuse_joint_options(args, command: str) -> None:
     for flag in ("rrd", "spawn", "connect", "video"):
         if getattr(args, flag, None):
             raise UserError(f"--{flag}: rerun logging does not run on a mechanism yet")
+    for flag in ("faults", "fault", "shadow", "shadow_stop", "shadow_level_deg"):
+        if getattr(args, flag, None):
+            raise UserError(f"--{flag.replace('_', '-')}: the shadow twin and injected faults are the paper joint's "
+                            "(docs/shadow.md); not on a mechanism yet")
 
 
 def mechanism_from_args(args):
