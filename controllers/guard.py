@@ -37,6 +37,7 @@ import math
 import numpy as np
 
 from controllers.thermal import HeatLaw, WireObserver
+from smajoint_mj.core.kernels import kernel
 from smajoint_mj.core.params import ZERO_C_K, JointParams
 
 
@@ -64,44 +65,79 @@ class ThermalGuard:
         self.levels = variants[0].drive.pwm_levels
         self.limit_k = self.limit_c + ZERO_C_K
         self._heat = {fan: _stacked([HeatLaw.from_params(p, fan) for p in self.models]) for fan in (True, False)}
+        n = self.observer.n
+        # the heat laws as rows of numbers for the compiled tick: [fan on, fan off] x _COEF x joints
+        self._coef = np.array([[np.broadcast_to(np.ravel(np.asarray(getattr(self._heat[fan], name), float)), (n,))
+                                for name in _COEF] for fan in (True, False)])
+        self._out = np.zeros((11, n))  # asked (2), cap (2), sent (2), applied (2), cut (2), active, per joint
+        self._fan = np.ones(n)
         self._terms: dict = {}
-
-    def _cap(self, temp: np.ndarray, fan, dt: float) -> np.ndarray:
-        """(joints, 2): the largest level whose duty keeps the estimate at or below the limit next tick."""
-        on = self._heat[True].duty_to_reach(temp, self.limit_k, dt)
-        if np.all(fan):
-            cap = on
-        else:
-            off = self._heat[False].duty_to_reach(temp, self.limit_k, dt)
-            cap = np.where(np.reshape(np.broadcast_to(np.asarray(fan, bool), (self.observer.n,)), (-1, 1)), on, off)
-        # a wire already above the limit (estimate) gets nothing; floor: rounding never lands above the cap
-        cap = np.where(temp >= self.limit_k, 0.0, cap)
-        return np.floor(cap * self.levels + 1e-9) / self.levels
 
     def limit(self, duty_left, duty_right, theta_deg, fan, dt: float):
         """The duties to send: each at most its cap; then the observer advances on what is sent."""
         temp = self.observer.temp
-        cap = self._cap(temp, fan, dt)
-        asked = np.stack([np.broadcast_to(np.asarray(duty_left, float), (self.observer.n,)),
-                          np.broadcast_to(np.asarray(duty_right, float), (self.observer.n,))], axis=1)
-        sent = np.where(asked > cap, cap, asked)  # NaN > cap is False: a NaN stays NaN (the plant applies 0)
-        applied = np.round(np.clip(np.nan_to_num(sent, nan=0.0), 0.0, 1.0) * self.levels) / self.levels
-        cut = np.maximum(np.clip(np.nan_to_num(asked, nan=0.0), 0.0, 1.0) - applied, 0.0)
-        cut = np.where(asked > cap, cut, 0.0)
-        self.observer.step(theta_deg, applied[:, 0], applied[:, 1], dt, fan)
+        out = self._out
+        out[0], out[1] = duty_left, duty_right  # a float for all or one per joint: assignment broadcasts
+        fan_on = self._fan
+        fan_on[:] = fan
+        _guard_tick(temp, out, fan_on, self._coef, self.limit_k, dt, float(self.levels))
+        cap, sent, applied, cut, active = out[2:4], out[4:6], out[6:8], out[8:10], out[10, :]
+        self.observer.step(theta_deg, applied[0], applied[1], dt, fan)
         sigma = self.observer.sigma
-        self._terms = {"guard_cap_left": cap[:, 0], "guard_cap_right": cap[:, 1],
-                       "guard_cut_left": cut[:, 0], "guard_cut_right": cut[:, 1],
-                       "guard_active": np.any(asked > cap, axis=1).astype(float),
+        if not self.batch:  # floats, without a numpy call per value
+            c, k, t, g = cap[:, 0].tolist(), cut[:, 0].tolist(), temp[0].tolist(), sigma[0].tolist()
+            self._terms = {"guard_cap_left": c[0], "guard_cap_right": c[1], "guard_cut_left": k[0],
+                           "guard_cut_right": k[1], "guard_active": float(active[0]),
+                           "t_guard_left_c": t[0] - ZERO_C_K, "t_guard_right_c": t[1] - ZERO_C_K,
+                           "sigma_guard_left_mpa": g[0] * 1e-6, "sigma_guard_right_mpa": g[1] * 1e-6}
+            return _scalar(float(sent[0, 0]), duty_left), _scalar(float(sent[1, 0]), duty_right)
+        self._terms = {"guard_cap_left": cap[0].copy(), "guard_cap_right": cap[1].copy(),
+                       "guard_cut_left": cut[0].copy(), "guard_cut_right": cut[1].copy(),
+                       "guard_active": active.copy(),
                        "t_guard_left_c": temp[:, 0] - ZERO_C_K, "t_guard_right_c": temp[:, 1] - ZERO_C_K,
                        "sigma_guard_left_mpa": sigma[:, 0] * 1e-6, "sigma_guard_right_mpa": sigma[:, 1] * 1e-6}
-        if not self.batch:
-            self._terms = {k: float(v[0]) for k, v in self._terms.items()}
-            return _scalar(sent[0, 0], duty_left), _scalar(sent[0, 1], duty_right)
-        return sent[:, 0], sent[:, 1]
+        return sent[0].copy(), sent[1].copy()
 
     def terms(self) -> dict:
         return self._terms
+
+
+_COEF = ("heat_capacity", "surface", "h0", "h2", "t_ambient", "full_power", "pwm_power")
+
+
+@kernel
+def _guard_tick(temp, out, fan_on, coef, limit_k, dt, levels):
+    """One tick of the guard for every joint: the caps (the largest level whose duty keeps the
+    estimate at or below ``limit_k`` by the next tick on the pessimistic heat law, Eq. 9, 19:
+    :meth:`~controllers.thermal.HeatLaw.duty_to_reach`; 0 for a wire already above it), the duties
+    sent (``min(asked, cap)``; a NaN stays NaN), applied (8 bit, NaN as 0), cut and whether it acted.
+    ``out`` rows: asked (read), cap, sent, applied, cut (written, left then right), active."""
+    for j in range(temp.shape[0]):
+        f = 0 if fan_on[j] > 0.5 else 1
+        heat_capacity, surface, h0, h2 = coef[f, 0, j], coef[f, 1, j], coef[f, 2, j], coef[f, 3, j]
+        t_ambient, full_power, pwm_power = coef[f, 4, j], coef[f, 5, j], coef[f, 6, j]
+        acted = 0.0
+        for w in range(2):
+            t = temp[j, w]
+            duty = 0.0
+            if t < limit_k:
+                t_c = t - ZERO_C_K
+                hs = (h0 + h2 * t_c * t_c) * surface
+                decay = math.exp(-dt * hs / heat_capacity)
+                t_inf = (limit_k - t * decay) / (1.0 - decay)
+                x = min(max(hs * (t_inf - t_ambient) / full_power, 0.0), 1.0)
+                duty = x if pwm_power > 0.5 else math.sqrt(x)
+            cap = math.floor(duty * levels + 1e-9) / levels  # rounding never lands above the cap
+            asked = out[w, j]
+            over = asked > cap  # False for a NaN
+            sent = cap if over else asked
+            applied = 0.0 if math.isnan(sent) else np.rint(min(max(sent, 0.0), 1.0) * levels) / levels
+            cut = 0.0
+            if over:
+                acted = 1.0
+                cut = max(min(max(asked, 0.0), 1.0) - applied, 0.0)
+            out[2 + w, j], out[4 + w, j], out[6 + w, j], out[8 + w, j] = cap, sent, applied, cut
+        out[10, j] = acted
 
 
 def _scalar(value: float, asked):

@@ -92,6 +92,7 @@ class WireObserver:
         self.strain0 = np.array([si.initial_strain for si in sis])
         self.strain_per_rad = np.array([strain_per_rad(si) for si in sis])
         self.fan = np.ones(2 * self.n)
+        self._strain, self._duty = np.empty(2 * self.n), np.empty(2 * self.n)  # one tick's inputs
 
     @property
     def temp(self) -> np.ndarray:
@@ -106,13 +107,11 @@ class WireObserver:
     def step(self, theta_deg, duty_left, duty_right, dt: float, fan=None) -> None:
         """Advance one control period at the duties sent (as the board applies them) and the
         strains ``theta_deg`` (measured) implies; ``fan`` (None: on) as commanded."""
-        n = self.n
-        theta = np.radians(np.broadcast_to(np.asarray(theta_deg, float), (n,)))
-        strain = np.empty(2 * n)
+        theta = np.radians(theta_deg)  # a float for all or one per joint (assignments broadcast)
+        strain, duty = self._strain, self._duty
         strain[0::2] = self.strain0 - self.strain_per_rad * theta
         strain[1::2] = self.strain0 + self.strain_per_rad * theta
-        duty = np.empty(2 * n)
         duty[0::2], duty[1::2] = duty_left, duty_right
         if fan is not None:
-            self.fan[0::2] = self.fan[1::2] = np.broadcast_to(np.asarray(fan, float), (n,))
+            self.fan[0::2] = self.fan[1::2] = fan
         wire_step(self.state, self.constants, dt, strain, duty, self.fan)

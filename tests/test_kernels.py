@@ -89,3 +89,28 @@ print(json.dumps({"run": type(slaved._run).__name__, "hermite": type(slaved._her
     late = subprocess.run([sys.executable, "-c", "from smajoint_mj.core import kernels; kernels.compile_all()\n"
                            + RUN, "300"], capture_output=True, text=True, timeout=300, check=True)
     assert np.array_equal(np.array(json.loads(late.stdout)["rows"]), np.array(run("python")["rows"]))
+
+
+GUARD_RUN = r"""
+import json
+from smajoint_mj.core import kernels
+from smajoint_mj.core.params import JointParams
+from smajoint_mj.experiments.paper import run_experiment
+from smajoint_mj.sim.plant import SimPlant
+p = JointParams()
+rec = run_experiment("open-loop", SimPlant(p), p).recording  # Fig. 8's 2 s at full power: the guard cuts it
+cols = {k: rec[k].tolist() for k in ("guard_cap_left", "guard_cut_left", "duty_left", "t_guard_left_c", "theta_deg")}
+print(json.dumps({"compiled": kernels.compiled(), **cols}))
+"""
+
+
+def test_the_guards_compiled_tick_gives_the_plain_ticks_bits():
+    runs = {}
+    for mode in ("python", "compiled"):
+        env = {**os.environ, "SMAJOINT_KERNELS": mode}
+        out = subprocess.run([sys.executable, "-c", GUARD_RUN], env=env, capture_output=True, text=True,
+                             timeout=300, check=True)
+        runs[mode] = json.loads(out.stdout)
+    assert runs["compiled"].pop("compiled") and not runs["python"].pop("compiled")
+    assert max(runs["python"]["guard_cut_left"]) > 0.1  # the guard did act
+    assert runs["python"] == runs["compiled"]
