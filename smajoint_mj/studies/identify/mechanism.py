@@ -195,20 +195,10 @@ def replay(variants: list[Mechanism], logs: list[MechanismLog], executor=None) -
     """Every variant on every log: one array (len(variants), len(log), joints) per log, in chunks
     over the executor's workers (as :func:`~smajoint_mj.studies.identify.replay.replay`)."""
     from smajoint_mj.studies.executor import using
+    from smajoint_mj.studies.identify.replay import _replay
 
     with using(executor, jobs=1) as ex:
-        per_log = max(1, -(-ex.jobs // max(1, len(logs))))
-        size = max(1, -(-len(variants) // per_log))
-        tasks, index = [], []
-        for i, log in enumerate(logs):
-            for start in range(0, len(variants), size):
-                tasks.append((variants[start:start + size], log))
-                index.append(i)
-        results = ex.map(_task, tasks)
-    out: list[list[np.ndarray]] = [[] for _ in logs]
-    for i, r in zip(index, results):
-        out[i].append(r)
-    return [np.concatenate(parts) for parts in out]
+        return _replay(variants, logs, ex, task=_task, join=np.concatenate)
 
 
 def mechanism_problem(base: Mechanism, fit: list[FitParam], logs: list[MechanismLog], executor=None) -> Problem:

@@ -62,7 +62,10 @@ def replay(variants: list[JointParams], logs: list[Log], executor=None) -> list[
         return _replay(variants, logs, ex)
 
 
-def _replay(variants, logs, ex) -> list[np.ndarray]:
+def _replay(variants, logs, ex, task=None, join=np.vstack) -> list[np.ndarray]:
+    """Every variant on every log, in chunks over ``ex``'s workers: ``task((variants, log))`` replays a
+    chunk (default: the joint's), ``join`` puts a log's chunks together (one array per log)."""
+    task = task or _task
     jobs = ex.jobs
     per_log = max(1, -(-jobs // max(1, len(logs))))  # chunks per log so that all workers have work
     size = max(1, -(-len(variants) // per_log))
@@ -71,8 +74,8 @@ def _replay(variants, logs, ex) -> list[np.ndarray]:
         for start in range(0, len(variants), size):
             tasks.append((variants[start:start + size], log))
             index.append(i)
-    results = ex.map(_task, tasks)
+    results = ex.map(task, tasks)
     out: list[list[np.ndarray]] = [[] for _ in logs]
     for i, r in zip(index, results):
         out[i].append(r)
-    return [np.vstack(parts) for parts in out]
+    return [join(parts) for parts in out]
