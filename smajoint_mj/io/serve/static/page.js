@@ -72,7 +72,8 @@ function updateRole() {
   const mine = controlling();
   $("role").textContent = state.ended ? "" : mine ? "you control this run" :
     state.holder ? "watching (read-only): another tab controls this run" : "watching: nobody controls this run";
-  $("take").disabled = state.ended || state.holder !== null;
+  // enabled once the server has said who this tab is: a click before that would go nowhere
+  $("take").disabled = state.ended || state.holder !== null || state.tab === null || ws.readyState !== WebSocket.OPEN;
   $("release").disabled = !mine;
   $("stop").disabled = !mine;
   $("setpoint").disabled = $("apply-setpoint").disabled = !mine || !state.setpoint;
@@ -96,7 +97,10 @@ function gainInputs(bounds, current) {
 }
 
 const ws = new WebSocket(`ws://${location.host}/ws`);
-function send(m) { ws.send(JSON.stringify(m)); }
+function send(m) {
+  if (ws.readyState !== WebSocket.OPEN) { say("not connected to the run", true); return; }
+  ws.send(JSON.stringify(m));
+}
 function ping() {                        // the fastest round trip so far gives the clock offset
   if (ws.readyState === WebSocket.OPEN) send({ type: "ping", t0: performance.timeOrigin + performance.now() });
 }
