@@ -66,8 +66,9 @@ def _number_or_text(v: str):
     return v
 
 
-def make_variants(base: JointParams, axes: list[Axis]) -> tuple[list[dict], list[JointParams]]:
-    """The cartesian product of the axes, each checked like a parameter file (one-line errors)."""
+def make_variants(base, axes: list[Axis]) -> tuple[list[dict], list]:
+    """The cartesian product of the axes over ``base`` (a JointParams or a mechanism: anything with
+    ``with_overrides(overrides, origin=)``), each checked like its file (one-line errors)."""
     total = math.prod(len(a.values) for a in axes)
     if total > MAX_VARIANTS:
         raise ParamError(f"--vary: {total} combinations; at most {MAX_VARIANTS} variants per sweep")
@@ -120,14 +121,7 @@ def make_mechanism_variants(mech, axes: list[Axis]) -> tuple[list[dict], list]:
     its file is, and stable at the mechanism's time step (variants step together)."""
     from smajoint_mj.sim.mechanism import _stable_timestep, load_model, wire_stiffness
 
-    total = math.prod(len(a.values) for a in axes)
-    if total > MAX_VARIANTS:
-        raise ParamError(f"--vary: {total} combinations; at most {MAX_VARIANTS} variants per sweep")
-    settings, variants = [], []
-    for combo in itertools.product(*(a.values for a in axes)):
-        overrides = {a.key: v for a, v in zip(axes, combo)}
-        variants.append(mech.with_overrides(overrides, origin="--vary"))
-        settings.append(overrides)
+    settings, variants = make_variants(mech, axes)
     model = load_model(variants[0])
     for s, v in zip(settings, variants):
         limit = _stable_timestep(model, [b.tendon for b in v.bundles], wire_stiffness(v))
