@@ -65,6 +65,13 @@ def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, dict[str, str], i
         return code, failed, total, wall
 
 
+def write_json(path: Path, runs: list[dict], busy: int, failures: Counter) -> None:
+    tmp = path.with_name(path.name + ".part")  # whole or absent
+    tmp.write_text(json.dumps({"runs": runs, "busy": busy, "cpu_count": os.cpu_count(),
+                               "failed": dict(failures)}, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=5, help="runs of the suite in a row (default 5)")
@@ -89,6 +96,10 @@ def main() -> int:
             runs.append({"run": i + 1, "exit": code, "tests": total, "failed": failed, "wall_s": round(wall, 1)})
             print(f"run {i + 1}/{args.runs}: {total} tests, {len(failed)} failed, exit {code}, {wall:.0f} s"
                   f"{' (busy: ' + str(args.busy) + ')' if args.busy else ''}", flush=True)
+            for test, message in failed.items():  # at once: a long hunt is read while it runs
+                print(f"  FAILED {test}: {message.splitlines()[0] if message else ''}", flush=True)
+            if args.json:  # after every run, so that an interrupted hunt keeps what it found
+                write_json(args.json, runs, args.busy, failures)
     finally:
         stop.set()
         for b in burners:
@@ -103,8 +114,7 @@ def main() -> int:
     else:
         print(f"no test failed in {args.runs} run(s) with {args.busy} busy process(es)")
     if args.json:
-        args.json.write_text(json.dumps({"runs": runs, "busy": args.busy, "cpu_count": os.cpu_count(),
-                                         "failed": dict(failures)}, indent=2) + "\n")
+        write_json(args.json, runs, args.busy, failures)
     return 1 if failures else 0
 
 
