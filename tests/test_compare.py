@@ -58,3 +58,4 @@ def test_the_default_runs_are_the_benchmarks_runs():
     from smajoint_mj.studies.compare import RUNS, runs_text
 
     assert DEFAULT_RUNS == runs_text(RUNS) and ("disturbance", None) in RUNS and ("sine", 0.2) in RUNS
+    assert ("bandwidth", None) in RUNS

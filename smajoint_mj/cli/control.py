@@ -35,7 +35,7 @@ from smajoint_mj.io.output import json_safe
 # compare-controllers' exit status when every run finished but the true wire temperature of at least
 # one (controller, run, plant) passed control.wire_limit_c (the tables are written either way)
 OVER_LIMIT = 3
-DEFAULT_RUNS = "step,sine-0.05,sine-0.1,sine-0.2,disturbance"  # studies.compare.RUNS (runs_text)
+DEFAULT_RUNS = "step,sine-0.05,sine-0.1,sine-0.2,disturbance,bandwidth"  # studies.compare.RUNS (runs_text)
 
 
 def _design_params(args, fallback):

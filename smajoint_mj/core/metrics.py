@@ -24,6 +24,9 @@ error and response time; the rest are ours):
   cannot be resolved.
 * **hold ripple**: the peak-to-peak angle over the last ``HOLD_WINDOW_S`` of each step; above
   ``LIMIT_CYCLE_COUNTS`` counts it is a limit cycle (``limit_cycle`` = 1).
+* **frequency response** of a stepped sine (:func:`frequency_metrics`): the closed-loop gain
+  |theta/ref| and phase at each frequency, from a least-squares fit of each segment's steady
+  periods; ``bandwidth_hz`` where the gain falls 3 dB below the reference.
 * **electrical energy** (:func:`electrical_energy_j`) and the wires' peak temperature and
   stress (:func:`wire_metrics`).
 
@@ -38,7 +41,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -271,6 +274,65 @@ def disturbance_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray, start
     end = t >= start_s + duration_s
     out["recovery_s"] = _settle_time(t[end], theta[end], ref[end], start_s + duration_s, band_deg) \
         if end.any() else math.nan
+    return out
+
+
+def sine_component(t: np.ndarray, x: np.ndarray, freq_hz: float) -> complex:
+    """The complex amplitude of ``x``'s component at ``freq_hz`` (least squares on sin, cos and an
+    offset over the samples given): ``x ~ Im(c exp(j 2 pi f t)) + mean``, so ``abs(c)`` is the
+    amplitude and ``angle(c)`` the phase against a sine starting at t = 0."""
+    w = 2.0 * math.pi * freq_hz
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    (a, b, _), *_ = np.linalg.lstsq(basis, x, rcond=None)
+    return complex(a, b)
+
+
+def frequency_response(t: np.ndarray, theta: np.ndarray, ref: np.ndarray,
+                       segments: Sequence[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
+    """(frequency Hz, gain |theta/ref|, phase deg) of each ``(start_s, end_s, freq_hz)`` segment of a
+    stepped sine, each from the samples of ``[start_s, end_s)``: the caller leaves the transient out."""
+    out = []
+    for start, end, f in segments:
+        m = (t >= start) & (t < end)
+        if np.count_nonzero(m) < 8:
+            out.append((f, math.nan, math.nan))
+            continue
+        r, y = sine_component(t[m], ref[m], f), sine_component(t[m], theta[m], f)
+        g = y / r
+        out.append((f, abs(g), math.degrees(math.atan2(g.imag, g.real))))
+    return out
+
+
+def bandwidth_hz(response: Sequence[tuple[float, float, float]], level_db: float = -3.0) -> float:
+    """The lowest frequency at which the closed-loop gain falls below ``level_db`` of the reference
+    (-3 dB: |theta/ref| = 0.708), interpolated linearly in (log f, dB) between the two measured
+    frequencies around it. ``inf`` if the gain never falls below it in the measured range (the
+    bandwidth is above it), 0 if it is below at the lowest frequency, NaN with no measurement."""
+    pts = [(f, 20.0 * math.log10(g)) for f, g, _ in response if math.isfinite(g) and g > 0]
+    if not pts:
+        return math.nan
+    if pts[0][1] < level_db:
+        return 0.0
+    for (f0, d0), (f1, d1) in zip(pts, pts[1:]):
+        if d1 < level_db:
+            s = (level_db - d0) / (d1 - d0)
+            return float(math.exp(math.log(f0) + s * (math.log(f1) - math.log(f0))))
+    return math.inf
+
+
+def frequency_metrics(t: np.ndarray, theta: np.ndarray, ref: np.ndarray,
+                      segments: Sequence[tuple[float, float, float]]) -> dict[str, float]:
+    """``bandwidth_hz`` (the -3 dB frequency, :func:`bandwidth_hz`), ``peak_gain_db`` (the largest
+    closed-loop gain: above 0 dB the joint overshoots the swing) and ``gain_<f>hz_db`` and
+    ``phase_<f>hz_deg`` at each frequency of the stepped sine."""
+    resp = frequency_response(t, theta, ref, segments)
+    out = {"bandwidth_hz": bandwidth_hz(resp)}
+    gains = [g for _, g, _ in resp if math.isfinite(g) and g > 0]
+    out["peak_gain_db"] = 20.0 * math.log10(max(gains)) if gains else math.nan
+    for f, g, ph in resp:
+        key = f"{f:g}".replace(".", "p")
+        out[f"gain_{key}hz_db"] = 20.0 * math.log10(g) if math.isfinite(g) and g > 0 else math.nan
+        out[f"phase_{key}hz_deg"] = ph
     return out
 
 

@@ -13,6 +13,7 @@ All runs have the fan on, as in Section 4 (4.2 does not say; 4.3 and 4.4 do).
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from controllers import PI_PRESETS
 from controllers.registry import make_controller as make_named_controller
 from smajoint_mj.core.metrics import (
     disturbance_metrics,
+    frequency_metrics,
     open_loop_metrics,
     safety_metrics,
     step_metrics,
@@ -130,6 +132,41 @@ def disturbance_pulse(opts: RunOptions, params: JointParams):
     return LoadPulse(-DISTURBANCE_FRACTION * holding_torque_nm(params), DISTURBANCE_START_S, DISTURBANCE_PULSE_S)
 
 
+# The closed-loop bandwidth run (the benchmark's protocol, not the paper's): a stepped sine of
+# +-10 deg, a whole number of periods at each frequency, each starting at phase 0 so the reference
+# stays continuous; the first period of each is the transient and is left out of the fit.
+BANDWIDTH_AMPLITUDE_DEG = 10.0
+BANDWIDTH_FREQS_HZ = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.3, 1.6)
+BANDWIDTH_PERIODS = 3
+
+
+def stepped_sine_segments(freqs_hz=BANDWIDTH_FREQS_HZ, periods: int = BANDWIDTH_PERIODS) -> list[tuple[float, float, float]]:
+    """(start s, end s, frequency Hz) of each frequency of the stepped sine."""
+    out, t = [], 0.0
+    for f in freqs_hz:
+        out.append((t, t + periods / f, f))
+        t += periods / f
+    return out
+
+
+def stepped_sine(segments, amplitude_deg: float = BANDWIDTH_AMPLITUDE_DEG) -> Callable[[float], float]:
+    starts = [a for a, _, _ in segments]
+
+    def ref(t: float) -> float:
+        if t < 0.0 or t >= segments[-1][1]:
+            return 0.0
+        start, _, f = segments[bisect.bisect_right(starts, t) - 1]
+        return amplitude_deg * math.sin(2.0 * math.pi * f * (t - start))
+    return ref
+
+
+def bandwidth_metrics(rec, opts, params=None) -> dict[str, float]:
+    segs = stepped_sine_segments()
+    steady = [(a + (b - a) / BANDWIDTH_PERIODS, b, f) for a, b, f in segs]  # the first period is the transient
+    return {**tracking_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"]),
+            **frequency_metrics(rec["time_s"], rec["theta_deg"], rec["theta_ref_deg"], steady)}
+
+
 # --- the registry: one entry per experiment ---------------------------------------------
 EXPERIMENTS = Registry([
     Experiment(
@@ -181,6 +218,14 @@ EXPERIMENTS = Registry([
         controller="pi", gains={"kp": PI_PRESETS["step"].kp, "ki": PI_PRESETS["step"].ki},
         sweep_metric="disturbance_peak_error_deg", panels=("angle", "error", "duty", "wire"),
         title=lambda o: "Load disturbance during a 10 deg hold", load=disturbance_pulse),
+    Experiment(
+        "bandwidth", "closed-loop bandwidth: a +-10 deg stepped sine, 0.1 to 1.6 Hz, 3 periods each", "",
+        duration_s=lambda o: stepped_sine_segments()[-1][1],
+        reference=lambda o: stepped_sine(stepped_sine_segments()),
+        metrics=bandwidth_metrics,
+        controller="pi", gains={"kp": PI_PRESETS["tracking"].kp, "ki": PI_PRESETS["tracking"].ki},
+        sweep_metric="bandwidth_hz", panels=("angle", "error", "duty", "wire"),
+        title=lambda o: "Closed-loop bandwidth: +-10 deg stepped sine"),
     Experiment(
         "excite", "identification: seeded pulses, holds, fan-off cooling and PRBS in duty (open loop)", "",
         duration_s=lambda o: EXCITE_DURATION_S,

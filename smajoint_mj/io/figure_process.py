@@ -31,7 +31,8 @@ _SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 # The shipped commands that draw a simulated run's figure (cmd_experiment, cmd_design_sweep; a test
 # keeps this list equal to the parser's): the entry point starts the process for them before it
 # imports anything else. A command not listed still gets one, a little later, from take().
-EARLY_COMMANDS = frozenset({"open-loop", "step", "sine", "single-step", "disturbance", "excite", "design-sweep"})
+EARLY_COMMANDS = frozenset({"open-loop", "step", "sine", "single-step", "disturbance", "bandwidth", "excite",
+                            "design-sweep"})
 _early: dict[str, FigureProcess | None] = {"process": None}
 
 

@@ -32,9 +32,10 @@ PERTURBATIONS: tuple[tuple[str, dict], ...] = (
     ("prestress100", {"wire.prestress_mpa": ("=", 100.0)}),
     ("noise1count", {"sensor.noise_v_rms": ("=", 5.0 / 1024)}),  # one ADC count RMS (5 V / 2^10)
 )
-# the staircase, the sines of Section 4.4 and a faster one, and the load pulse during a hold
+# the staircase, the sines of Section 4.4 and a faster one, the load pulse during a hold
+# and the closed-loop bandwidth (a +-10 deg stepped sine)
 RUNS: tuple[tuple[str, float | None], ...] = (("step", None), ("sine", 0.05), ("sine", 0.1), ("sine", 0.2),
-                                              ("disturbance", None))
+                                              ("disturbance", None), ("bandwidth", None))
 TRACE_EVERY = 5  # ticks between the points kept for the figure
 
 
@@ -186,7 +187,7 @@ NOMINAL_COLUMNS = (
     ("peak_stress_mpa", "s_peak", "{:.0f}"),
     ("energy_j", "energy_J", "{:.0f}"),
     ("disturbance_peak_error_deg", "d_peak", "{:.2f}"), ("recovery_s", "t_recov", "{:.2f}"),
-    ("guard_active_s", "guard_s", "{:.2f}"),
+    ("bandwidth_hz", "bw_Hz", "{:.2f}"), ("guard_active_s", "guard_s", "{:.2f}"),
 )
 
 
@@ -198,6 +199,14 @@ def _fmt(fmt: str, v) -> str:
     return fmt.format(v)
 
 
+def _cell(key: str, fmt: str, v) -> str:
+    if key == "bandwidth_hz" and isinstance(v, float) and math.isinf(v):  # above the stepped sine's range
+        from smajoint_mj.experiments.paper import BANDWIDTH_FREQS_HZ
+
+        return f">{BANDWIDTH_FREQS_HZ[-1]:g}"
+    return _fmt(fmt, v)
+
+
 def nominal_table(rows: list[dict]) -> str:
     head = f"{'controller':10s} {'run':9s} " + " ".join(f"{h:>8s}" for _, h, _ in NOMINAL_COLUMNS)
     lines = [head, "-" * len(head)]
@@ -205,7 +214,7 @@ def nominal_table(rows: list[dict]) -> str:
         if r["plant"] != "nominal":
             continue
         lines.append(f"{r['controller']:10s} {r['run']:9s} "
-                     + " ".join(f"{_fmt(f, r.get(k)):>8s}" for k, _, f in NOMINAL_COLUMNS))
+                     + " ".join(f"{_cell(k, f, r.get(k)):>8s}" for k, _, f in NOMINAL_COLUMNS))
     return "\n".join(lines)
 
 
