@@ -35,22 +35,24 @@ def _burn(stop) -> None:  # a pure CPU burner
             x = (x * 1103515245 + 12345) & 0xFFFFFFFF
 
 
-def failed_tests(junit: Path) -> tuple[dict[str, str], int]:
+def failed_tests(junit: Path) -> tuple[dict[str, str], int, int]:
     """({id: the first lines of its message} of the tests that failed or errored, the number of
-    tests) of one JUnit XML report."""
+    tests, the number skipped) of one JUnit XML report."""
     root = ET.parse(junit).getroot()
-    failed, total = {}, 0
+    failed, total, skipped = {}, 0, 0
     for case in root.iter("testcase"):
         total += 1
+        skipped += case.find("skipped") is not None
         bad = case.find("failure") if case.find("failure") is not None else case.find("error")
         if bad is not None:
             text = (bad.get("message") or "") + "\n" + (bad.text or "")
             failed[f"{case.get('classname', '')}::{case.get('name', '')}"] = text.strip()[:MESSAGE_CHARS]
-    return failed, total
+    return failed, total, skipped
 
 
-def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, dict[str, str], int, float]:
-    """One run of the suite: (pytest's status, the failed tests, the number of tests, wall s)."""
+def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, dict[str, str], int, int, float]:
+    """One run of the suite: (pytest's status, the failed tests, the number of tests, the number
+    skipped, wall s)."""
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / "junit.xml"
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={junit}", *pytest_args]
@@ -60,9 +62,9 @@ def run_suite(pytest_args: list[str], jobs: int) -> tuple[int, dict[str, str], i
         code = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
         wall = time.perf_counter() - t0
         if not junit.exists():  # pytest did not get as far as a report (a collection error)
-            return code, {f"(no report: pytest exit {code})": ""}, 0, wall
-        failed, total = failed_tests(junit)
-        return code, failed, total, wall
+            return code, {f"(no report: pytest exit {code})": ""}, 0, 0, wall
+        failed, total, skipped = failed_tests(junit)
+        return code, failed, total, skipped, wall
 
 
 def write_json(path: Path, runs: list[dict], busy: int, failures: Counter) -> None:
@@ -91,10 +93,12 @@ def main() -> int:
     runs = []
     try:
         for i in range(args.runs):
-            code, failed, total, wall = run_suite(args.pytest_args, args.jobs)
+            code, failed, total, skipped, wall = run_suite(args.pytest_args, args.jobs)
             failures.update(failed.keys())
-            runs.append({"run": i + 1, "exit": code, "tests": total, "failed": failed, "wall_s": round(wall, 1)})
-            print(f"run {i + 1}/{args.runs}: {total} tests, {len(failed)} failed, exit {code}, {wall:.0f} s"
+            runs.append({"run": i + 1, "exit": code, "tests": total, "skipped": skipped, "failed": failed,
+                         "wall_s": round(wall, 1)})
+            print(f"run {i + 1}/{args.runs}: {total} tests, {skipped} skipped, {len(failed)} failed, exit {code}, "
+                  f"{wall:.0f} s"
                   f"{' (busy: ' + str(args.busy) + ')' if args.busy else ''}", flush=True)
             for test, message in failed.items():  # at once: a long hunt is read while it runs
                 print(f"  FAILED {test}: {message.splitlines()[0] if message else ''}", flush=True)
