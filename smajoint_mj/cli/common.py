@@ -294,12 +294,19 @@ def learned_controller(policy: str, controller_params, params: JointParams):
 
 
 # --- running ---------------------------------------------------------------------------
-def make_sink(args, params, name: str, rrd: Path | None = None, hardware: bool = False):
-    """A rerun sink if any rerun flag was given, else None (and rerun is never imported)."""
+def make_sink(args, params, name: str, rrd: Path | None = None, hardware: bool = False, mechanism=None,
+              joints: list[str] | None = None):
+    """A rerun sink if any rerun flag was given, else None (and rerun is never imported); a run on
+    ``mechanism`` (its ``joints``) is logged with its own scene and names (io/rerun/mechanism.py)."""
     rrd = rrd if rrd is not None else getattr(args, "rrd", None)
     check_viewer(args, rrd)
     if not (rrd or getattr(args, "spawn", False) or getattr(args, "connect", None)):
         return None
+    if mechanism is not None:
+        from smajoint_mj.io.rerun.mechanism import MechanismSink
+
+        return MechanismSink(mechanism, joints, name=name, rrd=rrd, spawn=args.spawn, connect=args.connect,
+                             video=args.video, hardware=hardware)
     from smajoint_mj.io.rerun.log import RerunSink
 
     return RerunSink(params, name=name, rrd=rrd, spawn=args.spawn, connect=args.connect,

@@ -45,13 +45,11 @@ def refuse_joint_options(args, command: str) -> None:
                         ("--set", getattr(args, "set", None))):
         if given:
             raise UserError(f"{flag}: a mechanism's parameters are its mechanism.toml's; edit that file instead")
-    for flag in ("controller", "controller_params", "design_params"):
-        if getattr(args, flag, None):
-            raise UserError(f"--{flag.replace('_', '-')}: {command} on a mechanism runs the experiment's own "
-                            "controller on each joint (docs/mechanisms.md)")
-    for flag in ("rrd", "spawn", "connect", "video"):
-        if getattr(args, flag, None):
-            raise UserError(f"--{flag}: rerun logging does not run on a mechanism yet")
+    if getattr(args, "design_params", None):
+        raise UserError("--design-params: a mechanism's controllers are model-free (docs/mechanisms.md); "
+                        "there is no joint model to design on")
+    if getattr(args, "warmup", None):
+        raise UserError(f"--warmup: {command} on a mechanism starts its reference at once (no warm-up yet)")
     for flag in ("faults", "fault", "shadow", "shadow_stop", "shadow_level_deg"):
         if getattr(args, flag, None):
             raise UserError(f"--{flag.replace('_', '-')}: the shadow twin and injected faults are the paper joint's "
@@ -62,6 +60,28 @@ def mechanism_from_args(args):
     from smajoint_mj.sim.mechanism import load_mechanism
 
     return load_mechanism(args.mechanism)
+
+
+def controller_from_args(args) -> tuple[str | None, dict]:
+    """``--controller NAME`` and ``--controller-params FILE`` on a mechanism: (the name, or None for
+    the experiment's own; the file's gains, per degree of the paper's reference), checked."""
+    from controllers.registry import ControllerParamError, load_controller_file
+    from smajoint_mj.experiments.mechanism import check_controller
+
+    name, path = getattr(args, "controller", None), getattr(args, "controller_params", None)
+    if name is not None and name.endswith(".npz"):
+        raise UserError(f"--controller {name}: a learned policy is trained on the paper joint's env; not on a "
+                        "mechanism")
+    try:
+        named, gains = load_controller_file(path) if path is not None else (None, {})
+        if name is not None and named is not None and named != name:
+            raise ControllerParamError(f"{path}: the file is for controller '{named}', not '{name}'")
+        name = name or named
+        if name is not None:
+            check_controller(name)
+    except ValueError as err:  # ControllerParamError too
+        raise UserError(f"--controller: {err}") from None
+    return name, gains
 
 
 def joints_from_args(args, mech) -> list[str] | None:
@@ -78,10 +98,17 @@ def joints_from_args(args, mech) -> list[str] | None:
 
 def cmd_mechanism_experiment(args) -> int:
     """An experiment of :data:`MECHANISM_EXPERIMENTS` on ``args.mechanism``."""
-    from smajoint_mj.cli.common import progress_bar
+    from smajoint_mj.cli.common import make_sink, progress_bar
     from smajoint_mj.core import signals
     from smajoint_mj.experiments.loop import tick_count
-    from smajoint_mj.experiments.mechanism import open_loop_drive, run_mechanism
+    from smajoint_mj.experiments.mechanism import (
+        joint_controller,
+        joint_guard,
+        name_row,
+        open_loop_drive,
+        run_drives,
+        run_mechanism,
+    )
     from smajoint_mj.experiments.paper import EXPERIMENTS, RunOptions
 
     name = args.experiment
@@ -92,6 +119,8 @@ def cmd_mechanism_experiment(args) -> int:
     refuse_joint_options(args, name)
     mech = mechanism_from_args(args)
     joints = joints_from_args(args, mech)
+    controller, gains = controller_from_args(args)
+    guard = not getattr(args, "no_guard", False)
     channel = getattr(args, "channel", None)
     if name == "open-loop":
         try:
@@ -112,17 +141,35 @@ def cmd_mechanism_experiment(args) -> int:
     if ticks > MAX_TICKS:
         raise UserError(f"the run would be {ticks:.3g} control ticks; at most {MAX_TICKS} (give a shorter --duration)")
     out = out_dir(args, f"{mech.name}-{exp.label(opts)}")
+    chosen, drives, _ = run_drives(name, mech, joints, channel)
+    if guard:
+        try:
+            joint_guard([mech], drives)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+    try:  # the controller's gains, on every joint, before the run
+        joint_controller(name, chosen, opts, controller=controller, gains=gains)
+    except ValueError as err:
+        raise UserError(f"--controller-params: {err}") from None
+    sink = make_sink(args, params, f"{mech.name}-{exp.label(opts)}", mechanism=mech,
+                     joints=[j.name for j in chosen])
+    bundles = {b.channel: b.name for b in mech.bundles}
     bar = progress_bar(ticks, f"{mech.name} {name}")
 
     def on_tick(k, row):
         signals.check_stop()
         bar.update(1)
+        if sink is not None and sink.live is not None:  # a live viewer: every row, named as the files are
+            sink.on_tick(k, name_row(row, chosen, drives, bundles))
 
     try:
         run = run_mechanism(name, mech, joints=joints, channel=channel, duration=args.duration, freq=freq,
-                            seed=seed, on_tick=on_tick)
+                            seed=seed, on_tick=on_tick, controller=controller, gains=gains, guard=guard,
+                            accelerate=sink is None or sink.live is None)
     finally:
         bar.close()
+    if sink is not None:
+        sink.finish(run)
     return finish(run, out, params, args)
 
 

@@ -59,17 +59,23 @@ def series_style(column: str, i: int = 0) -> tuple[str, tuple[int, int, int]]:
     return column, LINK_COLOURS[i % len(LINK_COLOURS)]
 
 
+# The 3D view's eye on the paper's joint: front-left of the pulley, looking at its axis.
+JOINT_EYE = ((0.10, -0.19, 0.15), (0.0, 0.0, 0.10))
+
+
 def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: bool = False,
-                   time_panel: rrb.TimePanel | None = None) -> rrb.Blueprint:
+                   time_panel: rrb.TimePanel | None = None, joints: list[tuple[str, str]] | None = None,
+                   eye: tuple = JOINT_EYE, scene_name: str = "joint (MJCF model)") -> rrb.Blueprint:
     """The 3D view beside the plots; the plots in the panels of the paper's Figs. 8-11.
 
     ``wire_state``: the run has wire temperature etc. (simulated or emulated); ``link``: it has
-    the serial link's counters (hardware or emulated).
+    the serial link's counters (hardware or emulated). ``joints`` (a mechanism's, (name, unit)
+    each): one angle panel per joint (``plots/angle/<joint>``), and the error panel in their units;
+    ``eye``: the 3D view's (position, look target).
     """
     scene = rrb.Spatial3DView(
-        origin="world", name="joint (MJCF model)", background=(250, 250, 252), line_grid=False,
-        eye_controls=rrb.EyeControls3D(position=(0.10, -0.19, 0.15), look_target=(0.0, 0.0, 0.10),
-                                       eye_up=(0.0, 0.0, 1.0)),
+        origin="world", name=scene_name, background=(250, 250, 252), line_grid=False,
+        eye_controls=rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0.0, 0.0, 1.0)),
     )
     info = rrb.TextDocumentView(origin="info", name="about this run")
     if video:
@@ -78,11 +84,18 @@ def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: 
         left, shares = [scene, rrb.Tabs(render, info)], [3, 2]
     else:
         left, shares = [scene, info], [4, 1]
-    plots = [
-        rrb.TimeSeriesView(origin="plots/angle", name="(a) actual and desired angle (deg)"),
-        rrb.TimeSeriesView(origin="plots/error", name="(b) error (deg)"),
-        rrb.TimeSeriesView(origin="plots/duty", name="(c) duty cycles"),
-    ]
+    if joints:  # a mechanism: a panel per measured joint
+        units = sorted({u for _, u in joints})
+        plots = [rrb.TimeSeriesView(origin=f"plots/angle/{j}", name=f"{j}: measured and desired ({u})")
+                 for j, u in joints]
+        plots += [rrb.TimeSeriesView(origin="plots/error", name=f"error ({', '.join(units)})"),
+                  rrb.TimeSeriesView(origin="plots/duty", name="duty cycle of each channel")]
+    else:
+        plots = [
+            rrb.TimeSeriesView(origin="plots/angle", name="(a) actual and desired angle (deg)"),
+            rrb.TimeSeriesView(origin="plots/error", name="(b) error (deg)"),
+            rrb.TimeSeriesView(origin="plots/duty", name="(c) duty cycles"),
+        ]
     link_views = [
         rrb.TimeSeriesView(origin="plots/link/errors", name="serial link: lost / corrupt / late frames"),
         rrb.TimeSeriesView(origin="plots/link/traffic", name="serial link: traffic"),
@@ -96,6 +109,8 @@ def make_blueprint(wire_state: bool, video: bool, camera: str = "mujoco", link: 
     elif link:
         plots.append(link_views.pop(0))
     tabs = [rrb.TimeSeriesView(origin="plots/pi", name="PI terms")]
+    if joints:
+        tabs.append(rrb.TimeSeriesView(origin="plots/guard", name="thermal guard"))
     tabs += link_views if link else []
     if wire_state:
         tabs += [rrb.TimeSeriesView(origin="plots/wire/strain", name="strain"),

@@ -76,11 +76,12 @@ class RerunSink:
         self.video, self.hardware = bool(video), bool(hardware)
         self.frame_stride, self.video_stride = max(1, int(frame_stride)), max(1, int(video_stride))
         self.live_batch = max(1, int(live_batch))
-        self.model = load_model(self.params)  # the scene (floor, cameras) with this parameter set
+        self.model = self._scene_model()
         self.scene = MjcfScene(self.model)
-        self.camera = CameraFrames(load_model(self.params), video_size) if self.video else None
+        self.camera = self._camera(video_size) if self.video else None
         m = self.model
         self._qpos_adr = {col: int(m.jnt_qposadr[m.joint(j).id]) for col, j in QPOS_COLUMNS.items()}
+        # SMA tendon id -> its bundle's name (its temperature is temp_<name>_c)
         self._sma = {t: m.tendon(t).name[4:] for t in self.scene.tendon_paths if m.tendon(t).name.startswith("sma_")}
         self._jpeg_cache: dict[int, bytes] = {}  # tick -> frame, rendered once for live and file
         self._buf: list[tuple[int, dict]] = []
@@ -92,7 +93,7 @@ class RerunSink:
             self.live = self._open_live()
             # The live stream is fed by a worker thread so that the control loop (real time on a
             # board) only appends rows; the worker has its own renderer (an EGL context is per thread).
-            self._live_camera = CameraFrames(load_model(self.params), video_size) if self.video else None
+            self._live_camera = self._camera(video_size) if self.video else None
             self._queue: queue.Queue = queue.Queue()
             self._worker = threading.Thread(target=self._live_worker, name="rerun-live", daemon=True)
             self._worker.start()
@@ -106,7 +107,7 @@ class RerunSink:
     def _open_live(self) -> rr.RecordingStream:
         """The live stream; its blueprint is a guess from the flags until the first batch shows the columns."""
         rec = self._new_stream()
-        bp = make_blueprint(not self.hardware, self.video, self._camera_name, link=self.hardware)
+        bp = self._blueprint(not self.hardware, self.hardware)
         if self.connect:
             rec.connect_grpc(self.connect, default_blueprint=bp)
         else:
@@ -116,6 +117,35 @@ class RerunSink:
     @property
     def _camera_name(self) -> str:
         return self.camera.name if self.camera is not None else "mujoco"
+
+    # --- what differs between the joint and a mechanism (io/rerun/mechanism.py) ---------------
+    def _scene_model(self):
+        """The model the scene is drawn from: the joint's (floor, cameras) with this parameter set."""
+        return load_model(self.params)
+
+    def _camera(self, size) -> CameraFrames:
+        return CameraFrames(load_model(self.params), size)
+
+    def _blueprint(self, wire_state: bool, link: bool):
+        return make_blueprint(wire_state, self.video, self._camera_name, link=link)
+
+    def _mode(self, cols) -> Mode:
+        return Mode.of(cols, self.hardware)
+
+    def _path(self, column: str) -> str:
+        return series_path(column)
+
+    def _style(self, column: str, i: int):
+        return series_style(column, i)
+
+    def _sma_limits(self, bundle: str) -> tuple[float, float, float]:
+        """(ambient, A_s, A_f), deg C, of a bundle: its colour scale."""
+        p = self.params
+        return p.thermal.ambient_c, p.wire.austenite_start_c, p.wire.austenite_finish_c
+
+    def _scene_note(self, mode: Mode) -> str:
+        return "The scene replays the recorded joint coordinates through the MJCF model." if mode.kinematic \
+            else ANGLE_ONLY_NOTE
 
     # --- the run, live ------------------------------------------------------------------
     def on_tick(self, k: int, row: dict) -> None:
@@ -145,8 +175,8 @@ class RerunSink:
         names = list(dict.fromkeys(name for _, row in batch for name in row))
         cols = {n: np.array([row.get(n, math.nan) for _, row in batch], dtype=float) for n in names}
         if self._live_mode is None:
-            self._live_mode = mode = Mode.of(cols, self.hardware)
-            self.live.send_blueprint(make_blueprint(mode.wire_state, self.video, self._camera_name, mode.link))
+            self._live_mode = mode = self._mode(cols)
+            self.live.send_blueprint(self._blueprint(mode.wire_state, mode.link))
             self._log_static(self.live, mode)
             self.live.log("info/run", rr.TextDocument(self._info_text(None, mode, None),
                                                       media_type=rr.MediaType.MARKDOWN), static=True)
@@ -161,7 +191,7 @@ class RerunSink:
         """After the run: flush the live stream, and write the whole run (in columns) to ``rrd``."""
         cols = {k: np.asarray(v, dtype=float) for k, v in run.recording.columns.items()}
         n = len(cols.get("time_s", ()))
-        mode = Mode.of(cols, self.hardware)
+        mode = self._mode(cols)
         text = self._info_text(run, mode, n)
         try:
             if self.live is not None:
@@ -180,8 +210,7 @@ class RerunSink:
                 # written under a temporary name and renamed when complete; a signal meanwhile waits
                 with signals.deferred(), atomic_path(self.rrd) as tmp:
                     rec = self._new_stream()
-                    rec.save(tmp, default_blueprint=make_blueprint(mode.wire_state, self.video,
-                                                                   self._camera_name, mode.link))
+                    rec.save(tmp, default_blueprint=self._blueprint(mode.wire_state, mode.link))
                     self._log_static(rec, mode)
                     rec.log("info/run", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
                     if n:
@@ -203,8 +232,8 @@ class RerunSink:
 
     def _log_styles(self, rec: rr.RecordingStream, columns) -> None:
         for i, col in enumerate(columns):
-            name, colour = series_style(col, i)
-            rec.log(series_path(col), rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
+            name, colour = self._style(col, i)
+            rec.log(self._path(col), rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
 
     def _log_run(self, rec: rr.RecordingStream, cols: dict, ks: np.ndarray, mode: Mode,
                  camera: CameraFrames | None = None) -> None:
@@ -214,7 +243,7 @@ class RerunSink:
         for col, values in cols.items():
             if col in NOT_PLOTTED:
                 continue
-            rec.send_columns(series_path(col), indexes=index, columns=rr.Scalars.columns(scalars=values))
+            rec.send_columns(self._path(col), indexes=index, columns=rr.Scalars.columns(scalars=values))
         qpos = self._qpos(cols, mode)
         valid = np.isfinite(qpos).all(axis=1)
         sel = np.flatnonzero(valid & (ks % self.frame_stride == 0))
@@ -271,11 +300,10 @@ class RerunSink:
         out = {}
         if not mode.wire_state:
             return out
-        p = self.params
         for tid, side in self._sma.items():
             col = f"temp_{side}_c"
             temp = cols[col][sel] if col in cols else np.full(len(sel), math.nan)
-            rgba = temperature_colours(temp, p.thermal.ambient_c, p.wire.austenite_start_c, p.wire.austenite_finish_c)
+            rgba = temperature_colours(temp, *self._sma_limits(side))
             out[tid] = (rgba, [f"{side} {v:.0f} °C" for v in temp])
         return out
 
@@ -294,10 +322,7 @@ class RerunSink:
             lines.append(f"Camera frames: every {self.video_stride}. tick, {self.camera.width}x{self.camera.height} "
                          "JPEG from MuJoCo's offscreen renderer.")
         lines.append("")
-        if mode.kinematic:
-            lines.append("The scene replays the recorded joint coordinates through the MJCF model.")
-        else:
-            lines.append(ANGLE_ONLY_NOTE)
+        lines.append(self._scene_note(mode))
         if mode.wire_state:
             lines.append("SMA bundles are coloured by temperature: grey-blue cold, yellow at A_s, red at A_f "
                          "and above." + (" " + EMULATED_TEMPERATURE_NOTE if mode.hardware else ""))
