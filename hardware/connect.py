@@ -47,12 +47,14 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
                       calibration: Calibration | None = None, safety: P.SafetyConfig | None = None,
                       onboard_pi: tuple[float, float, float] | None = None, baud: int = 115200,
                       session_seed: int | None = None, samples_csv: Path | None = None,
-                      faults: FaultSchedule | None = None, **kwargs):
+                      faults: FaultSchedule | None = None, sim_joint=None, **kwargs):
     """A connected SerialPlant (closed, and the emulator stopped, on the way out).
 
     Settings the board cannot honour are refused first (ValueError, before any I/O).
     With ``samples_csv``, every sample goes to that file as it arrives (memory stays flat).
     ``faults`` (emulated board only) act on the joint behind the emulated board, on the run's clock.
+    ``sim_joint`` (emulated board only): what the board's pins drive, with the simulated joint's
+    surface (default the paper's joint on ``params``; a mechanism: ``sim.mechanism_plant.BoardMechanism``).
     """
     params = params or JointParams()
     check_params_for_board(params, kwargs.get("board", UNO))
@@ -64,7 +66,7 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
             from hardware.emulator import Emulator
 
             emu = stack.enter_context(Emulator())
-            clock = CoSimClock(emu, params)
+            clock = CoSimClock(emu, params, joint=sim_joint)
             port = emu.pty
             # The emulated board reads through the encoder model: its calibration is exact.
             calibration = calibration or Calibration.from_sensor(params.sensor)

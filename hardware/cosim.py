@@ -99,6 +99,6 @@ class CoSimClock:
         out["theta_true_deg"] = math.degrees(self.joint.theta_rad)
         out["pwm_left_pin"] = float(self.pwm[0])
         out["pwm_right_pin"] = float(self.pwm[1])
-        # the simulated joint behind the emulated board: lets a viewer replay the whole scene
-        out["qpos_hinge_rad"], out["qpos_pulley_1_m"], out["qpos_pulley_2_m"] = self.joint.data.qpos[:3].tolist()
+        if isinstance(self.joint, SimJoint):  # the paper joint behind the emulated board: a viewer replays its scene
+            out["qpos_hinge_rad"], out["qpos_pulley_1_m"], out["qpos_pulley_2_m"] = self.joint.data.qpos[:3].tolist()
         return out

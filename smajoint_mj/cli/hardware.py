@@ -17,7 +17,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from smajoint_mj.cli import serve, shadow
+from smajoint_mj.cli import mechanisms, serve, shadow
 from smajoint_mj.cli.checks import check_out_dir, check_out_file, check_viewer, path_arg
 from smajoint_mj.cli.common import (
     UserError,
@@ -83,6 +83,7 @@ def register(subparsers) -> None:
     shadow.add_shadow_options(p)
     shadow.add_fault_options(p)
     serve.add_serve_option(p)
+    mechanisms.add_mechanism_options(p)
     p.set_defaults(handler=cmd_hil)
 
     p = subparsers.add_parser("firmware", help="build or flash the UNO firmware")
@@ -169,15 +170,19 @@ def cmd_hil(args) -> int:
     opts = run_options(args, args.experiment)
     if not 20 <= args.watchdog_ms <= 1000:
         _fail(f"--watchdog-ms must be in 20..1000, got {args.watchdog_ms}")
-    params = load_params(args)
+    if not getattr(args, "mechanism", None) and (getattr(args, "channel", None) or getattr(args, "joint", None)):
+        _fail("--channel and --joint: only with --mechanism")
+    # a mechanism the board drives instead of the paper's joint (docs/mechanisms.md): checked here
+    mech = mechanisms.hil_run(args) if getattr(args, "mechanism", None) else None
+    params = mech.params if mech else load_params(args)
     resolved = exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"]))
     freq, seed = resolved.freq_hz, resolved.seed
-    controller = controller_from_args(args, args.experiment, params)
+    controller = None if mech else controller_from_args(args, args.experiment, params)
     if controller is not None and args.onboard:
         _fail("--onboard runs the firmware's PI; it does not take --controller")
     warmup = warmup_arg(args, args.experiment)
     # the board's own PI computes its duties on the board: the host has none to cap
-    guard = False if args.onboard else guard_from_args(args, params)
+    guard = mech.guard if mech else (False if args.onboard else guard_from_args(args, params))
     safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
     safety = safety_for(args.experiment, safety)
     if args.max_full_power_s is not None:
@@ -187,7 +192,7 @@ def cmd_hil(args) -> int:
         onboard_pi = pi_gains(args.experiment) if args.onboard else None
     except ValueError as err:
         _fail(str(err))
-    name = exp.label(resolved)
+    name = exp.label(resolved) if mech is None else f"{mech.label}-{exp.label(resolved)}"
     check_run_length(args.experiment, params, args.duration, freq, seed, warmup)
     calibration = _calibration(args)
     faults = shadow.faults_from_args(args)
@@ -195,12 +200,12 @@ def cmd_hil(args) -> int:
     check_viewer(args)
     # every check before the board is touched: nothing fails only when saving
     out = check_out_dir(args.out if args.out is not None else new_run_dir(f"hil-{name}"))
-    sink = make_sink(args, params, f"hil-{name}", hardware=True)
+    sink = make_sink(args, params, f"hil-{name}", hardware=True, mechanism=mech and mech.mechanism)
     # samples_csv: the plant streams every sample there as it comes (memory stays flat; hw branch)
     page, commands = serve.operator_page(args, args.experiment, f"hil {name}")
     try:
         ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
-                           samples_csv=out / "samples.csv")
+                           samples_csv=out / "samples.csv", sim_joint=mech.board_joint() if mech else None)
     except BaseException:
         if page is not None:
             page.close()
@@ -213,7 +218,8 @@ def cmd_hil(args) -> int:
         print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
         run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq, seed=seed,
                                 label=f"hil {name}", sink=sink, stream=stream, controller=controller,
-                                runner=functools.partial(run_hil, onboard=args.onboard), warmup_s=warmup,
+                                runner=mech.runner if mech else functools.partial(run_hil, onboard=args.onboard),
+                                warmup_s=warmup,
                                 guard=guard, page=page, commands=commands)
     finally:
         ctx.__exit__(None, None, None)

@@ -197,3 +197,50 @@ def sweep_variants(args, axes, opts: dict, metric: str):
     if ticks > MAX_TICKS:
         raise UserError(f"the run would be {ticks:.3g} control ticks; at most {MAX_TICKS} (give a shorter --duration)")
     return settings, variants, names, metric, ticks
+
+
+def hil_run(args):
+    """``smajoint hil --mechanism NAME``: what the command runs instead of the paper joint, checked
+    before the board is touched: ``params`` (the measured joint's sensor, the flexor's drive: what
+    the board is checked against), ``runner``, ``mechanism`` and ``board_joint`` (what the emulated
+    board's pins drive: sim.mechanism_plant.BoardMechanism). A mechanism the UNO cannot drive (more
+    than two channels or one measured joint) is one line saying what it needs."""
+    import functools
+    import types
+
+    from smajoint_mj.experiments.mechanism import joint_guard, open_loop_drive, run_drives, run_mechanism_hil
+    from smajoint_mj.sim.mechanism_plant import BoardMechanism, check_board_mechanism
+
+    name = args.experiment
+    if name not in MECHANISM_EXPERIMENTS:
+        raise UserError(f"--mechanism: {name} does not run on a mechanism (only {', '.join(MECHANISM_EXPERIMENTS)})")
+    if getattr(args, "serve", None) is not None:
+        raise UserError("--serve does not apply to a --mechanism run (it serves the joint's own runs)")
+    if args.onboard:
+        raise UserError("--onboard: the firmware's PI runs the paper joint's gains on its angle; on a mechanism "
+                        "the PC runs the controller")
+    refuse_joint_options(args, f"hil {name}")
+    mech = mechanism_from_args(args)
+    try:
+        check_board_mechanism(mech)
+    except ValueError as err:
+        raise UserError(f"--mechanism: {err}") from None
+    try:
+        index, channel = open_loop_drive(mech, getattr(args, "channel", None)) if name == "open-loop" else (0, None)
+    except ValueError as err:
+        raise UserError(f"--channel {err}") from None
+    joints_from_args(args, mech)  # one joint at most: a --joint naming another is refused
+    controller, gains = controller_from_args(args)
+    _, drives, channel = run_drives(name, mech, None, channel)
+    guard = not getattr(args, "no_guard", False)
+    if guard:
+        try:
+            joint_guard([mech], drives)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+    joint = mech.joints[index]
+    params = dataclasses.replace(mech.bundle_on(drives[0][0] or drives[0][1]).params, control=mech.control,
+                                 sensor=joint.sensor)
+    runner = functools.partial(run_mechanism_hil, mech=mech, channel=channel, controller_name=controller, gains=gains)
+    return types.SimpleNamespace(mechanism=mech, params=params, runner=runner, guard=guard, label=mech.name,
+                                 board_joint=lambda: BoardMechanism(mech, joint.name, *drives[0]))

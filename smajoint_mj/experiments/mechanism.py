@@ -414,3 +414,20 @@ def is_finite_run(rec: Recording) -> str:
                 return f"{key} non-finite at t = {rec.columns['time_s'][bad[0][0]]:.3f} s"
     return ""
 
+
+
+def run_mechanism_hil(name: str, plant, params: JointParams, mech: Mechanism | None = None,
+                      channel: str | None = None, controller_name: str | None = None, gains: dict | None = None,
+                      duration: float | None = None, freq: float | None = None, seed: int | None = None,
+                      on_tick=None, guard=True, controller=None, warmup_s=None, **_) -> RunResult:
+    """Experiment ``name`` on the board ``plant`` (a :class:`~hardware.serial_plant.SerialPlant`,
+    emulated or real) driving ``mech``: :func:`run_mechanism` on it, the result's meta carrying
+    the link's counters as :func:`~smajoint_mj.experiments.board.run_hil`'s does. The signature is
+    the runner's of :func:`~smajoint_mj.cli.common.run_with_progress` (``controller`` and
+    ``warmup_s``: checked None by the command line; ``guard``: on unless False)."""
+    from hardware.connect import hil_summary
+
+    run = run_mechanism(name, mech, channel=channel, duration=duration, freq=freq, seed=seed, on_tick=on_tick,
+                        controller=controller_name, gains=gains, guard=guard is not False, plant=plant)
+    run.meta["hil"] = hil_summary(plant, False)
+    return run

@@ -128,3 +128,55 @@ class MechanismPlant(JointPlant):
         self._pending = None
         self._channels[:] = 0.0
         self.sim.set_channels(self._channels, self.fan)
+
+
+# The UNO firmware (hardware/firmware/): two MOSFET channels (D9, D10) and one encoder input (A0).
+BOARD_CHANNELS, BOARD_JOINTS = 2, 1
+
+
+def check_board_mechanism(mech) -> None:
+    """A ValueError of one line if the UNO cannot drive ``mech``: saying what a board for it needs."""
+    if len(mech.channels) <= BOARD_CHANNELS and len(mech.joints) <= BOARD_JOINTS:
+        return
+    raise ValueError(f"{mech.name} has {len(mech.channels)} channels and {len(mech.joints)} measured joints; the UNO "
+                     f"firmware drives {BOARD_CHANNELS} (D9, D10) and reads {BOARD_JOINTS} encoder (A0): a board for it "
+                     "needs a PWM pin and a MOSFET per channel, an ADC input per joint and the protocol's frames "
+                     "widened to carry them (docs/mechanisms.md)")
+
+
+class BoardMechanism:
+    """A mechanism behind the emulated board's pins, with the simulated joint's surface the
+    lockstep co-simulation drives (:class:`~hardware.cosim.CoSimClock`: ``theta_rad``,
+    ``advance(dt, duty_left, duty_right, fan)``, ``telemetry()``): D9's duty heats the ``flexor``
+    channel, D10's the ``extensor`` ("" for none: D10 drives nothing), and the encoder reads the
+    measured joint ``joint`` (a slide's position as the "rad" whose degrees are mm, as
+    :class:`MechanismPlant` reads it)."""
+
+    def __init__(self, mech, joint: str, flexor: str, extensor: str = "") -> None:
+        check_board_mechanism(mech)
+        self.sim = MechanismSim(mech)
+        self.mechanism = mech
+        self.data = self.sim.data
+        j = mech.joints[mech.joint_index(joint)]
+        self._qpos = int(self.sim.joint_qpos[mech.joint_index(joint)])
+        self._scale = SLIDE_SCALE if j.slide else 1.0
+        self._pins = [(pin, mech.channel_index(c)) for pin, c in enumerate((flexor, extensor)) if c]
+        self._channels = np.zeros(len(mech.channels))
+
+    @property
+    def theta_rad(self) -> float:
+        return float(self.data.qpos[self._qpos]) * self._scale
+
+    def advance(self, dt: float, duty_left: float, duty_right: float, fan: bool) -> None:
+        """``dt`` (whole physics steps) with the pins' duties on their channels."""
+        duties = (duty_left, duty_right)
+        for pin, channel in self._pins:
+            self._channels[channel] = duties[pin]
+        self.sim.advance(dt, self._channels, bool(fan))
+        _check(self.sim)
+
+    def set_load_torque(self, torque_nm: float) -> None:
+        raise ValueError(f"a load disturbance acts on the paper joint's hinge; {self.mechanism.name} has none")
+
+    def telemetry(self) -> dict:
+        return self.sim.telemetry()
