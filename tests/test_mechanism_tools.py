@@ -96,7 +96,9 @@ def test_batched_variants_move_exactly_as_each_alone():
 
 @pytest.mark.parametrize("mechanism, experiment, options", [
     ("finger", "step", {}), ("finger", "sine", {"freq": 0.2, "joints": ["pip", "dip"]}),
-    ("bias_spring", "sine", {"freq": 0.2}), ("paper_joint", "step", {})])
+    ("bias_spring", "sine", {"freq": 0.2}), ("paper_joint", "step", {}),
+    ("finger", "step", {"controller": "pi", "gains": {"kp": 5.0}}),  # the guard caps every joint's duty
+    ("bias_spring", "step", {"guard": False})])
 def test_the_compiled_tick_gives_the_python_ticks_numbers_bit_for_bit(mechanism, experiment, options):
     """sim/mechanism_loop.py against run_loop's tick: every column of the recording, every metric."""
     mech = load_mechanism(mechanism)
@@ -106,6 +108,67 @@ def test_the_compiled_tick_gives_the_python_ticks_numbers_bit_for_bit(mechanism,
     for name, col in slow.recording.columns.items():
         np.testing.assert_array_equal(fast.recording.columns[name], col, err_msg=name)
     assert fast.metrics == slow.metrics
+    if options.get("gains"):  # the guard acted, on the compiled tick as on the Python one
+        assert fast.meta["guard"]["guard_active_s"] > 1.0
+
+
+def test_a_registry_controller_runs_on_every_joint_with_its_gains_per_degree():
+    """--controller NAME on a mechanism: the registry's controller on every joint, its gains (per degree
+    of the paper's reference) over each joint's span. The experiment's own PI named explicitly with the
+    experiment's gains is the default run, bit for bit; the signed PI holds every joint of the finger."""
+    from smajoint_mj.experiments.paper import EXPERIMENTS
+
+    finger = load_mechanism("finger")
+    default = run_mechanism("step", finger, duration=6.0)
+    named = run_mechanism("step", finger, duration=6.0, controller="pi", gains=dict(EXPERIMENTS["step"].gains))
+    for name, col in default.recording.columns.items():
+        np.testing.assert_array_equal(named.recording.columns[name], col, err_msg=name)
+    signed = run_mechanism("step", finger, duration=10.0, controller="signed-pi")
+    c = signed.recording.columns
+    assert signed.meta["controller"] == "signed-pi" and "p_left_mcp" not in c
+    ends = np.flatnonzero(np.isclose(np.mod(c["time_s"] + 0.01, STEP_PERIOD_S), 0.0, atol=1e-6))
+    for joint in ("mcp", "pip", "dip"):
+        err = c[f"theta_ref_{joint}_deg"][ends] - c[f"theta_{joint}_deg"][ends]
+        assert np.all(np.abs(err) < 2.0), (joint, err)
+    # a span of 1.5 mm for the paper's 60 deg: the slide's gains are 40x the paper's per degree
+    from smajoint_mj.experiments.mechanism import joint_controller
+
+    pi = joint_controller("step", list(load_mechanism("bias_spring").joints), RunOptions(), controller="pi",
+                          gains={"kp": 0.5, "ki": 0.01})
+    assert pi.left.kp == pytest.approx(0.5 * 40.0) and pi.left.ki == pytest.approx(0.01 * 40.0)
+
+
+def test_the_thermal_guard_holds_every_bundle_below_its_limit():
+    """A PI that saturates every duty (kp x40): without the guard the finger's wires pass 120 C; with it
+    (on by default) every bundle's true temperature stays at or below the limit, each capped on its own."""
+    finger = load_mechanism("finger")
+    hot = {"controller": "pi", "gains": {"kp": 5.0, "ki": 1.0}}
+    off = run_mechanism("step", finger, duration=15.0, guard=False, **hot)
+    on = run_mechanism("step", finger, duration=15.0, **hot)
+    assert off.metrics["peak_wire_temp_c"] > 130.0 and not off.meta["guard"]["on"]
+    limit = finger.control.wire_limit_c
+    assert on.meta["guard"]["on"] and on.meta["guard"]["limit_c"] == limit == 120.0
+    assert on.metrics["peak_wire_temp_c"] <= limit and on.meta["guard"]["over_limit"] == 0.0
+    c = on.recording.columns
+    for bundle in ("mcp", "pip", "dip"):  # each bundle's own estimate, cap and true temperature
+        assert c[f"temp_{bundle}_c"].max() <= limit
+        assert c[f"t_guard_{bundle}_c"].max() <= limit + 1e-9
+        assert (c[f"guard_cut_{bundle}"] > 0).any(), bundle
+        assert np.all(c[f"duty_{bundle}"] <= c[f"guard_cap_{bundle}"] + 1e-12)
+
+
+def test_the_shipped_pulses_heat_each_wire_through_its_transformation_not_past_the_limit():
+    """Fig. 8's pulse (full duty for 2 s) on every channel of the shipped mechanisms, guard off: each wire
+    ends the pulse above A_f (98 C, Table 2) and at most a few degrees above the guard's 120 C limit
+    (models/*/README.md: each channel's supply is set so); the slide still makes its whole stroke."""
+    for name in ("bias_spring", "finger"):
+        mech = load_mechanism(name)
+        for channel, bundle in zip(mech.channels, mech.bundles):
+            run = run_mechanism("open-loop", mech, channel=channel, duration=3.0, guard=False)
+            peak = run.recording[f"temp_{bundle.name}_c"].max()
+            assert 100.0 < peak < 125.0, (name, channel, peak)
+    stroke = run_mechanism("open-loop", load_mechanism("bias_spring"), duration=3.0).metrics["peak_angle_mm"]
+    assert stroke > 1.8  # of the 1.97 mm a whole transformation gives (models/bias_spring/README.md)
 
 
 def test_the_compiled_tick_runs_batched_variants_as_the_python_tick_does():
@@ -293,7 +356,11 @@ def read_csv_sweep(path):
 def test_a_mechanisms_mistakes_are_one_line(lever, tmp_path):
     for args, message in (
             (["step", "--mechanism", str(lever), "--joint", "knee"], "not a measured joint of lever"),
-            (["step", "--mechanism", str(lever), "--controller", "pi"], "runs the experiment's own controller"),
+            (["step", "--mechanism", str(lever), "--controller", "cascade"], "'cascade' is model-based"),
+            (["step", "--mechanism", str(lever), "--controller", "pulse"], "'pulse' is an open-loop controller"),
+            (["step", "--mechanism", str(lever), "--warmup", "1"], "--warmup"),
+            (["hil", "--emulate", "step", "--mechanism", "finger"], "the UNO firmware drives 2 (D9, D10)"),
+            (["hil", "--emulate", "step", "--mechanism", "bias_spring", "--onboard"], "the PC runs the controller"),
             (["step", "--mechanism", str(lever), "--fault", "stuck"], "not on a mechanism yet"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.rope.length_mm=1,2"], "no [bundle.rope]"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.wire.length_mm=5,10"], "stable only below"),
