@@ -120,6 +120,12 @@ FAMILIES: tuple[Family, ...] = (
     Family("stress_{bundle}_mpa", "mpa", "σ {bundle} (MPa)"),
     Family("strain_{bundle}", "", "ε {bundle}"),
     Family("tension_{bundle}_n", "n", "tension {bundle} (N)"),
+    # the thermal guard's terms, per channel and bundle (a joint's flexor and extensor: left, right)
+    Family("guard_cap_{channel}", "", "guard's duty cap {channel}"),
+    Family("guard_cut_{channel}", "", "duty the guard took off {channel}"),
+    Family("guard_active_{joint}", "", "guard capped a duty of {joint}"),
+    Family("t_guard_{bundle}_c", "c", "guard's T estimate {bundle} (°C)"),
+    Family("sigma_guard_{bundle}_mpa", "mpa", "guard's σ estimate {bundle} (MPa)"),
 )
 
 

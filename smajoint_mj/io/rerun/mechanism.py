@@ -50,7 +50,7 @@ def mechanism_series(mech: Mechanism, joints: list[str] | None = None) -> dict[s
             col = f"{term}_{j.name}" if several else term
             out[col] = (f"plots/pi/{j.name}/{term}", f"{term.replace('_', ' ')} {j.name}", CATALOGUE[term].colour)
         active = f"guard_active_{j.name}" if several else "guard_active"
-        out[active] = (f"plots/guard/active/{j.name}", f"guard capped {j.name}", (0, 0, 0))
+        out[active] = (f"plots/guard/active/{j.name}", f"guard capped a duty of {j.name}", (0, 0, 0))
     for i, ch in enumerate(mech.channels):
         colour = PALETTE[i % len(PALETTE)]
         out[f"duty_{ch}"] = (f"plots/duty/{ch}", f"duty {ch}", colour)
