@@ -29,6 +29,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -268,9 +269,9 @@ MECHANISM_ROWS = [
     ("  N=16 / N=1 (finger)", "finger_batch_speedup_16", ""),
     ("paper joint as a mechanism, batched N=16: joint-s per wall-s", "paper_mechanism_batch_N16", ""),
     ("paper joint's run_batch (full scheme), N=16: joint-s per wall-s", "joint_batch_full_N16", ""),
-    ("  mechanism / joint's full-scheme batch, per variant", "mechanism_vs_joint_batch_full", ">= 1"),
+    ("  mechanism / joint's full scheme (same physics), per variant", "mechanism_vs_joint_batch_full", ">= 1"),
     ("paper joint's run_batch (slaved, the default), N=16: joint-s per wall-s", "joint_batch_slaved_N16", ""),
-    ("  mechanism / joint's slaved batch, per variant", "mechanism_vs_joint_batch_slaved", ""),
+    ("  mechanism / joint's slaved scheme (its accelerator)", "mechanism_vs_joint_batch_slaved", ""),
 ]
 
 
@@ -319,7 +320,17 @@ def mechanism_bench(quick: bool, log) -> dict:
         f"{r['finger_batch_variant_s_per_wall_s_N16']:.1f} (N=16) finger-s per wall-s; paper joint as a mechanism "
         f"N=16 {r['paper_mechanism_batch_N16']:.1f} joint-s/s, its run_batch full {r['joint_batch_full_N16']:.1f}, "
         f"slaved {r['joint_batch_slaved_N16']:.1f}")
+    log(SCHEMES_NOTE.format(**r))
     return r
+
+
+# The two ratios of the batched paper joint, said once (the bench's log and its docs page).
+SCHEMES_NOTE = (
+    "paper joint batched, N=16, per variant: as a mechanism / the joint's full scheme = {mechanism_vs_joint_batch_full:.2f} "
+    "(both integrate the hinge and both movable pulleys in MuJoCo at 0.2 ms, the same physics: the like-for-like "
+    "ratio); as a mechanism / the joint's slaved scheme = {mechanism_vs_joint_batch_slaved:.2f} (the joint's default "
+    "accelerator: its pulleys slaved to the hinge through the force wires, at 0.5 ms, which only the paper's joint "
+    "has); all three under the experiment's PI and the thermal guard")
 
 
 def identify_bench(quick: bool, log) -> dict:
@@ -585,6 +596,8 @@ def report(r: dict, args, rows) -> int:
         return 0
     lines = [f"{'measure':52s} {'value':>10s}  target"]
     lines += [f"{name:52s} {r[key]:10.3f}  {target}" for name, key, target in rows if key in r]
+    if "mechanism_vs_joint_batch_slaved" in r and any(key == "mechanism_vs_joint_batch_slaved" for _, key, _ in rows):
+        lines += ["", *textwrap.wrap(SCHEMES_NOTE.format(**r), 100)]
     print()
     print("\n".join(lines))
     if args.docs is not None:

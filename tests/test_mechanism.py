@@ -150,7 +150,7 @@ def test_the_bias_spring_stroke_matches_the_hand_computation():
     q_cold = float(sim.positions()[0])
     assert abs(q_cold) < 1e-6
 
-    sim.advance(30.0, [0.3])  # ~160 C, past A_f + sigma / C_A (~105 C): all austenite
+    sim.advance(30.0, [0.77])  # ~160 C, past A_f + sigma / C_A (~105 C): all austenite
     assert sim.telemetry()["xi_wire"] == 0.0
     q_hot = float(sim.positions()[0])
     kp = k * si.length / n_area
@@ -190,7 +190,7 @@ def test_the_finger_is_stable_at_its_time_step_and_rests_straight():
 def _flexion(channel: int, seconds: float = 4.0) -> np.ndarray:
     sim = MechanismSim(load_mechanism("finger"))
     duties = [0.0, 0.0, 0.0]
-    duties[channel] = 0.6
+    duties[channel] = 0.77  # ~160 C held (the supply's 17.5 V/m: models/finger/README.md)
     sim.advance(seconds, duties)
     return np.degrees(sim.positions())
 

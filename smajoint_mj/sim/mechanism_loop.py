@@ -109,7 +109,8 @@ if fast.AVAILABLE:
                     g_strain[2 * j] = g_strain0[j] - g_per_rad[j] * theta
                     g_strain[2 * j + 1] = g_strain0[j] + g_per_rad[j] * theta
                     g_duty[2 * j], g_duty[2 * j + 1] = g_out[6, j], g_out[7, j]
-                    g_wire_fan[2 * j] = g_wire_fan[2 * j + 1] = 1.0
+                    g_wire_fan[2 * j] = 1.0
+                    g_wire_fan[2 * j + 1] = 1.0
                 _step(g_state, g_consts, period, g_strain, g_duty, g_wire_fan, g_tension)
                 for j in range(n_joints):  # ThermalGuard.terms, in their order
                     out_guard[k, 0, j], out_guard[k, 1, j] = g_out[2, j], g_out[3, j]  # the caps

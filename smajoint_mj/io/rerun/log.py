@@ -80,7 +80,7 @@ class RerunSink:
         self.scene = MjcfScene(self.model)
         self.camera = self._camera(video_size) if self.video else None
         m = self.model
-        self._qpos_adr = {col: int(m.jnt_qposadr[m.joint(j).id]) for col, j in QPOS_COLUMNS.items()}
+        self._qpos_adr = self._qpos_addresses()
         # SMA tendon id -> its bundle's name (its temperature is temp_<name>_c)
         self._sma = {t: m.tendon(t).name[4:] for t in self.scene.tendon_paths if m.tendon(t).name.startswith("sma_")}
         self._jpeg_cache: dict[int, bytes] = {}  # tick -> frame, rendered once for live and file
@@ -122,6 +122,11 @@ class RerunSink:
     def _scene_model(self):
         """The model the scene is drawn from: the joint's (floor, cameras) with this parameter set."""
         return load_model(self.params)
+
+    def _qpos_addresses(self) -> dict[str, int]:
+        """The recorded coordinate columns (QPOS_COLUMNS) -> their qpos address in the scene's model."""
+        m = self.model
+        return {col: int(m.jnt_qposadr[m.joint(j).id]) for col, j in QPOS_COLUMNS.items()}
 
     def _camera(self, size) -> CameraFrames:
         return CameraFrames(load_model(self.params), size)

@@ -92,6 +92,9 @@ class MechanismSink(RerunSink):
 
         return load_model(self.mechanism)
 
+    def _qpos_addresses(self) -> dict[str, int]:
+        return {}  # replayed from the measured joints' columns instead (_qpos)
+
     def _camera(self, size) -> CameraFrames:
         """The MJCF's first camera, else a free one framing the model."""
         model = self._scene_model()
