@@ -114,15 +114,20 @@ class JointPrograms:
     """The excitation program on ``n`` joints at once (a mechanism's, ``smajoint excite --mechanism``):
     joint ``j`` plays the program of seed ``seed + j`` on its flexor (``left``) and extensor
     (``right``) channel, so every channel gets its own pulses, holds and PRBS. One fan serves them
-    all: it follows joint 0's program (its fan-off cooling is every joint's)."""
+    all: it follows joint 0's program (its fan-off cooling is every joint's). ``scale`` (optional,
+    (n, 2): joint by joint, left and right) multiplies each channel's duties (clipped to 1): a
+    mechanism's channels heat their wires at the rate the program heats the paper joint's."""
 
-    def __init__(self, n: int, seed: int = 0) -> None:
+    def __init__(self, n: int, seed: int = 0, scale=None) -> None:
         self.programs = [ExcitationProgram(seed + j) for j in range(n)]
         self.fan: bool | None = True
+        self.scale = None if scale is None else np.asarray(scale, float).reshape(n, 2)
 
     def update(self, theta_ref_deg, theta_deg, dt: float):
         duties = [p.update(0.0, 0.0, dt) for p in self.programs]
         self.fan = self.programs[0].fan
+        if self.scale is not None:
+            duties = [(min(left * k[0], 1.0), min(right * k[1], 1.0)) for (left, right), k in zip(duties, self.scale)]
         if len(duties) == 1:
             return duties[0]
         return np.array([d[0] for d in duties]), np.array([d[1] for d in duties])

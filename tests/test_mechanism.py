@@ -58,7 +58,7 @@ def _variant(tmp_path, name: str, edit) -> str:
     (lambda t: t.replace("length_mm = 100.0", "length_mm = -1.0"), r"'bundle.wire.length_mm' = -1.0 must be > 0"),
     (lambda t: t.replace('material = "table2"', 'material = "steel"'), r"'bundle.wire.material' = 'steel' is not a material"),
     (lambda t: t + "\n[sensor]\nx = 1\n", r"unknown section \[sensor\]"),
-    (lambda t: t.replace("supply_voltage_v = 4.5", "supply_volts = 4.5"), r"unknown key 'channel.pull.supply_volts'"),
+    (lambda t: t.replace("supply_voltage_v = 2.0", "supply_volts = 2.0"), r"unknown key 'channel.pull.supply_volts'"),
     (lambda t: t.replace('mjcf_joint = "stroke"', 'mjcf_joint = "elbow"'), r"'joint.stroke.mjcf_joint' = 'elbow' is not a joint"),
     (lambda t: t.replace("encoder_range_mm", "encoder_range_deg"), r"'joint.stroke' is a slide in the MJCF: give its sensor's range as 'encoder_range_mm'"),
     (lambda t: t.replace('flexor = "pull"', 'flexor = "push"'), r"'joint.stroke.flexor' = 'push' is not a channel"),
@@ -150,7 +150,7 @@ def test_the_bias_spring_stroke_matches_the_hand_computation():
     q_cold = float(sim.positions()[0])
     assert abs(q_cold) < 1e-6
 
-    sim.advance(30.0, [0.77])  # ~160 C, past A_f + sigma / C_A (~105 C): all austenite
+    sim.advance(30.0, [0.675])  # ~160 C, past A_f + sigma / C_A (~105 C): all austenite
     assert sim.telemetry()["xi_wire"] == 0.0
     q_hot = float(sim.positions()[0])
     kp = k * si.length / n_area
@@ -190,7 +190,7 @@ def test_the_finger_is_stable_at_its_time_step_and_rests_straight():
 def _flexion(channel: int, seconds: float = 4.0) -> np.ndarray:
     sim = MechanismSim(load_mechanism("finger"))
     duties = [0.0, 0.0, 0.0]
-    duties[channel] = 0.77  # ~160 C held (the supply's 17.5 V/m: models/finger/README.md)
+    duties[channel] = 0.675  # ~160 C held (the supply's 20 V/m: models/finger/README.md)
     sim.advance(seconds, duties)
     return np.degrees(sim.positions())
 

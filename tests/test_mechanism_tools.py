@@ -91,7 +91,8 @@ def test_batched_variants_move_exactly_as_each_alone():
             assert b.metrics.keys() == alone.metrics.keys()
             for k in alone.metrics:
                 assert b.metrics[k] == alone.metrics[k] or (np.isnan(b.metrics[k]) and np.isnan(alone.metrics[k])), k
-    assert batch[0].metrics != batch[1].metrics  # the variants differ
+        if name == "step":  # the variants differ (open loop heats the MCP flexor: they differ there by < a count)
+            assert batch[0].metrics != batch[1].metrics
 
 
 @pytest.mark.parametrize("mechanism, experiment, options", [
@@ -139,36 +140,57 @@ def test_a_registry_controller_runs_on_every_joint_with_its_gains_per_degree():
 
 
 def test_the_thermal_guard_holds_every_bundle_below_its_limit():
-    """A PI that saturates every duty (kp x40): without the guard the finger's wires pass 120 C; with it
-    (on by default) every bundle's true temperature stays at or below the limit, each capped on its own."""
+    """A PI with 40x the step's gain (Section 4.3's kP = 0.125): without the guard the distal flexor (the one that takes up every
+    joint's flexion) passes 200 C; with it (on by default) every bundle's true temperature stays below the
+    limit, each capped on its own estimate: the distal flexor's duty is cut, the two others never are."""
     finger = load_mechanism("finger")
     hot = {"controller": "pi", "gains": {"kp": 5.0, "ki": 1.0}}
     off = run_mechanism("step", finger, duration=15.0, guard=False, **hot)
     on = run_mechanism("step", finger, duration=15.0, **hot)
-    assert off.metrics["peak_wire_temp_c"] > 130.0 and not off.meta["guard"]["on"]
+    assert off.recording["temp_dip_c"].max() > 200.0 and not off.meta["guard"]["on"]
     limit = finger.control.wire_limit_c
     assert on.meta["guard"]["on"] and on.meta["guard"]["limit_c"] == limit == 120.0
     assert on.metrics["peak_wire_temp_c"] <= limit and on.meta["guard"]["over_limit"] == 0.0
+    assert on.meta["guard"]["guard_active_s"] > 1.0
     c = on.recording.columns
     for bundle in ("mcp", "pip", "dip"):  # each bundle's own estimate, cap and true temperature
         assert c[f"temp_{bundle}_c"].max() <= limit
         assert c[f"t_guard_{bundle}_c"].max() <= limit + 1e-9
-        assert (c[f"guard_cut_{bundle}"] > 0).any(), bundle
         assert np.all(c[f"duty_{bundle}"] <= c[f"guard_cap_{bundle}"] + 1e-12)
+    assert (c["guard_cut_dip"] > 0).any() and not (c["guard_cut_mcp"] > 0).any() and not (c["guard_cut_pip"] > 0).any()
 
 
-def test_the_shipped_pulses_heat_each_wire_through_its_transformation_not_past_the_limit():
+def test_the_shipped_pulses_heat_each_wire_through_its_transformation_not_past_the_ceiling():
     """Fig. 8's pulse (full duty for 2 s) on every channel of the shipped mechanisms, guard off: each wire
-    ends the pulse above A_f (98 C, Table 2) and at most a few degrees above the guard's 120 C limit
-    (models/*/README.md: each channel's supply is set so); the slide still makes its whole stroke."""
+    ends the pulse past A_f (98 C, Table 2) plus its stress shift and below the 150 C ceiling over which NiTi
+    loses its trained stroke (models/*/README.md: each channel's supply is set so); with the guard (the
+    default) it stays at its 120 C limit, and the slide still makes its whole stroke."""
+    from smajoint_mj.experiments.paper import WIRE_TEMP_CEILING_C
+
     for name in ("bias_spring", "finger"):
         mech = load_mechanism(name)
         for channel, bundle in zip(mech.channels, mech.bundles):
             run = run_mechanism("open-loop", mech, channel=channel, duration=3.0, guard=False)
             peak = run.recording[f"temp_{bundle.name}_c"].max()
-            assert 100.0 < peak < 125.0, (name, channel, peak)
-    stroke = run_mechanism("open-loop", load_mechanism("bias_spring"), duration=3.0).metrics["peak_angle_mm"]
-    assert stroke > 1.8  # of the 1.97 mm a whole transformation gives (models/bias_spring/README.md)
+            assert 140.0 < peak < WIRE_TEMP_CEILING_C, (name, channel, peak)
+    guarded = run_mechanism("open-loop", load_mechanism("bias_spring"), duration=3.0)
+    assert guarded.metrics["peak_wire_temp_c"] <= 120.0
+    assert guarded.metrics["peak_angle_mm"] > 1.8  # of the 1.97 mm a whole transformation gives (README.md)
+
+
+def test_the_excitation_heats_each_channel_as_it_heats_the_paper_joint():
+    """The program's duties on a channel are scaled so that its wire heats at the paper joint's rate
+    (controllers/excitation.py's design): on the paper joint itself they are the program's own."""
+    from smajoint_mj.experiments.mechanism import excite_scale, heating_rate
+
+    paper = load_mechanism("paper_joint")
+    np.testing.assert_array_equal(excite_scale(list(paper.joints), [paper]), [[1.0, 1.0]])
+    finger = load_mechanism("finger")
+    scale = excite_scale(list(finger.joints), [finger])
+    assert scale.shape == (3, 2) and np.all(scale[:, 1] == 0.0)  # no extensors
+    for (k, _), bundle in zip(scale, finger.bundles):  # Eq. 19: the rate goes with the duty's square
+        assert heating_rate(bundle.params) * k**2 == pytest.approx(heating_rate(paper.bundles[0].params), rel=1e-12)
+    np.testing.assert_allclose(scale[:, 0], 28.125 / 20.0)  # 4.5 V over 2 x 80 mm against 20 V/m
 
 
 def test_the_compiled_tick_runs_batched_variants_as_the_python_tick_does():

@@ -79,8 +79,43 @@ def check_controller(controller: str) -> None:
                          f"(on a mechanism: {', '.join(MODEL_FREE_CONTROLLERS)})")
 
 
+def heating_rate(params: JointParams) -> float:
+    """K/s a wire of ``params`` heats at full duty before it loses heat: its Joule power over its
+    heat capacity (Eq. 9, 19), the same for any length and diameter on the same volts per metre."""
+    from controllers.thermal import HeatLaw
+
+    law = HeatLaw.from_params(params)
+    return law.full_power / law.heat_capacity
+
+
+def excite_scale(joints: list[MeasuredJoint], variants: list[Mechanism] | None, n_variants: int = 1):
+    """Each channel's duty factor for the excitation program (joint by joint, flexor and extensor,
+    variant by variant; None without the mechanism): the program (controllers/excitation.py) is
+    designed on the paper joint's wires at Section 4.1's 4.5 V; on a channel that heats its wire at
+    another rate at full duty, its duties are scaled so that they deliver the same heating (Eq. 19:
+    the power goes with the duty's square on the average-voltage law, with the duty on PWM)."""
+    if not variants:
+        return None
+    from smajoint_mj.core.params import JointParams
+
+    paper = heating_rate(JointParams())
+    out = []
+    for v in variants:
+        for j in joints:
+            row = []
+            for channel in (j.flexor, j.extensor):
+                if not channel:
+                    row.append(0.0)
+                    continue
+                params = v.bundle_on(channel).params
+                ratio = paper / heating_rate(params)
+                row.append(ratio if params.drive.power_model == "pwm" else ratio ** 0.5)
+            out.append(row)
+    return np.array(out)
+
+
 def joint_controller(name: str, joints: list[MeasuredJoint], opts: RunOptions, n_variants: int = 1,
-                     controller: str | None = None, gains: dict | None = None):
+                     controller: str | None = None, gains: dict | None = None, variants: list[Mechanism] | None = None):
     """The controller of every joint (of every variant): the experiment's own, or ``controller``
     (:data:`MODEL_FREE_CONTROLLERS`), with ``gains`` over its defaults (the experiment's gains for
     its own), the gains of :data:`PER_DEGREE_GAINS` over :func:`unit_per_paper_deg`; ``excite``:
@@ -89,7 +124,7 @@ def joint_controller(name: str, joints: list[MeasuredJoint], opts: RunOptions, n
     if name == "excite":
         from controllers.excitation import JointPrograms
 
-        return JointPrograms(len(joints) * n_variants, opts.seed or 0)
+        return JointPrograms(len(joints) * n_variants, opts.seed or 0, scale=excite_scale(joints, variants, n_variants))
     if not exp.closed_loop:
         return make_controller(name)
     from controllers.registry import spec
@@ -273,7 +308,7 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
     if simulated:
         sim = sim if sim is not None else MechanismSim(mech)
         plant = MechanismPlant(sim, joints=[j.name for j in chosen], drives=drives)
-    law = joint_controller(name, chosen, opts, controller=controller, gains=gains)
+    law = joint_controller(name, chosen, opts, controller=controller, gains=gains, variants=[mech])
     cap = joint_guard([mech], drives) if guard else None
     reference = joint_reference(name, opts, chosen)
     period = mech.control.period_s
@@ -282,7 +317,7 @@ def run_mechanism(name: str, mech: Mechanism, joints: list[str] | None = None, c
         rec = _compiled_loop(plant, law, reference, duration, period, on_tick, guard=cap)
         if rec is None:  # the physics diverged: the Python tick from the start, on a fresh plant
             plant = MechanismPlant(MechanismSim(mech), joints=[j.name for j in chosen], drives=drives)
-            law = joint_controller(name, chosen, opts, controller=controller, gains=gains)
+            law = joint_controller(name, chosen, opts, controller=controller, gains=gains, variants=[mech])
             cap = joint_guard([mech], drives) if guard else None
     if rec is None:
         rec = run_loop(plant, law, reference, duration, period, fan=exp.fan, on_tick=on_tick, guard=cap)
@@ -375,7 +410,7 @@ def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | 
     n, nj = len(variants), len(chosen)
     reference = joint_reference(name, opts, chosen * n if nj * n > 1 else chosen)
     period = mech.control.period_s
-    controller = joint_controller(name, chosen, opts, n)
+    controller = joint_controller(name, chosen, opts, n, variants=variants)
     cap = joint_guard(variants, drives) if guard else None
     tick = None if on_tick is None else lambda k, row: on_tick(k)
     rec = None
@@ -383,7 +418,7 @@ def run_mechanism_batch(name: str, variants: list[Mechanism], duration: float | 
         rec = _compiled_loop(plant, controller, reference, duration, period, tick, keep_partial=False, guard=cap)
         if rec is None:  # the physics diverged: the Python tick from the start, on a fresh plant
             plant = MechanismPlant(MechanismSim(variants), joints=[j.name for j in chosen], drives=drives)
-            controller = joint_controller(name, chosen, opts, n)
+            controller = joint_controller(name, chosen, opts, n, variants=variants)
             cap = joint_guard(variants, drives) if guard else None
     if rec is None:
         rec = run_loop(plant, controller, reference, duration, period, fan=exp.fan, on_tick=tick, keep_partial=False,
