@@ -37,7 +37,7 @@ def test_the_bias_spring_steps_on_the_emulated_board_as_in_simulation(tmp_path):
     c = read_csv(out / "step.csv")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["meta"]["mechanism"] == "bias_spring" and summary["paper"] == {}
-    assert summary["meta"]["hil"]["samples_lost"] == 0 and summary["meta"]["guard"]["on"]
+    assert summary["meta"]["hil"]["link"]["samples_lost"] == 0 and summary["meta"]["guard"]["on"]
     assert {"position_stroke_mm", "position_ref_stroke_mm", "duty_pull", "temp_wire_c", "position_true_stroke_mm",
             "pwm_left_pin"} <= set(c)
     np.testing.assert_array_equal(c["pwm_right_pin"], 0.0)  # D10 drives nothing: the slide has one channel

@@ -185,6 +185,8 @@ def cmd_hil(args) -> int:
     guard = mech.guard if mech else (False if args.onboard else guard_from_args(args, params))
     safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
     safety = safety_for(args.experiment, safety)
+    if mech:
+        safety = mech.safety(safety)
     if args.max_full_power_s is not None:
         import dataclasses
         safety = dataclasses.replace(safety, max_full_ms=round(args.max_full_power_s * 1000))

@@ -208,7 +208,13 @@ def hil_run(args):
     import functools
     import types
 
-    from smajoint_mj.experiments.mechanism import joint_guard, open_loop_drive, run_drives, run_mechanism_hil
+    from smajoint_mj.experiments.mechanism import (
+        board_full_power_s,
+        joint_guard,
+        open_loop_drive,
+        run_drives,
+        run_mechanism_hil,
+    )
     from smajoint_mj.sim.mechanism_plant import BoardMechanism, check_board_mechanism
 
     name = args.experiment
@@ -242,5 +248,10 @@ def hil_run(args):
     params = dataclasses.replace(mech.bundle_on(drives[0][0] or drives[0][1]).params, control=mech.control,
                                  sensor=joint.sensor)
     runner = functools.partial(run_mechanism_hil, mech=mech, channel=channel, controller_name=controller, gains=gains)
+
+    def safety(base):  # the full-power budget of wires that heat more slowly than the paper joint's
+        budget_ms = round(board_full_power_s(mech, drives, base.max_full_ms / 1000.0) * 1000)
+        return dataclasses.replace(base, max_full_ms=max(base.max_full_ms, budget_ms))
+
     return types.SimpleNamespace(mechanism=mech, params=params, runner=runner, guard=guard, label=mech.name,
-                                 board_joint=lambda: BoardMechanism(mech, joint.name, *drives[0]))
+                                 safety=safety, board_joint=lambda: BoardMechanism(mech, joint.name, *drives[0]))

@@ -451,6 +451,20 @@ def is_finite_run(rec: Recording) -> str:
 
 
 
+BOARD_FULL_POWER_MAX_S = 3.0  # the firmware's hard limit on its full-power budget (hardware/PROTOCOL.md)
+
+
+def board_full_power_s(mech: Mechanism, drives: list[tuple[str, str]], base_s: float) -> float:
+    """The firmware's full-power budget for a run of ``mech`` on ``drives``: ``base_s`` (the paper
+    joint's, the firmware's default 1 s) times how much more slowly the fastest-heating wire on
+    the board's channels heats than the paper joint's (:func:`heating_rate`), so it trips at the
+    same temperature rise; never below ``base_s``, at most the firmware's 3 s."""
+    from smajoint_mj.core.params import JointParams
+
+    rates = [heating_rate(mech.bundle_on(c).params) for d in drives for c in d if c]
+    return min(max(base_s, base_s * heating_rate(JointParams()) / max(rates)), BOARD_FULL_POWER_MAX_S)
+
+
 def run_mechanism_hil(name: str, plant, params: JointParams, mech: Mechanism | None = None,
                       channel: str | None = None, controller_name: str | None = None, gains: dict | None = None,
                       duration: float | None = None, freq: float | None = None, seed: int | None = None,
