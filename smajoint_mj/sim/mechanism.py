@@ -201,16 +201,19 @@ def check_variants(variants: list[Mechanism]) -> None:
 
 
 def build_variants_model(variants: list[Mechanism]) -> mujoco.MjModel:
-    """One world with every variant's MJCF attached (prefix ``v<i>_``); the variants do not touch."""
+    """One world with every variant's MJCF attached (prefix ``v<i>_``); the variants do not touch.
+    They share the MJCF, its motors and time step (:func:`check_variants`): it is read and checked
+    once, and each variant attaches a copy of it (reading the file per variant cost a sweep's chunk
+    of 16 paper joints ~0.1 s)."""
     first = load_spec(variants[0])
     world = mujoco.MjSpec()
     for attr in ("timestep", "integrator", "gravity", "disableflags", "enableflags", "cone", "jacobian"):
         setattr(world.option, attr, getattr(first.option, attr))
     world.compiler.autolimits = True
     cols = max(1, math.ceil(math.sqrt(len(variants))))
-    for i, v in enumerate(variants):
+    for i in range(len(variants)):
         frame = world.worldbody.add_frame(pos=[SPACING_M * (i % cols), SPACING_M * (i // cols), 0.0])
-        world.attach(first if i == 0 else load_spec(v), prefix=VARIANT_PREFIX.format(i), frame=frame)
+        world.attach(first.copy(), prefix=VARIANT_PREFIX.format(i), frame=frame)
     try:
         return world.compile()
     except ValueError as err:
