@@ -91,12 +91,15 @@ def test_batched_variants_move_exactly_as_each_alone():
             assert b.metrics.keys() == alone.metrics.keys()
             for k in alone.metrics:
                 assert b.metrics[k] == alone.metrics[k] or (np.isnan(b.metrics[k]) and np.isnan(alone.metrics[k])), k
-    assert batch[0].metrics != batch[1].metrics  # the variants differ
+        if name == "step":  # the variants differ (open loop heats the MCP flexor: they differ there by < a count)
+            assert batch[0].metrics != batch[1].metrics
 
 
 @pytest.mark.parametrize("mechanism, experiment, options", [
     ("finger", "step", {}), ("finger", "sine", {"freq": 0.2, "joints": ["pip", "dip"]}),
-    ("bias_spring", "sine", {"freq": 0.2}), ("paper_joint", "step", {})])
+    ("bias_spring", "sine", {"freq": 0.2}), ("paper_joint", "step", {}),
+    ("finger", "step", {"controller": "pi", "gains": {"kp": 5.0}}),  # the guard caps every joint's duty
+    ("bias_spring", "step", {"guard": False})])
 def test_the_compiled_tick_gives_the_python_ticks_numbers_bit_for_bit(mechanism, experiment, options):
     """sim/mechanism_loop.py against run_loop's tick: every column of the recording, every metric."""
     mech = load_mechanism(mechanism)
@@ -106,6 +109,88 @@ def test_the_compiled_tick_gives_the_python_ticks_numbers_bit_for_bit(mechanism,
     for name, col in slow.recording.columns.items():
         np.testing.assert_array_equal(fast.recording.columns[name], col, err_msg=name)
     assert fast.metrics == slow.metrics
+    if options.get("gains"):  # the guard acted, on the compiled tick as on the Python one
+        assert fast.meta["guard"]["guard_active_s"] > 1.0
+
+
+def test_a_registry_controller_runs_on_every_joint_with_its_gains_per_degree():
+    """--controller NAME on a mechanism: the registry's controller on every joint, its gains (per degree
+    of the paper's reference) over each joint's span. The experiment's own PI named explicitly with the
+    experiment's gains is the default run, bit for bit; the signed PI holds every joint of the finger."""
+    from smajoint_mj.experiments.paper import EXPERIMENTS
+
+    finger = load_mechanism("finger")
+    default = run_mechanism("step", finger, duration=6.0)
+    named = run_mechanism("step", finger, duration=6.0, controller="pi", gains=dict(EXPERIMENTS["step"].gains))
+    for name, col in default.recording.columns.items():
+        np.testing.assert_array_equal(named.recording.columns[name], col, err_msg=name)
+    signed = run_mechanism("step", finger, duration=10.0, controller="signed-pi")
+    c = signed.recording.columns
+    assert signed.meta["controller"] == "signed-pi" and "p_left_mcp" not in c
+    ends = np.flatnonzero(np.isclose(np.mod(c["time_s"] + 0.01, STEP_PERIOD_S), 0.0, atol=1e-6))
+    for joint in ("mcp", "pip", "dip"):
+        err = c[f"theta_ref_{joint}_deg"][ends] - c[f"theta_{joint}_deg"][ends]
+        assert np.all(np.abs(err) < 2.0), (joint, err)
+    # a span of 1.5 mm for the paper's 60 deg: the slide's gains are 40x the paper's per degree
+    from smajoint_mj.experiments.mechanism import joint_controller
+
+    pi = joint_controller("step", list(load_mechanism("bias_spring").joints), RunOptions(), controller="pi",
+                          gains={"kp": 0.5, "ki": 0.01})
+    assert pi.left.kp == pytest.approx(0.5 * 40.0) and pi.left.ki == pytest.approx(0.01 * 40.0)
+
+
+def test_the_thermal_guard_holds_every_bundle_below_its_limit():
+    """A PI with 40x the step's gain (Section 4.3's kP = 0.125): without the guard the distal flexor (the one that takes up every
+    joint's flexion) passes 200 C; with it (on by default) every bundle's true temperature stays below the
+    limit, each capped on its own estimate: the distal flexor's duty is cut, the two others never are."""
+    finger = load_mechanism("finger")
+    hot = {"controller": "pi", "gains": {"kp": 5.0, "ki": 1.0}}
+    off = run_mechanism("step", finger, duration=15.0, guard=False, **hot)
+    on = run_mechanism("step", finger, duration=15.0, **hot)
+    assert off.recording["temp_dip_c"].max() > 200.0 and not off.meta["guard"]["on"]
+    limit = finger.control.wire_limit_c
+    assert on.meta["guard"]["on"] and on.meta["guard"]["limit_c"] == limit == 120.0
+    assert on.metrics["peak_wire_temp_c"] <= limit and on.meta["guard"]["over_limit"] == 0.0
+    assert on.meta["guard"]["guard_active_s"] > 1.0
+    c = on.recording.columns
+    for bundle in ("mcp", "pip", "dip"):  # each bundle's own estimate, cap and true temperature
+        assert c[f"temp_{bundle}_c"].max() <= limit
+        assert c[f"t_guard_{bundle}_c"].max() <= limit + 1e-9
+        assert np.all(c[f"duty_{bundle}"] <= c[f"guard_cap_{bundle}"] + 1e-12)
+    assert (c["guard_cut_dip"] > 0).any() and not (c["guard_cut_mcp"] > 0).any() and not (c["guard_cut_pip"] > 0).any()
+
+
+def test_the_shipped_pulses_heat_each_wire_through_its_transformation_not_past_the_ceiling():
+    """Fig. 8's pulse (full duty for 2 s) on every channel of the shipped mechanisms, guard off: each wire
+    ends the pulse past A_f (98 C, Table 2) plus its stress shift and below the 150 C ceiling over which NiTi
+    loses its trained stroke (models/*/README.md: each channel's supply is set so); with the guard (the
+    default) it stays at its 120 C limit, and the slide still makes its whole stroke."""
+    from smajoint_mj.experiments.paper import WIRE_TEMP_CEILING_C
+
+    for name in ("bias_spring", "finger"):
+        mech = load_mechanism(name)
+        for channel, bundle in zip(mech.channels, mech.bundles):
+            run = run_mechanism("open-loop", mech, channel=channel, duration=3.0, guard=False)
+            peak = run.recording[f"temp_{bundle.name}_c"].max()
+            assert 140.0 < peak < WIRE_TEMP_CEILING_C, (name, channel, peak)
+    guarded = run_mechanism("open-loop", load_mechanism("bias_spring"), duration=3.0)
+    assert guarded.metrics["peak_wire_temp_c"] <= 120.0
+    assert guarded.metrics["peak_angle_mm"] > 1.8  # of the 1.97 mm a whole transformation gives (README.md)
+
+
+def test_the_excitation_heats_each_channel_as_it_heats_the_paper_joint():
+    """The program's duties on a channel are scaled so that its wire heats at the paper joint's rate
+    (controllers/excitation.py's design): on the paper joint itself they are the program's own."""
+    from smajoint_mj.experiments.mechanism import excite_scale, heating_rate
+
+    paper = load_mechanism("paper_joint")
+    np.testing.assert_array_equal(excite_scale(list(paper.joints), [paper]), [[1.0, 1.0]])
+    finger = load_mechanism("finger")
+    scale = excite_scale(list(finger.joints), [finger])
+    assert scale.shape == (3, 2) and np.all(scale[:, 1] == 0.0)  # no extensors
+    for (k, _), bundle in zip(scale, finger.bundles):  # Eq. 19: the rate goes with the duty's square
+        assert heating_rate(bundle.params) * k**2 == pytest.approx(heating_rate(paper.bundles[0].params), rel=1e-12)
+    np.testing.assert_allclose(scale[:, 0], 28.125 / 20.0)  # 4.5 V over 2 x 80 mm against 20 V/m
 
 
 def test_the_compiled_tick_runs_batched_variants_as_the_python_tick_does():
@@ -293,7 +378,11 @@ def read_csv_sweep(path):
 def test_a_mechanisms_mistakes_are_one_line(lever, tmp_path):
     for args, message in (
             (["step", "--mechanism", str(lever), "--joint", "knee"], "not a measured joint of lever"),
-            (["step", "--mechanism", str(lever), "--controller", "pi"], "runs the experiment's own controller"),
+            (["step", "--mechanism", str(lever), "--controller", "cascade"], "'cascade' is model-based"),
+            (["step", "--mechanism", str(lever), "--controller", "pulse"], "'pulse' is an open-loop controller"),
+            (["step", "--mechanism", str(lever), "--warmup", "1"], "--warmup"),
+            (["hil", "--emulate", "step", "--mechanism", "finger"], "the UNO firmware drives 2 (D9, D10)"),
+            (["hil", "--emulate", "step", "--mechanism", "bias_spring", "--onboard"], "the PC runs the controller"),
             (["step", "--mechanism", str(lever), "--fault", "stuck"], "not on a mechanism yet"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.rope.length_mm=1,2"], "no [bundle.rope]"),
             (["sweep", "step", "--mechanism", str(lever), "--vary", "bundle.wire.length_mm=5,10"], "stable only below"),
