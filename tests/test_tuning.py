@@ -31,6 +31,24 @@ def test_batched_evaluation_equals_one_run_per_gain_set():
     assert batched[0]["rmse_deg"] != batched[1]["rmse_deg"]
 
 
+def test_a_warm_up_is_scored_as_the_run_with_that_warm_up():
+    """``tune --warmup S`` scores each candidate on the run it is tuned for: the warm-up run's
+    metrics over t >= 0, which differ from the cold start's."""
+    from smajoint_mj.core.metrics import combine, wire_metrics
+    from smajoint_mj.experiments.paper import make_controller, run_experiment
+    from smajoint_mj.sim.plant import SimPlant
+
+    p, g = JointParams(), {"kp": 1.2, "ki": 0.1}
+    warm, = evaluate("pi", [g], "step", p, duration=3.0, jobs=1, warmup_s=2.0)
+    cold, = evaluate("pi", [g], "step", p, duration=3.0, jobs=1)
+    run = run_experiment("step", SimPlant(p), p, duration=3.0, controller=make_controller("step", "pi", g),
+                         warmup_s=2.0)
+    single = combine(run.metrics, wire_metrics(run.recording, p))
+    assert warm["rmse_deg"] == pytest.approx(single["rmse_deg"], abs=1e-6)
+    assert warm["objective"] == pytest.approx(objective(single, "step"), abs=1e-6)
+    assert warm["rmse_deg"] != pytest.approx(cold["rmse_deg"], abs=1e-3)
+
+
 @pytest.mark.slow
 def test_tune_improves_a_deliberately_bad_start():
     r = tune("pi", "sine", JointParams(), start=BAD, generations=2, population=6, duration=4.0, freq=0.1, jobs=2)

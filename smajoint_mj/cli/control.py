@@ -58,6 +58,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=number("--seed", lo=0, inclusive_lo=True, integer=True), default=0)
     p.add_argument("--temp-limit-c", type=number("--temp-limit-c", lo=20, hi=200), default=110.0,
                    help="wire temperature above which the objective is penalised (default 110)")
+    add_warmup(p)  # each candidate's, as the run it is tuned for will have: the objective over t >= 0
     add_jobs(p, what="worker processes, and the number of batches a generation is split into")
     add_ray(p, "batches of candidates")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
@@ -117,12 +118,13 @@ def cmd_tune(args) -> int:
         try:
             result = tune(args.controller, args.experiment, params, start=start, generations=args.generations,
                           population=args.population, seed=args.seed, duration=args.duration, freq=freq,
-                          temp_limit_c=args.temp_limit_c, progress=bar.update, executor=ex)
+                          temp_limit_c=args.temp_limit_c, progress=bar.update, executor=ex, warmup_s=args.warmup)
         finally:
             bar.close()
         wall = time.perf_counter() - t0
     what = f" {freq:g} Hz" if freq is not None else ""
-    note = f"{what}, {args.generations} x {args.population} candidates, seed {args.seed}"
+    note = (f"{what}, {args.generations} x {args.population} candidates, seed {args.seed}"
+            + (f", warm-up {args.warmup:g} s" if args.warmup else ""))
     toml_path = out / f"{args.controller}.toml"
     toml_path.write_text(gains_toml(result, note))
     with open(out / "history.csv", "w", newline="") as f:

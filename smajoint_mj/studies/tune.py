@@ -61,10 +61,10 @@ def _eval_chunk(task) -> list[dict]:
     from smajoint_mj.core import signals
     from smajoint_mj.experiments.batch import run_batch
 
-    name, gain_sets, experiment, params, duration, freq, temp_limit = task
+    name, gain_sets, experiment, params, duration, freq, temp_limit, warmup_s = task
     controller = batched_controller(controller_spec(name), gain_sets, params)
     runs = run_batch(experiment, [params] * len(gain_sets), duration=duration, freq=freq, controller=controller,
-                     on_tick=lambda k: signals.check_stop())
+                     on_tick=lambda k: signals.check_stop(), warmup_s=warmup_s)
     out = []
     for r in runs:
         m = combine(r.metrics, wire_metrics(r.recording, params))
@@ -75,17 +75,18 @@ def _eval_chunk(task) -> list[dict]:
 
 def evaluate(name: str, gain_sets: list[dict], experiment: str, params: JointParams, duration=None, freq=None,
              jobs: int | None = None, temp_limit_c: float = TEMP_LIMIT_C, progress=None,
-             ray: str | None = None, executor=None) -> list[dict]:
+             ray: str | None = None, executor=None, warmup_s: float | None = None) -> list[dict]:
     """Metrics (with ``objective``) of every gain set, in order, in batches through ``executor``
     (:class:`smajoint_mj.studies.executor.Executor`; default: one for this call, from ``jobs`` and
     ``ray``). The batches depend only on the executor's ``jobs`` and the gain sets, never on where
-    they run: the same ``jobs`` gives the same numbers. ``progress(n)`` as n candidates finish."""
+    they run: the same ``jobs`` gives the same numbers. ``progress(n)`` as n candidates finish.
+    ``warmup_s``: each run's warm-up (the metrics, and so the objective, over the reference's time)."""
     from smajoint_mj.studies.executor import using
 
     with using(executor, jobs, ray) as ex:
         n_jobs = max(1, min(ex.jobs, len(gain_sets)))
         size = max(1, min(MAX_BATCH, math.ceil(len(gain_sets) / n_jobs)))
-        tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c)
+        tasks = [(name, gain_sets[i:i + size], experiment, params, duration, freq, temp_limit_c, warmup_s)
                  for i in range(0, len(gain_sets), size)]
         done = ex.map(_eval_chunk, tasks, (lambda i: progress(len(tasks[i][1]))) if progress else None)
     return [m for chunk in done for m in chunk]
@@ -132,7 +133,7 @@ class _Space:
 def tune(name: str, experiment: str, params: JointParams, start: dict | None = None, generations: int = 4,
          population: int = 16, seed: int = 0, duration=None, freq=None, jobs: int | None = None,
          temp_limit_c: float = TEMP_LIMIT_C, only: list[str] | None = None, progress=None,
-         ray: str | None = None, executor=None) -> TuneResult:
+         ray: str | None = None, executor=None, warmup_s: float | None = None) -> TuneResult:
     """Cross-entropy search of controller ``name``'s gains; see the module docstring. Every
     generation is one map of ``executor`` (default: one for the whole search, from ``jobs`` and
     ``ray``), so its workers serve all generations."""
@@ -140,11 +141,11 @@ def tune(name: str, experiment: str, params: JointParams, start: dict | None = N
 
     with using(executor, jobs, ray) as ex:
         return _tune(name, experiment, params, start, generations, population, seed, duration, freq,
-                     temp_limit_c, only, progress, ex)
+                     temp_limit_c, only, progress, ex, warmup_s)
 
 
 def _tune(name, experiment, params, start, generations, population, seed, duration, freq, temp_limit_c, only,
-          progress, ex) -> TuneResult:
+          progress, ex, warmup_s=None) -> TuneResult:
     s = controller_spec(name)
     space = _Space(s, only)
     if not space.names:
@@ -161,7 +162,7 @@ def _tune(name, experiment, params, start, generations, population, seed, durati
         if gen == 0:
             gains[0] = dict(base)  # the starting point exactly as given
         metrics = evaluate(name, gains, experiment, params, duration, freq, temp_limit_c=temp_limit_c,
-                           progress=progress, executor=ex)
+                           progress=progress, executor=ex, warmup_s=warmup_s)
         if gen == 0:
             start_metrics = metrics[0]
         for g, m in zip(gains, metrics):
