@@ -4,16 +4,25 @@ it with the paper's PI, the CMA-ES example and ``safe-bias-pi`` on plants it was
 
     python scripts/train_sb3.py                                   # PPO, at most 25 min on 2 cores
     python scripts/train_sb3.py --docs docs/results/learning.md   # and the docs' results page
+    python scripts/train_sb3.py --ship                            # and the package's policy file
     python scripts/train_sb3.py --quick                           # a smoke test (about a minute)
+
+The policy is residual by default (``--residual pi``, :mod:`smajoint_mj.envs.residual`): its
+action is a correction, at most ``--residual-scale`` (0.25) duty per side, added to the duties of
+the paper's PI at Section 4.4's tracking gains, which the env (and the policy file's controller)
+runs on the measured angle. The actor's last layer starts at zero
+(:func:`smajoint_mj.envs.sb3.zero_correction`), so the untrained policy is that PI and PPO
+explores around a controller that already tracks. (``--residual none`` learns the whole law
+from scratch: 25 M steps of it learned to do nothing, docs/learning.md.)
 
 Training: PPO (or ``--algo sac``) through :class:`smajoint_mj.envs.sb3.JointSB3VecEnv`, ``--envs``
 joints in one batched model, on random references (steps, sines, smooth curves; ``--episode-s``
 long) with the default domain randomisation (ambient, fan airflow, pre-stress, resistance,
 supply, A_s: :data:`smajoint_mj.envs.core.DEFAULT_RANDOMIZATION`) drawn per episode. The policy
 observes what a board can know, so that it also runs as a controller: the measured angle, the
-reference, 8 past angles and duty pairs 0.1 s apart, and the wire-model observer's estimate
-(``observer=True``), normalised; its action is the symmetric one (0 = the safe duty). Training
-stops at ``--steps`` or after ``--minutes`` of wall time, whichever comes first.
+reference, 8 past angles and duty pairs 0.1 s apart, the wire-model observer's estimate
+(``observer=True``) and the base PI's duties for the step, normalised. Training stops at
+``--steps`` or after ``--minutes`` of wall time, whichever comes first.
 
 Evaluation, the same episodes for every policy (:func:`smajoint_mj.envs.policies.evaluate`):
 ``--held-out`` random references on randomised plants from seeds the training never drew
@@ -21,12 +30,16 @@ Evaluation, the same episodes for every policy (:func:`smajoint_mj.envs.policies
 (staircase, Fig. 9; sines at 0.05 and 0.1 Hz, Fig. 10-11). The paper's PI runs with the gains the
 paper uses for each reference (Section 4.3, 4.4); the CMA-ES example is scripts/learn_policy.py's
 result (``--cma-policy FILE``, or its search run here first); ``safe-bias-pi`` is the registry's
-model-based controller at its defaults, designed on the nominal model.
+model-based controller at its defaults, designed on the nominal model; ``base alone`` is the
+residual's base PI without the correction.
 
-Writes ``policy.npz`` (the actor in numpy, :class:`smajoint_mj.envs.learned.LearnedController`
-runs it on any plant: ``run_experiment(..., controller=LearnedController("policy.npz"))``),
-``model.zip`` (SB3's own), ``train.json`` (the arguments, the comparison, steps and wall time)
-and, with ``--docs PAGE.md``, the results page: the comparison and the worst-policy table.
+Writes ``policy.npz`` (the actor in numpy and the env options it needs, residual included:
+:class:`smajoint_mj.envs.learned.LearnedController` runs it on any plant,
+``smajoint step --controller policy.npz``), ``model.zip`` (SB3's own), ``train.json`` (the
+arguments, the comparison, steps and wall time); with ``--ship`` the policy also becomes the
+package's (``controllers/tuned/residual-pi-ppo.npz``), and with ``--docs PAGE.md`` the results
+page: the comparison, how the policy fares against the PI and ``safe-bias-pi`` per row, and the
+worst-policy table.
 """
 from __future__ import annotations
 
@@ -45,8 +58,11 @@ import learn_policy  # noqa: E402  (its held-out seeds, the paper's gains per re
 
 # What the policy observes and how it acts: what a controller on the board can compute too.
 POLICY_ENV = {"observer": True, "history": 8, "history_stride": 10, "normalize": True, "action": "symmetric"}
+# the env options a policy file carries that its evaluation env needs (the rest: the training's references)
+POLICY_KEYS = ("observer", "history", "history_stride", "normalize", "action", "residual", "residual_gains",
+               "residual_scale")
 PAPER_REFERENCES = ("staircase", "sine-0.05", "sine-0.1")
-COLUMNS = ("paper PI", "CMA-ES example", "safe-bias-pi", "SB3")
+COLUMNS = ("paper PI", "CMA-ES example", "safe-bias-pi", "base alone", "SB3")
 
 
 def parse(argv):
@@ -54,6 +70,11 @@ def parse(argv):
 
     ap = Parser(prog="train_sb3.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    ap.add_argument("--residual", choices=("pi", "none"), default="pi",
+                    help="pi: the action corrects the paper's tracking PI (envs/residual.py); none: the whole law")
+    ap.add_argument("--residual-scale", type=float, default=0.25, help="the largest correction, duty")
+    ap.add_argument("--gamma", type=float, default=0.99, help="discount per 10 ms step")
+    ap.add_argument("--log-std", type=float, default=-1.0, help="initial log standard deviation of PPO's actions")
     ap.add_argument("--steps", type=int, default=30_000_000, help="environment steps at most")
     ap.add_argument("--minutes", type=float, default=25.0, help="training wall time at most")
     ap.add_argument("--envs", type=int, default=64, help="joints in the batched training env")
@@ -67,6 +88,8 @@ def parse(argv):
     ap.add_argument("--quick", action="store_true", help="a smoke test: 30 k steps, short evaluations")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default runs/train-sb3)")
     ap.add_argument("--docs", type=Path, metavar="PAGE.md", help="also write the results page")
+    ap.add_argument("--ship", action="store_true",
+                    help="also write the policy to controllers/tuned/residual-pi-ppo.npz (the package's policy)")
     argv = list(argv)
     if "--quick" in argv:  # shorter defaults; flags given explicitly still win
         ap.set_defaults(steps=30_000, minutes=1.0, envs=16, episode_s=3.0, held_out=2, threads=1)
@@ -78,6 +101,10 @@ def parse(argv):
         for name in ("minutes", "episode_s"):
             if not getattr(args, name) > 0:
                 raise UserError(f"--{name.replace('_', '-')} must be > 0")
+        if not 0 < args.residual_scale <= 1:
+            raise UserError("--residual-scale must be a duty in (0, 1]")
+        if not 0 < args.gamma <= 1:
+            raise UserError("--gamma must be in (0, 1]")
         if args.cma_policy is not None:
             from smajoint_mj.cli.env import load_policy_params
 
@@ -88,16 +115,32 @@ def parse(argv):
     return args
 
 
-def make_model(algo: str, venv, seed: int):
+def policy_env(args) -> dict:
+    """The env options of the policy: what it observes and how it acts (with ``--residual pi``: a
+    correction of the tracking PI, whose duties it also observes)."""
+    residual = {} if args.residual == "none" else {"residual": args.residual, "residual_scale": args.residual_scale}
+    return {**POLICY_ENV, **residual}
+
+
+def make_model(args, venv):
+    """PPO (or SAC) with a 64 x 64 actor; with a residual its last layer at zero, so that the untrained
+    policy is the base controller (:func:`smajoint_mj.envs.sb3.zero_correction`)."""
     import stable_baselines3 as sb3
 
-    if algo == "ppo":
-        return sb3.PPO("MlpPolicy", venv, n_steps=256, batch_size=4096, n_epochs=5, learning_rate=3e-4,
-                       gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, seed=seed, device="cpu",
-                       policy_kwargs={"net_arch": [64, 64], "log_std_init": -1.0}, verbose=0)
-    return sb3.SAC("MlpPolicy", venv, buffer_size=1_000_000, batch_size=512, learning_starts=10_000,
-                   train_freq=1, gradient_steps=1, gamma=0.99, seed=seed, device="cpu",
-                   policy_kwargs={"net_arch": [64, 64]}, verbose=0)
+    from smajoint_mj.envs.sb3 import zero_correction
+
+    if args.algo == "ppo":
+        model = sb3.PPO("MlpPolicy", venv, n_steps=256, batch_size=4096, n_epochs=5, learning_rate=3e-4,
+                        gamma=args.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, seed=args.seed,
+                        device="cpu", policy_kwargs={"net_arch": [64, 64], "log_std_init": args.log_std},
+                        verbose=0)
+    else:
+        model = sb3.SAC("MlpPolicy", venv, buffer_size=1_000_000, batch_size=512, learning_starts=10_000,
+                        train_freq=1, gradient_steps=1, gamma=args.gamma, seed=args.seed, device="cpu",
+                        policy_kwargs={"net_arch": [64, 64]}, verbose=0)
+    if args.residual != "none":
+        zero_correction(model)
+    return model
 
 
 def train(args, out: Path) -> tuple[dict, dict]:
@@ -108,10 +151,10 @@ def train(args, out: Path) -> tuple[dict, dict]:
     from smajoint_mj.envs.sb3 import JointSB3VecEnv, export_policy
 
     torch.set_num_threads(args.threads)
-    env_config = {**POLICY_ENV, "reference": "random", "episode_s": args.episode_s, "randomize": True}
+    env_config = {**policy_env(args), "reference": "random", "episode_s": args.episode_s, "randomize": True}
     venv = VecMonitor(JointSB3VecEnv(args.envs, **env_config))
     venv.seed(args.seed * 1000)  # sub-env streams seed*1000 + i: never learn_policy's held-out ones
-    model = make_model(args.algo, venv, args.seed)
+    model = make_model(args, venv)
     deadline = time.perf_counter() + 60.0 * args.minutes
     t0 = time.perf_counter()
 
@@ -131,8 +174,8 @@ def train(args, out: Path) -> tuple[dict, dict]:
 
     model.learn(total_timesteps=args.steps, callback=Progress())
     wall = time.perf_counter() - t0
-    info = {"algo": args.algo, "steps": int(model.num_timesteps), "train_wall_s": wall, "envs": args.envs,
-            "threads": args.threads}
+    info = {"algo": args.algo, "residual": args.residual, "steps": int(model.num_timesteps), "train_wall_s": wall,
+            "envs": args.envs, "threads": args.threads}
     model.save(out / "model.zip")
     export_policy(model, out / "policy.npz", env_config, info)
     venv.close()
@@ -154,10 +197,11 @@ def compare(args, gains: dict, policy_path: Path) -> list[dict]:
     from controllers.registry import make_controller
     from smajoint_mj.envs.learned import load_policy
     from smajoint_mj.envs.policies import FeedbackPolicy, evaluate
+    from smajoint_mj.envs.residual import base_gains
 
     mlp, sb3_env, _ = load_policy(policy_path)
-    obs_keys = ("observer", "history", "history_stride", "normalize", "action")
-    sb3_kwargs = {k: sb3_env[k] for k in obs_keys if k in sb3_env}
+    sb3_kwargs = {k: sb3_env[k] for k in POLICY_KEYS if k in sb3_env}
+    base = base_gains(sb3_kwargs.get("residual_gains")) if sb3_kwargs.get("residual") else None
 
     def safe_bias(n):  # one controller per episode: its static model takes one reference at a time
         ctrls = [make_controller("safe-bias-pi") for _ in range(n)]  # designed on the nominal model
@@ -180,25 +224,28 @@ def compare(args, gains: dict, policy_path: Path) -> list[dict]:
             "safe-bias-pi": evaluate(safe_bias, seeds, kwargs, duties=True),
             "SB3": evaluate(lambda n: (lambda obs, dt: mlp(obs)), seeds, {**kwargs, **sb3_kwargs}),
         }
+        if base is not None:  # the residual's base controller alone: what the correction adds
+            results["base alone"] = evaluate(lambda n: FeedbackPolicy(**base, n=n), seeds, kwargs, duties=True)
         row = {"reference": label}
         for col, r in results.items():
             row[col] = {"return": float(r["return"].mean()), "rmse_deg": float(r["rmse_deg"].mean()),
                         "ended_early": int(r["terminated"].sum())}
         rows.append(row)
         print(f"{label:40s} " + "  ".join(f"{c} {row[c]['return']:9.2f} / {row[c]['rmse_deg']:5.2f} deg"
-                                          for c in COLUMNS), flush=True)
+                                          for c in COLUMNS if c in row), flush=True)
     return rows
 
 
 def comparison_table(rows: list[dict]) -> str:
     from smajoint_mj.io.results_page import table
 
-    header = ["reference", *[f"{c}: return / RMSE" for c in COLUMNS]]
+    columns = [c for c in COLUMNS if c in rows[0]]
+    header = ["reference", *[f"{c}: return / RMSE" for c in columns]]
     body = []
     for row in rows:
-        best = max(COLUMNS, key=lambda c: row[c]["return"])
+        best = max(columns, key=lambda c: row[c]["return"])
         cells = []
-        for c in COLUMNS:
+        for c in columns:
             cell = f"{row[c]['return']:.2f} / {row[c]['rmse_deg']:.2f} deg"
             cell += f" ({row[c]['ended_early']} ended early)" if row[c]["ended_early"] else ""
             cells.append(f"**{cell}**" if c == best else cell)
@@ -220,7 +267,8 @@ def worst_table() -> str:
 
 
 def main(argv=None) -> int:
-    args = parse(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse(argv)
     if args is None:
         return 2
     try:
@@ -242,23 +290,74 @@ def main(argv=None) -> int:
     write_text_atomic(out / "train.json", json.dumps({
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "cma_gains"},
         "env": env_config, "cma_gains": gains, **info, "comparison": rows, "wall_s": wall}, indent=2) + "\n")
+    if args.ship:
+        ship(out / "policy.npz")
     if args.docs is not None:
-        write_docs(args, info, gains, rows, wall)
-    print(f"\nwrote {out}/ (policy.npz, model.zip, train.json){' and ' + str(args.docs) if args.docs else ''}")
+        write_docs(args, argv, info, gains, rows, wall)
+    for line in verdict(rows):
+        print(line)
+    written = ["policy.npz", "model.zip", "train.json"]
+    print(f"\nwrote {out}/ ({', '.join(written)})" + (", controllers/tuned/residual-pi-ppo.npz" if args.ship else "")
+          + (f" and {args.docs}" if args.docs else ""))
     return 0
 
 
-def write_docs(args, info: dict, gains: dict, rows: list[dict], wall: float) -> None:
+def ship(policy: Path) -> None:
+    """The run's policy as the package's (whole or absent)."""
+    from smajoint_mj.core.files import atomic_path
+    from smajoint_mj.envs.learned import SHIPPED_POLICY
+
+    with atomic_path(SHIPPED_POLICY) as tmp:
+        Path(tmp).write_bytes(policy.read_bytes())
+
+
+def verdict(rows: list[dict]) -> list[str]:
+    """One line per row: how the SB3 policy compares with the paper's PI and with safe-bias-pi (return, RMSE)."""
+    lines = []
+    for row in rows:
+        parts = []
+        for other in ("paper PI", "safe-bias-pi"):
+            a, b = row["SB3"], row[other]
+            dr, de = a["return"] - b["return"], a["rmse_deg"] - b["rmse_deg"]
+            word = "beats" if dr > 0 and de < 0 else ("loses to" if dr < 0 and de > 0 else "splits with")
+            parts.append(f"{word} {other} (return {dr:+.2f}, RMSE {de:+.2f} deg)")
+        lines.append(f"{row['reference']}: SB3 " + "; ".join(parts))
+    return lines
+
+
+def docs_command(argv: list[str]) -> str:
+    """The command line of the run, without its output folder (a run's own choice, not a result's)."""
+    shown, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a == "--out":
+            skip = True
+            continue
+        if not a.startswith("--out="):
+            shown.append(a)
+    return " ".join(["python scripts/train_sb3.py", *shown])
+
+
+def write_docs(args, argv: list[str], info: dict, gains: dict, rows: list[dict], wall: float) -> None:
     from smajoint_mj.io.results_page import write_page
 
-    flags = [f for f, on in (("--quick", args.quick), (f"--algo {args.algo}", args.algo != "ppo")) if on]
-    command = " ".join(["python scripts/train_sb3.py", *flags, f"--docs {args.docs}"])
     gains_text = ", ".join(f"{k} = {v:.4g}" for k, v in gains.items())
+    residual = args.residual != "none"
+    how = (f"The SB3 policy is residual: its action is a correction of at most {args.residual_scale:g} duty per "
+           "side added to the duties of the paper's PI at Section 4.4's tracking gains (kP = 0.3, kI = 0.1, "
+           "one gain set for every reference), which runs inside the policy file's controller; its last layer "
+           "started at zero, so the untrained policy was that PI exactly. `base alone` is that PI without the "
+           "correction (on the sines it is the paper's PI). "
+           if residual else "The SB3 policy is the whole control law (no base controller). ")
+    sb3_vs = "\n".join(f"* {line}" for line in verdict(rows))
     write_page(
-        args.docs, "A learned policy against the paper's PI", command,
+        args.docs, "A learned policy against the paper's PI", docs_command(argv),
         f"{info['algo'].upper()} trained {info['steps']:,d} environment steps in {info['train_wall_s'] / 60:.1f} min "
         f"on {info['envs']} batched joints ({info['threads']} torch thread(s); the whole run with the evaluations "
         f"{wall / 60:.1f} min), on random references of {args.episode_s:g} s with the default domain randomisation. "
+        + how +
         "Each cell is the mean episode return (higher is better) and the mean tracking RMSE over the same "
         "episodes for every policy; the best return of a row is bold. The held-out references run on "
         "randomised plants from seeds the training never drew; the paper's references on the nominal twin. "
@@ -267,6 +366,8 @@ def write_docs(args, info: dict, gains: dict, rows: list[dict], wall: float) -> 
         "model. What the policy observes and how it was trained: the script's docstring and "
         "[learning](../learning.md).",
         comparison_table(rows),
+        "Per row, the SB3 policy against the paper's PI and against safe-bias-pi (differences SB3 minus the "
+        "other: a higher return and a lower RMSE are better):\n\n" + sb3_vs,
         "## The worst policies\n\nEach policy's return on each reference (one episode, seed 100 + its "
         "index; `random` is uniform in the action space). An episode that ends early (a wire above "
         "150 degC) is charged the worst step's cost for each step it had left, so none of them gains "

@@ -2,6 +2,11 @@
 plant exactly as it acts in the env, and a policy that needs what a board cannot know is refused."""
 from __future__ import annotations
 
+import csv
+import fnmatch
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -58,8 +63,6 @@ def _policy_file(tmp_path):
 
 
 def _theta(folder):
-    import csv
-
     with open(folder / "step.csv", newline="") as f:
         return np.array([float(r["theta_deg"]) for r in csv.DictReader(f)])
 
@@ -94,3 +97,47 @@ def test_controller_takes_a_policy_file_on_the_emulated_board(tmp_path):
     n = min(len(twin), len(board))
     assert n > 150 and np.ptp(board) > 0.5
     assert np.sqrt(np.mean((twin[:n] - board[:n]) ** 2)) < 0.36  # within one encoder count, RMS
+
+
+# --- the shipped policy: controllers/tuned/residual-pi-ppo.npz (scripts/train_sb3.py --ship) -------------
+def test_the_shipped_policy_is_packaged_and_is_the_residual_of_the_pi():
+    from smajoint_mj.envs.learned import SHIPPED_POLICY
+
+    root = Path(__file__).resolve().parent.parent
+    globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["controllers"]
+    assert any(fnmatch.fnmatch(SHIPPED_POLICY.relative_to(root / "controllers").as_posix(), g) for g in globs)
+    _, env, meta = load_policy(SHIPPED_POLICY)
+    assert env["residual"] == "pi" and env["randomize"] is True  # trained with domain randomisation
+    assert meta["steps"] > 1_000_000 and 0 < meta["train_wall_s"] < 30 * 60  # the documented run's budget
+
+
+def _shipped_run(tmp_path, argv, where, duration="3", columns=("theta_deg", "theta_ref_deg")):
+    from smajoint_mj.cli.main import main
+    from smajoint_mj.envs.learned import SHIPPED_POLICY
+
+    out = tmp_path / where
+    assert main([*argv, "--freq", "0.1", "--duration", duration, "--no-figure", "--controller",
+                 str(SHIPPED_POLICY), "--out", str(out)]) == 0
+    with open(out / "sine.csv", newline="") as f:
+        return {k: np.array([float(r[k]) for r in rows]) for rows in [list(csv.DictReader(f))]
+                for k in columns}
+
+
+def test_the_shipped_policy_runs_through_controller_on_the_twin(tmp_path):
+    """`smajoint sine --controller controllers/tuned/residual-pi-ppo.npz`: it tracks the 0.1 Hz sine, and
+    its correction is not zero (the trained part acts: the duties differ from the base PI's)."""
+    run = _shipped_run(tmp_path, ["sine"], "twin", columns=("theta_deg", "theta_ref_deg", "duty_left", "duty_base_left"))
+    assert len(run["theta_deg"]) == 301
+    assert np.sqrt(np.mean((run["theta_ref_deg"] - run["theta_deg"]) ** 2)) < 5.0  # deg, a cold start included
+    assert np.max(np.abs(run["duty_left"] - run["duty_base_left"])) > 0.01
+
+
+@pytest.mark.avr
+def test_the_shipped_policy_runs_on_the_emulated_board(tmp_path):
+    """The same through the real firmware in simavr (`hil --emulate`, PC-side control): the board reads
+    the twin's angle, tick for tick, within one encoder count RMS."""
+    twin = _shipped_run(tmp_path, ["sine"], "twin", duration="2")
+    board = _shipped_run(tmp_path, ["hil", "--emulate", "sine"], "board", duration="2")
+    n = min(len(twin["theta_deg"]), len(board["theta_deg"]))
+    assert n > 150 and np.ptp(board["theta_deg"]) > 0.5
+    assert np.sqrt(np.mean((twin["theta_deg"][:n] - board["theta_deg"][:n]) ** 2)) < 0.36

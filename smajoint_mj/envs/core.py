@@ -241,6 +241,9 @@ class EnvConfig:
     normalize: bool = False  # observations scaled to about [-1, 1] (OBS_SCALES)
     action: str = "symmetric"  # "symmetric": [-1, 1], 0 = safe_duty; "duty": [0, 1], the duties
     fan_action: bool = False  # a third action: the fan, on at >= the action's middle (else always on, Section 4)
+    residual: str | None = None  # a base controller ("pi"): the action corrects its duties (envs/residual.py)
+    residual_gains: Mapping[str, float] = field(default_factory=dict)  # the base's gains over its defaults
+    residual_scale: float = 0.25  # the largest correction, duty
     random_start: bool = True  # each wire starts held at a duty drawn in [0, safe_duty] (False: cold)
     randomize: Mapping[str, tuple] = field(default_factory=dict)  # checked ranges
     amp_deg: float = 30.0  # random references stay within +-amp (Section 4.4's 30 deg)
@@ -252,9 +255,12 @@ class EnvConfig:
     def make(cls, params: JointParams | None = None, reference: str = "random", episode_s: float | None = None,
              history: int = 4, history_stride: int = 1, observer: bool = False, preview_s=(),
              time_left: bool = False, privileged: bool = False, normalize: bool = False, action: str = "symmetric",
-             fan_action: bool = False, random_start: bool = True, randomize=None, amp_deg: float = 30.0,
+             fan_action: bool = False, residual: str | None = None, residual_gains: Mapping | None = None,
+             residual_scale: float = 0.25, random_start: bool = True, randomize=None, amp_deg: float = 30.0,
              success_rmse_deg: float = 2.0, weights: RewardWeights | Mapping | None = None,
              safety: SafetyLimits | Mapping | None = None, vector: bool = False) -> EnvConfig:
+        from smajoint_mj.envs.residual import check_residual
+
         params = params if params is not None else JointParams()
         if not isinstance(params, JointParams):
             params = JointParams().with_overrides(dict(params), origin="params")
@@ -273,6 +279,9 @@ class EnvConfig:
             raise ParamError(f"preview_s must be positive times in s, got {preview_s!r}")
         if action not in ACTIONS:
             raise ParamError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
+        residual, residual_gains, residual_scale = check_residual(residual, residual_gains, residual_scale)
+        if residual is not None and action != "symmetric":
+            raise ParamError(f"residual: the action is a correction in [-1, 1] (action='symmetric'), not {action!r}")
         if not (0 < amp_deg <= 90):
             raise ParamError(f"amp_deg must be in (0, 90], got {amp_deg!r}")
         if not (math.isfinite(success_rmse_deg) and success_rmse_deg > 0):
@@ -284,7 +293,8 @@ class EnvConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):  # costs >= 0: the bound needs it
                 raise ParamError(f"{name} must be a finite number >= 0, got {v!r}")
         return cls(params, reference, episode_s, int(history), int(history_stride), bool(observer), preview,
-                   bool(time_left), bool(privileged), bool(normalize), action, bool(fan_action), bool(random_start),
+                   bool(time_left), bool(privileged), bool(normalize), action, bool(fan_action), residual,
+                   residual_gains, residual_scale, bool(random_start),
                    check_ranges(params, ranges, vector), float(amp_deg), float(success_rmse_deg), weights, safety)
 
     def substeps(self, p: JointParams) -> int:
@@ -335,11 +345,16 @@ def check_actions(actions, low: np.ndarray, high: np.ndarray, n: int | None) -> 
     return a
 
 
-def to_duties(a: np.ndarray, cfg: EnvConfig, zero_duty: float) -> tuple[np.ndarray, np.ndarray]:
+def to_duties(a: np.ndarray, cfg: EnvConfig, zero_duty: float,
+              base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(duties (n, 2), fan on (n,)) of checked actions (n, dim). Symmetric: a = 0 is ``zero_duty``,
-    -1 is off, 1 full duty, linear on each side of 0."""
+    -1 is off, 1 full duty, linear on each side of 0. Residual (``cfg.residual``): ``base`` (n, 2)
+    is the base controller's duties and a the correction, ``clip(base + residual_scale a, 0, 1)``."""
     a = np.atleast_2d(a)
-    if cfg.action == "symmetric":
+    if cfg.residual is not None:
+        duties = np.clip(base + cfg.residual_scale * a[:, :2], 0.0, 1.0)
+        fan = a[:, 2] >= 0.0 if cfg.fan_action else np.ones(len(a), bool)
+    elif cfg.action == "symmetric":
         u = a[:, :2]
         duties = np.where(u >= 0.0, zero_duty + u * (1.0 - zero_duty), zero_duty * (1.0 + u))
         fan = a[:, 2] >= 0.0 if cfg.fan_action else np.ones(len(a), bool)
@@ -349,11 +364,14 @@ def to_duties(a: np.ndarray, cfg: EnvConfig, zero_duty: float) -> tuple[np.ndarr
     return duties, fan
 
 
-def to_actions(duties, cfg: EnvConfig, zero_duty: float) -> np.ndarray:
+def to_actions(duties, cfg: EnvConfig, zero_duty: float, base: np.ndarray | None = None) -> np.ndarray:
     """The actions (float32, in the space) that ask for ``duties`` (..., 2) with the fan on: the inverse of
-    :func:`to_duties`, for policies that compute duties (the paper's PI, ``FeedbackPolicy``)."""
+    :func:`to_duties`, for policies that compute duties (the paper's PI, ``FeedbackPolicy``); residual:
+    the correction from ``base``, clipped to the bound."""
     d = np.clip(np.asarray(duties, float), 0.0, 1.0)
-    if cfg.action == "symmetric":
+    if cfg.residual is not None:
+        a, fan = (d - base) / cfg.residual_scale, 1.0
+    elif cfg.action == "symmetric":
         a = np.where(d >= zero_duty, (d - zero_duty) / (1.0 - zero_duty), d / zero_duty - 1.0)
         fan = 1.0
     else:
@@ -392,6 +410,7 @@ def observation_names(cfg: EnvConfig) -> list[str]:
     names = ["theta_deg", "theta_ref_deg"] + [preview_name(t) for t in cfg.preview_s]
     names += [f"theta_deg_prev{j}" for j in range(1, h + 1)]
     names += [f"duty_{side}_prev{j}" for j in range(1, h + 1) for side in ("left", "right")]
+    names += ["duty_base_left", "duty_base_right"] if cfg.residual is not None else []
     names += list(ESTIMATED) if cfg.observer else []
     names += ["time_left"] if cfg.time_left else []
     return names + (list(PRIVILEGED) if cfg.privileged else [])
@@ -428,6 +447,7 @@ class Episodes:
 
     def __init__(self, cfg: EnvConfig, n: int) -> None:
         from smajoint_mj.envs.observer import WireObserver
+        from smajoint_mj.envs.residual import ResidualBase
 
         self.cfg, self.n = cfg, n
         span = cfg.history * cfg.history_stride
@@ -446,6 +466,7 @@ class Episodes:
         self.worst_cost = np.zeros(n)  # c_max of each sub-env's episode (worst_step_cost)
         self.zero_duty = safe_duty(cfg.params)  # of the design model: the action's meaning never depends on a draw
         self.observer = WireObserver(cfg.params, n) if cfg.observer else None
+        self.base = ResidualBase(cfg.residual_gains, n) if cfg.residual is not None else None
         self.low, self.high = observation_bounds(cfg)
         self.offset, self.scale = observation_scaling(cfg)
 
@@ -486,6 +507,23 @@ class Episodes:
         self.ref_now[i] = self.refs[i](0.0)
         if self.observer is not None:
             self.observer.start(i, self.init_duty[i])
+        if self.base is not None:
+            self.base.start(i)
+
+    def measure(self, mask: np.ndarray, theta_deg: np.ndarray, dt: float) -> None:
+        """The angle measured at the present tick (after :meth:`start` or :meth:`advance`) for sub-envs
+        ``mask``: the residual's base controller computes its duties for the coming step from it and
+        the present reference. Once per tick (the base integrates); nothing without ``residual``."""
+        if self.base is not None:
+            self.base.measure(mask, self.ref_now - np.asarray(theta_deg, float), dt)
+
+    def duties(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`to_duties` of checked actions (N, dim) at the present tick (with the base's duties)."""
+        return to_duties(a, self.cfg, self.zero_duty, None if self.base is None else self.base.duty)
+
+    def actions(self, duties) -> np.ndarray:
+        """:func:`to_actions`: the actions (N, dim) that ask for ``duties`` (N, 2) at the present tick."""
+        return to_actions(duties, self.cfg, self.zero_duty, None if self.base is None else self.base.duty)
 
     def observe(self, theta_deg: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
         """(N, dim) float32 observations at the present tick (before the histories move on)."""
@@ -495,6 +533,8 @@ class Episodes:
             parts.append(np.array([[self.refs[i](float(self.k[i] * self.period[i] + t)) for t in cfg.preview_s]
                                    for i in range(self.n)]))
         parts += [self.theta_hist[:, s - 1::s], self.duty_hist[:, s - 1::s].reshape(self.n, -1)]
+        if self.base is not None:
+            parts.append(self.base.duty)
         if self.observer is not None:
             parts.append(self.observer.estimate())
         if cfg.time_left:

@@ -32,8 +32,6 @@ from smajoint_mj.envs.core import (
     bundle_power_w,
     check_actions,
     observation_names,
-    to_actions,
-    to_duties,
 )
 from smajoint_mj.envs.observer import held_temperature_k, hold_wires
 from smajoint_mj.sim.joint import SimJoint
@@ -198,6 +196,7 @@ class JointEnv(gym.Env):
         hold_wires(joint.state.array, joint.wires.constants.array, held_temperature_k(params, self.episodes.init_duty[0]))
         self._theta_deg = math.degrees(self.plant.read().theta_rad)
         self.episodes.start(0, self._theta_deg)
+        self.episodes.measure(np.array([True]), np.array([self._theta_deg]), float(self.episodes.period[0]))
         self._episode += 1
         self._return = 0.0
         self._over = None
@@ -207,8 +206,8 @@ class JointEnv(gym.Env):
         if self._over is not None:
             raise EpisodeOver(f"step() after {self._over}: call reset() first")
         a = check_actions(action, self.action_space.low, self.action_space.high, None)
-        duties, fan = to_duties(a[None, :], self.cfg, self.zero_duty)
         ep, plant, joint = self.episodes, self.plant, self.plant.joint
+        duties, fan = ep.duties(a[None, :])
         if self.rrd is not None:
             self._record(duties[0], bool(fan[0]))
         plant.write(float(duties[0, 0]), float(duties[0, 1]), bool(fan[0]))  # quantised to 8 bits
@@ -218,6 +217,7 @@ class JointEnv(gym.Env):
         theta_prev = self._theta_deg
         self._theta_deg = math.degrees(plant.read().theta_rad)
         ep.advance(np.array([True]), np.array([theta_prev]), duties[None, :])
+        ep.measure(np.array([True]), np.array([self._theta_deg]), float(ep.period[0]))
         temps = joint.state.temp - ZERO_C_K
         theta_true = math.degrees(joint.theta_rad)
         r, term, trunc, err, terms = ep.outcome(np.array([True]), np.array([self._theta_deg]), np.array([energy]),
@@ -232,8 +232,9 @@ class JointEnv(gym.Env):
         return self._observe(), float(r[0]), bool(term[0]), bool(trunc[0]), info
 
     def action_for_duties(self, duties) -> np.ndarray:
-        """The action that asks for ``duties`` (2,) (fan on): for policies that compute duties."""
-        return to_actions(duties, self.cfg, self.zero_duty)
+        """The action that asks for ``duties`` (2,) (fan on): for policies that compute duties
+        (with ``residual``: the correction from the base's duties of the present step)."""
+        return self.episodes.actions(np.asarray(duties, float)[None, :])[0]
 
     def render(self):
         if self.render_mode != "rgb_array" or self.plant is None:

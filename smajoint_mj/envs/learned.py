@@ -24,7 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from smajoint_mj.core.params import JointParams, ParamError
-from smajoint_mj.envs.core import EnvConfig, Episodes, to_duties
+from smajoint_mj.envs.core import EnvConfig, Episodes
+
+# The policy the package ships: PPO's residual on the paper's tracking PI (scripts/train_sb3.py --ship;
+# docs/results/learning.md). In a wheel it lies in the controllers package, beside the tuned gains.
+SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "controllers" / "tuned" / "residual-pi-ppo.npz"
 
 ACTIVATIONS = {"Tanh": np.tanh, "ReLU": lambda x: np.maximum(x, 0.0), "Identity": lambda x: x}
 # what a controller cannot know: the reference's future, the episode's length, the true state
@@ -102,11 +106,16 @@ class LearnedController:
             ep.start(0, float(theta_deg))
             self._started = True
         ep.ref_now[0] = float(theta_ref_deg)
+        ep.measure(np.array([True]), theta, dt)  # a residual policy's base controller: its duties for this tick
         action = self.policy(ep.observe(theta))
-        duties, _ = to_duties(action, self.cfg, ep.zero_duty)
+        duties, _ = ep.duties(action)  # residual: base + correction, as in training
         duties = self.quantize(duties)  # what the history and the observer see: the duties applied
         ep.advance(np.array([True]), theta, duties)  # the histories and the observer move on
         return float(duties[0, 0]), float(duties[0, 1])
 
     def terms(self) -> dict[str, float]:
-        return {}
+        """A residual policy's base duties of the last update (the correction is the applied duty minus them)."""
+        base = self.episodes.base
+        if base is None:
+            return {}
+        return {"duty_base_left": float(base.duty[0, 0]), "duty_base_right": float(base.duty[0, 1])}

@@ -39,18 +39,32 @@ class FeedbackPolicy:
         for side in (self.pi.left, self.pi.right):
             side.integral = np.where(keep, side.integral, 0.0)
         self.prev_error = np.where(keep, getattr(self, "prev_error", np.nan), np.nan)
+        self.last = np.where(keep[:, None], getattr(self, "last", 0.0), 0.0)  # the duties of the last update
 
     def __call__(self, obs: np.ndarray, dt: float) -> np.ndarray:
         """Duties (n, 2) for observations (n, dim) (or one observation (dim,))."""
         single = obs.ndim == 1
         obs = np.atleast_2d(obs).astype(float)
-        e = obs[:, 1] - obs[:, 0]  # theta_ref - theta (deg)
+        out = self.duties(obs[:, 1] - obs[:, 0], dt)  # theta_ref - theta (deg)
+        return out[0] if single else out
+
+    def duties(self, error_deg: np.ndarray, dt, mask: np.ndarray | None = None) -> np.ndarray:
+        """Duties (n, 2) for the errors ``theta_ref - theta`` (n,) in deg, one period ``dt`` on. With
+        ``mask``, only those members move on: the others keep their state (and get their last duties)."""
+        e = np.asarray(error_deg, float)
+        left, right = self.pi.left, self.pi.right
+        kept = None if mask is None else (left.integral, right.integral, self.prev_error, self.last)
         de = np.where(np.isnan(self.prev_error), 0.0, (e - self.prev_error) / dt)
         self.prev_error = e
         kd_de = self.kd * de
-        out = np.column_stack([self.pi.left.update(e, dt, self.bias + kd_de),
-                               self.pi.right.update(-e, dt, self.bias - kd_de)])
-        return out[0] if single else out
+        out = np.column_stack([left.update(e, dt, self.bias + kd_de), right.update(-e, dt, self.bias - kd_de)])
+        if kept is not None:
+            m = np.asarray(mask, bool)
+            left.integral, right.integral = np.where(m, left.integral, kept[0]), np.where(m, right.integral, kept[1])
+            self.prev_error = np.where(m, self.prev_error, kept[2])
+            out = np.where(m[:, None], out, kept[3])
+        self.last = out
+        return out
 
 
 def rollout(env, policy, seed: int | None = None, options: dict | None = None) -> dict:

@@ -170,3 +170,18 @@ def export_policy(model, path, env_config: dict, meta: dict | None = None):
             acts[-1] = type(layer).__name__  # the activation after the last linear layer
     acts[-1] = squash
     return save_policy(path, MlpPolicy(weights, biases, acts), env_config, meta)
+
+
+def zero_correction(model) -> None:
+    """Set the actor's last layer of ``model`` (PPO/A2C's ``action_net``, SAC's ``mu``) to zero, so that its
+    mean action is 0 for every observation: with ``residual`` (:mod:`smajoint_mj.envs.residual`) the
+    untrained policy is then the base controller exactly, and training starts from a tracking policy."""
+    import torch
+
+    policy = model.policy
+    head = policy.actor.mu if hasattr(policy, "actor") and hasattr(policy.actor, "mu") else getattr(policy, "action_net", None)
+    if not isinstance(head, torch.nn.Linear):
+        raise ValueError(f"zero_correction: no linear output layer in {type(policy).__name__}")
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.zero_()

@@ -30,8 +30,6 @@ from smajoint_mj.envs.core import (
     bundle_power_w,
     check_actions,
     observation_names,
-    to_actions,
-    to_duties,
 )
 from smajoint_mj.envs.observer import held_temperature_k, hold_wires
 from smajoint_mj.sim.plant import BatchPlant
@@ -172,7 +170,7 @@ class JointVectorEnv(VectorEnv):
         ep, joint = self.episodes, self.joint
         resetting = self._done.copy()  # NEXT_STEP: they reset now, their action is ignored
         stepping = ~resetting
-        commands, fan = to_duties(a, self.cfg, self.zero_duty)
+        commands, fan = ep.duties(a)
         commands[resetting] = 0.0  # a sub-env that resets this step is not driven
         self.plant.write(commands[:, 0], commands[:, 1], fan.astype(float))  # 8 bits, at once
         duties = joint.wires.duty.reshape(n, 2).copy()
@@ -183,6 +181,7 @@ class JointVectorEnv(VectorEnv):
         theta_true = joint.theta_rad
         self._theta_deg = np.degrees(self.plant.read().theta_rad)
         ep.advance(stepping, theta_prev, duties)
+        ep.measure(stepping, self._theta_deg, float(ep.period[0]))
         temps = joint.wires.state.temp.reshape(n, 2) - ZERO_C_K
         r, term, trunc, err, terms = ep.outcome(stepping, self._theta_deg, energy, temps, np.degrees(theta_true))
         infos = {"error_deg": err, "energy_j": energy, "theta_true_deg": np.degrees(theta_true),
@@ -194,8 +193,9 @@ class JointVectorEnv(VectorEnv):
         return self._observe(), r, term, trunc, infos
 
     def action_for_duties(self, duties) -> np.ndarray:
-        """The actions (N, dim) that ask for ``duties`` (N, 2) (fan on): for policies that compute duties."""
-        return to_actions(duties, self.cfg, self.zero_duty)
+        """The actions (N, dim) that ask for ``duties`` (N, 2) (fan on): for policies that compute duties
+        (with ``residual``: the corrections from the base's duties of the present step)."""
+        return self.episodes.actions(duties)
 
     def close_extras(self, **kwargs) -> None:
         self.plant.close()  # zero duty
@@ -221,6 +221,7 @@ class JointVectorEnv(VectorEnv):
         for i in idx:
             self._theta_deg[i] = np.degrees(theta[i])
             ep.start(i, self._theta_deg[i])
+        ep.measure(mask, self._theta_deg, float(ep.period[0]))
         return {"reference": kinds, "_reference": mask.copy()}
 
     def _observe(self) -> np.ndarray:
