@@ -42,7 +42,8 @@ def test_dt_render_fps_and_the_registered_time_limit():
     assert truncs == [False] * 19 + [True]
 
 
-@pytest.mark.parametrize("kwargs", [{}, OPTIONS, {"normalize": True, "fan_action": True}, {"action": "duty"}])
+@pytest.mark.parametrize("kwargs", [{}, OPTIONS, {"normalize": True, "fan_action": True}, {"action": "duty"},
+                                    {"residual": "pi", "normalize": True, "observer": True}])
 def test_gymnasium_check_env_without_a_warning(kwargs):
     env = gym.make(ENV_ID, episode_s=1.0, **kwargs)
     with warnings.catch_warnings():

@@ -41,7 +41,7 @@ def test_sb3_check_env_passes_without_warnings():
     from stable_baselines3.common.env_checker import check_env
 
     for kwargs in ({}, {"observer": True, "preview_s": (0.5, 1.0), "history": 8, "history_stride": 25,
-                        "time_left": True, "normalize": True}):
+                        "time_left": True, "normalize": True}, {"residual": "pi", "normalize": True}):
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # any warning fails the test
             check_env(gym.make(ENV_ID, **kwargs))
