@@ -15,7 +15,7 @@ around it tracks, where a policy from scratch explores near full duty and overhe
 observation then also holds the base's duties for the coming step (``duty_base_left``,
 ``duty_base_right``).
 
-The base (:data:`BASES`): ``"pi"`` is :class:`~smajoint_mj.envs.policies.FeedbackPolicy`, the
+The base (:data:`BASES`): ``"pi"`` is :class:`~smajoint_mj.envs.feedback.FeedbackPolicy`, the
 paper's antagonistic PI (Section 3.3, Eq. 17-18) at Section 4.4's tracking gains (kP = 0.3,
 kI = 0.1) unless ``residual_gains`` says otherwise (``kp``, ``ki``, ``kd``, ``bias``: the
 CMA-ES example's four numbers). It is one gain set for every reference: a controller does not
@@ -34,7 +34,7 @@ import numpy as np
 
 from controllers import PI_PRESETS
 from smajoint_mj.core.params import ParamError
-from smajoint_mj.envs.policies import FeedbackPolicy
+from smajoint_mj.envs.feedback import FeedbackPolicy
 
 BASES = {"pi": "the paper's antagonistic PI (Section 3.3) at Section 4.4's tracking gains"}
 GAINS = ("kp", "ki", "kd", "bias")  # FeedbackPolicy's
