@@ -62,6 +62,9 @@ POLICY_ENV = {"observer": True, "history": 8, "history_stride": 10, "normalize":
 POLICY_KEYS = ("observer", "history", "history_stride", "normalize", "action", "residual", "residual_gains",
                "residual_scale")
 PAPER_REFERENCES = ("staircase", "sine-0.05", "sine-0.1")
+# validation references: seeds seed * 1000 + 500 + m, apart from the training streams (seed * 1000 + i, i < --envs)
+# and from the held-out ones (learn_policy.HELD_OUT_SEED + ...)
+VALIDATION_SEED = 500
 COLUMNS = ("paper PI", "CMA-ES example", "safe-bias-pi", "base alone", "SB3")
 
 
@@ -70,8 +73,9 @@ def parse(argv):
 
     ap = Parser(prog="train_sb3.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    ap.add_argument("--residual", choices=("pi", "none"), default="pi",
-                    help="pi: the action corrects the paper's tracking PI (envs/residual.py); none: the whole law")
+    ap.add_argument("--residual", choices=("pi", "cma", "none"), default="pi",
+                    help="pi: the action corrects the paper's tracking PI (envs/residual.py); cma: the CMA-ES "
+                         "example's PI; none: the policy is the whole law")
     ap.add_argument("--residual-scale", type=float, default=0.25, help="the largest correction, duty")
     ap.add_argument("--gamma", type=float, default=0.99, help="discount per 10 ms step")
     ap.add_argument("--log-std", type=float, default=-1.0, help="initial log standard deviation of PPO's actions")
@@ -83,6 +87,10 @@ def parse(argv):
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1: the env steps on the other core; more oversubscribe a loaded machine)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--validate", type=int, default=16,
+                    help="validation references (training's distribution, own seeds): the best policy on them is kept "
+                         "(0: the last)")
+    ap.add_argument("--validate-every", type=int, default=10, help="rollouts between two validations")
     ap.add_argument("--cma-policy", type=Path, metavar="FILE.toml",
                     help="the CMA-ES example's gains (scripts/learn_policy.py's policy.toml; default: run its search)")
     ap.add_argument("--quick", action="store_true", help="a smoke test: 30 k steps, short evaluations")
@@ -92,15 +100,17 @@ def parse(argv):
                     help="also write the policy to controllers/tuned/residual-pi-ppo.npz (the package's policy)")
     argv = list(argv)
     if "--quick" in argv:  # shorter defaults; flags given explicitly still win
-        ap.set_defaults(steps=30_000, minutes=1.0, envs=16, episode_s=3.0, held_out=2, threads=1)
+        ap.set_defaults(steps=30_000, minutes=1.0, envs=16, episode_s=3.0, held_out=2, threads=1, validate=2)
     try:
         args = ap.parse_args(argv)
-        for name in ("steps", "envs", "held_out", "threads"):
+        for name in ("steps", "envs", "held_out", "threads", "validate_every"):
             if getattr(args, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be >= 1")
         for name in ("minutes", "episode_s"):
             if not getattr(args, name) > 0:
                 raise UserError(f"--{name.replace('_', '-')} must be > 0")
+        if args.validate < 0:
+            raise UserError("--validate must be >= 0")
         if not 0 < args.residual_scale <= 1:
             raise UserError("--residual-scale must be a duty in (0, 1]")
         if not 0 < args.gamma <= 1:
@@ -115,11 +125,13 @@ def parse(argv):
     return args
 
 
-def policy_env(args) -> dict:
+def policy_env(args, cma: dict | None = None) -> dict:
     """The env options of the policy: what it observes and how it acts (with ``--residual pi``: a
-    correction of the tracking PI, whose duties it also observes)."""
-    residual = {} if args.residual == "none" else {"residual": args.residual, "residual_scale": args.residual_scale}
-    return {**POLICY_ENV, **residual}
+    correction of the tracking PI, whose duties it also observes; ``cma``: of the CMA-ES example's gains)."""
+    if args.residual == "none":
+        return dict(POLICY_ENV)
+    gains = {"residual_gains": dict(cma)} if args.residual == "cma" else {}
+    return {**POLICY_ENV, "residual": "pi", **gains, "residual_scale": args.residual_scale}
 
 
 def make_model(args, venv):
@@ -143,7 +155,7 @@ def make_model(args, venv):
     return model
 
 
-def train(args, out: Path) -> tuple[dict, dict]:
+def train(args, out: Path, cma: dict) -> tuple[dict, dict]:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor
@@ -151,17 +163,47 @@ def train(args, out: Path) -> tuple[dict, dict]:
     from smajoint_mj.envs.sb3 import JointSB3VecEnv, export_policy
 
     torch.set_num_threads(args.threads)
-    env_config = {**policy_env(args), "reference": "random", "episode_s": args.episode_s, "randomize": True}
+    env_config = {**policy_env(args, cma), "reference": "random", "episode_s": args.episode_s, "randomize": True}
     venv = VecMonitor(JointSB3VecEnv(args.envs, **env_config))
     venv.seed(args.seed * 1000)  # sub-env streams seed*1000 + i: never learn_policy's held-out ones
     model = make_model(args, venv)
     deadline = time.perf_counter() + 60.0 * args.minutes
     t0 = time.perf_counter()
+    seeds = [args.seed * 1000 + VALIDATION_SEED + m for m in range(args.validate)]
+    val_env = {**{k: env_config[k] for k in POLICY_KEYS if k in env_config},
+               "reference": "random", "episode_s": args.episode_s, "randomize": True}
 
     class Progress(BaseCallback):
+        """Prints the progress, stops at the deadline, and keeps the policy that did best on the validation set."""
+
         def __init__(self):
             super().__init__()
-            self.next_print = 0
+            self.next_print, self.rollouts, self.history = 0, 0, []
+            self.best, self.best_state = -np.inf, None
+
+        def _validate(self) -> None:
+            import copy
+
+            from smajoint_mj.envs.policies import evaluate
+
+            def act(obs, dt):
+                return self.model.predict(obs, deterministic=True)[0]
+
+            score = float(evaluate(lambda n: act, seeds, val_env)["return"].mean())
+            self.history.append([int(self.num_timesteps), score])
+            if score > self.best:
+                self.best, self.best_state = score, copy.deepcopy(self.model.policy.state_dict())
+            print(f"steps {self.num_timesteps:>10,d}  validation return {score:9.2f}  (best {self.best:.2f}; "
+                  f"{time.perf_counter() - t0:.0f} s)", flush=True)
+
+        def _on_training_start(self) -> None:
+            if seeds:
+                self._validate()  # the untrained policy (with a residual: its base controller)
+
+        def _on_rollout_end(self) -> None:
+            self.rollouts += 1
+            if seeds and self.rollouts % args.validate_every == 0 and time.perf_counter() < deadline:
+                self._validate()
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next_print:
@@ -172,14 +214,24 @@ def train(args, out: Path) -> tuple[dict, dict]:
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
             return time.perf_counter() < deadline
 
-    model.learn(total_timesteps=args.steps, callback=Progress())
+    progress = Progress()
+    model.learn(total_timesteps=args.steps, callback=progress)
     wall = time.perf_counter() - t0
+    kept = None
+    if seeds:
+        progress._validate()  # the last policy
+        best_steps = max(progress.history, key=lambda h: h[1])[0]
+        model.policy.load_state_dict(progress.best_state)
+        kept = {"steps": best_steps, "validation_return": progress.best, "history": progress.history}
     info = {"algo": args.algo, "residual": args.residual, "steps": int(model.num_timesteps), "train_wall_s": wall,
-            "envs": args.envs, "threads": args.threads}
+            "envs": args.envs, "threads": args.threads,
+            **({"kept": {"steps": kept["steps"], "validation_return": kept["validation_return"]}} if kept else {})}
+    if kept:
+        print(f"kept the policy of step {kept['steps']:,d} (validation return {kept['validation_return']:.2f})")
     model.save(out / "model.zip")
     export_policy(model, out / "policy.npz", env_config, info)
     venv.close()
-    return env_config, info
+    return env_config, {**info, **({"validation": kept["history"]} if kept else {})}
 
 
 def cma_gains(args, out: Path) -> dict:
@@ -281,7 +333,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     gains = cma_gains(args, out)
-    env_config, info = train(args, out)
+    env_config, info = train(args, out, gains)
     print(f"trained {info['steps']:,d} steps in {info['train_wall_s']:.0f} s; comparing", flush=True)
     rows = compare(args, gains, out / "policy.npz")
     wall = time.perf_counter() - t0
