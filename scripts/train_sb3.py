@@ -73,12 +73,12 @@ def parse(argv):
 
     ap = Parser(prog="train_sb3.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    ap.add_argument("--residual", choices=("pi", "cma", "none"), default="pi",
-                    help="pi: the action corrects the paper's tracking PI (envs/residual.py); cma: the CMA-ES "
-                         "example's PI; none: the policy is the whole law")
+    ap.add_argument("--residual", choices=("cma", "pi", "none"), default="cma",
+                    help="cma: the action corrects the CMA-ES example's PI (envs/residual.py); pi: the paper's "
+                         "tracking PI; none: the policy is the whole law")
     ap.add_argument("--residual-scale", type=float, default=0.25, help="the largest correction, duty")
     ap.add_argument("--gamma", type=float, default=0.99, help="discount per 10 ms step")
-    ap.add_argument("--log-std", type=float, default=-1.0, help="initial log standard deviation of PPO's actions")
+    ap.add_argument("--log-std", type=float, default=-1.5, help="initial log standard deviation of PPO's actions")
     ap.add_argument("--steps", type=int, default=30_000_000, help="environment steps at most")
     ap.add_argument("--minutes", type=float, default=25.0, help="training wall time at most")
     ap.add_argument("--envs", type=int, default=64, help="joints in the batched training env")
@@ -397,11 +397,16 @@ def write_docs(args, argv: list[str], info: dict, gains: dict, rows: list[dict],
 
     gains_text = ", ".join(f"{k} = {v:.4g}" for k, v in gains.items())
     residual = args.residual != "none"
+    base = ("the CMA-ES example's PI (the paper's antagonistic PI with a derivative and a bias term, its four "
+            "numbers below)" if args.residual == "cma" else
+            "the paper's PI at Section 4.4's tracking gains (kP = 0.3, kI = 0.1)")
     how = (f"The SB3 policy is residual: its action is a correction of at most {args.residual_scale:g} duty per "
-           "side added to the duties of the paper's PI at Section 4.4's tracking gains (kP = 0.3, kI = 0.1, "
-           "one gain set for every reference), which runs inside the policy file's controller; its last layer "
-           "started at zero, so the untrained policy was that PI exactly. `base alone` is that PI without the "
-           "correction (on the sines it is the paper's PI). "
+           f"side added to the duties of {base}, one gain set for every reference, which runs inside the policy "
+           "file's controller; its last layer started at zero, so the untrained policy was that base exactly, "
+           "and of the policies met in training it keeps the one that did best on "
+           f"{args.validate} validation references (the untrained one included)"
+           + (f": here the policy of step {info['kept']['steps']:,d}" if info.get("kept") else "")
+           + ". `base alone` is the base without the correction. "
            if residual else "The SB3 policy is the whole control law (no base controller). ")
     sb3_vs = "\n".join(f"* {line}" for line in verdict(rows))
     write_page(
