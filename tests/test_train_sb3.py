@@ -62,9 +62,10 @@ def test_the_untrained_residual_policy_is_its_base(tmp_path, algo):
     from smajoint_mj.envs.learned import load_policy
     from smajoint_mj.envs.sb3 import JointSB3VecEnv, export_policy
 
-    args = train_sb3.parse(["--algo", algo])
-    cfg = {**train_sb3.policy_env(args), "episode_s": 0.5, "randomize": True}
-    assert cfg["residual"] == "pi" and cfg["residual_scale"] == 0.25
+    args = train_sb3.parse(["--algo", algo])  # the default: the residual of the CMA-ES example's PI
+    cma = {"kp": 0.7, "ki": 0.01, "kd": 1e-4, "bias": 0.04}
+    cfg = {**train_sb3.policy_env(args, cma), "episode_s": 0.5, "randomize": True}
+    assert cfg["residual"] == "pi" and cfg["residual_gains"] == cma and cfg["residual_scale"] == 0.25
     venv = JointSB3VecEnv(4, **cfg)
     model = train_sb3.make_model(args, venv)
     policy, *_ = load_policy(export_policy(model, tmp_path / "policy.npz", cfg))
