@@ -91,6 +91,8 @@ def parse(argv):
                     help="validation references (training's distribution, own seeds): the best policy on them is kept "
                          "(0: the last)")
     ap.add_argument("--validate-every", type=int, default=10, help="rollouts between two validations")
+    ap.add_argument("--critic-warmup", type=int, default=10,
+                    help="rollouts at the start that train the critic only (PPO; the actor stays the base)")
     ap.add_argument("--cma-policy", type=Path, metavar="FILE.toml",
                     help="the CMA-ES example's gains (scripts/learn_policy.py's policy.toml; default: run its search)")
     ap.add_argument("--quick", action="store_true", help="a smoke test: 30 k steps, short evaluations")
@@ -100,7 +102,8 @@ def parse(argv):
                     help="also write the policy to controllers/tuned/residual-pi-ppo.npz (the package's policy)")
     argv = list(argv)
     if "--quick" in argv:  # shorter defaults; flags given explicitly still win
-        ap.set_defaults(steps=30_000, minutes=1.0, envs=16, episode_s=3.0, held_out=2, threads=1, validate=2)
+        ap.set_defaults(steps=30_000, minutes=1.0, envs=16, episode_s=3.0, held_out=2, threads=1, validate=2,
+                        critic_warmup=2)
     try:
         args = ap.parse_args(argv)
         for name in ("steps", "envs", "held_out", "threads", "validate_every"):
@@ -109,8 +112,8 @@ def parse(argv):
         for name in ("minutes", "episode_s"):
             if not getattr(args, name) > 0:
                 raise UserError(f"--{name.replace('_', '-')} must be > 0")
-        if args.validate < 0:
-            raise UserError("--validate must be >= 0")
+        if args.validate < 0 or args.critic_warmup < 0:
+            raise UserError("--validate and --critic-warmup must be >= 0")
         if not 0 < args.residual_scale <= 1:
             raise UserError("--residual-scale must be a duty in (0, 1]")
         if not 0 < args.gamma <= 1:
@@ -179,6 +182,7 @@ def train(args, out: Path, cma: dict) -> tuple[dict, dict]:
         def __init__(self):
             super().__init__()
             self.next_print, self.rollouts, self.history = 0, 0, []
+            self.warmup = args.critic_warmup if args.algo == "ppo" else 0
             self.best, self.best_state = -np.inf, None
 
         def _validate(self) -> None:
@@ -196,13 +200,27 @@ def train(args, out: Path, cma: dict) -> tuple[dict, dict]:
             print(f"steps {self.num_timesteps:>10,d}  validation return {score:9.2f}  (best {self.best:.2f}; "
                   f"{time.perf_counter() - t0:.0f} s)", flush=True)
 
+        def _actor(self, trainable: bool) -> None:
+            """The actor's parameters (its layers and PPO's log std) in or out of the optimiser's steps."""
+            policy = self.model.policy
+            for part in (policy.mlp_extractor.policy_net, policy.action_net):
+                for param in part.parameters():
+                    param.requires_grad_(trainable)
+            policy.log_std.requires_grad_(trainable)
+
         def _on_training_start(self) -> None:
             if seeds:
                 self._validate()  # the untrained policy (with a residual: its base controller)
+            if self.warmup:
+                self._actor(False)  # a critic of the base's returns first: its advantages are not noise
 
         def _on_rollout_end(self) -> None:
             self.rollouts += 1
-            if seeds and self.rollouts % args.validate_every == 0 and time.perf_counter() < deadline:
+            if self.warmup and self.rollouts == self.warmup:
+                self._actor(True)
+                print(f"steps {self.num_timesteps:>10,d}  the critic warmed up: the actor learns from here", flush=True)
+            if (seeds and self.rollouts > self.warmup and (self.rollouts - self.warmup) % args.validate_every == 0
+                    and time.perf_counter() < deadline):
                 self._validate()
 
         def _on_step(self) -> bool:
