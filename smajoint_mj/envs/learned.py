@@ -26,8 +26,9 @@ import numpy as np
 from smajoint_mj.core.params import JointParams, ParamError
 from smajoint_mj.envs.core import EnvConfig, Episodes
 
-# The policy the package ships: PPO's residual on the paper's tracking PI (scripts/train_sb3.py --ship;
-# docs/results/learning.md). In a wheel it lies in the controllers package, beside the tuned gains.
+# The policy the package ships: PPO's correction of the CMA-ES example's PI, which its header carries
+# (scripts/train_sb3.py --ship; docs/results/learning.md). In a wheel it lies in the controllers package,
+# beside the tuned gains.
 SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "controllers" / "tuned" / "residual-pi-ppo.npz"
 
 ACTIVATIONS = {"Tanh": np.tanh, "ReLU": lambda x: np.maximum(x, 0.0), "Identity": lambda x: x}
