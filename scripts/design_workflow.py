@@ -12,8 +12,10 @@ same, see docs/design-workflow.md):
 1. ``smajoint hil --emulate excite --params JOINT`` (60 s program, seed 0) and a held-out
    ``excite --seed 2 --duration 30``: the joint's angle under known duties;
 2. ``smajoint identify`` on the first log, validated on the second: ``fit/fitted.toml``;
-3. ``smajoint tune sine --freq 0.1 --warmup 5 --controller safe-bias-pi --params fit/fitted.toml``, started
-   from the shipped gains (controllers/tuned/safe-bias-pi-sine-0.1.toml): gains for the fitted twin;
+3. ``smajoint tune sine --freq 0.1 --warmup 5 --controller safe-bias-pi --params twin.toml``, started
+   from the shipped gains (controllers/tuned/safe-bias-pi-sine-0.1.toml), where ``twin.toml`` is
+   ``fit/fitted.toml`` plus the sensor noise left in the fit's residual (``identify.json``:
+   ``residual_rms``) once the ADC's rounding is taken out: gains for the twin of this joint;
 4. ``smajoint hil --emulate sine --freq 0.1 --warmup 5 --params JOINT --controller safe-bias-pi
    --controller-params tune/safe-bias-pi.toml --design-params fit/fitted.toml``, on the joint itself.
 
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -39,6 +42,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from smajoint_mj.core.params import JointParams  # noqa: E402
+
 TUNED_START = ROOT / "controllers" / "tuned" / "safe-bias-pi-sine-0.1.toml"
 TARGET_RMSE_DEG = 0.5  # 0.1 Hz RMSE on the joint, designed on its fitted twin
 WARMUP_S = 5.0
@@ -96,6 +103,15 @@ def summary(run_dir: Path) -> tuple[dict, dict]:
     return s["metrics"], s.get("meta", {}).get("guard") or {}
 
 
+def sensor_noise_v(residual_rms_deg: float, params) -> float:
+    """The encoder noise, V RMS, that with the ADC's rounding gives ``residual_rms_deg``."""
+    from smajoint_mj.core.sensor import one_count_deg
+
+    s = params.sensor
+    left = residual_rms_deg ** 2 - one_count_deg(s) ** 2 / 12.0
+    return math.sqrt(max(0.0, left)) * s.adc_vref_v / s.encoder_range_deg
+
+
 def plant_args(sim: bool) -> list[str]:
     return [] if sim else ["hil", "--emulate"]
 
@@ -123,8 +139,14 @@ def run_joint(name: str, joint: Path, work: Path, sim: bool, generations: int, p
                                       str(work / "check" / "excite.csv"), "--out", str(work / "fit")],
                                      logs / "identify.txt", ok=(0, 1))
     report = json.loads((work / "fit" / "identify.json").read_text())
+    # The twin to tune on is the fit plus the sensor's noise: a fit at the noise floor leaves a residual
+    # that is the noise and the quantiser's rounding (one count^2 / 12), so the noise is what is left.
+    noise_v = sensor_noise_v(report["residual_rms"], JointParams.from_toml(fitted))
+    twin = work / "twin.toml"
+    twin.write_text(fitted.read_text() + f"\n# the sensor noise left in the fit's residual ({report['residual_rms']:.3f} "
+                    f"deg RMS) once the quantiser's rounding is taken out\n[sensor]\nnoise_v_rms = {noise_v:.6g}\n")
     walls["tune"] = smajoint(["tune", "sine", "--freq", "0.1", "--warmup", str(WARMUP_S), "--controller",
-                              "safe-bias-pi", "--controller-params", str(TUNED_START), "--params", str(fitted),
+                              "safe-bias-pi", "--controller-params", str(TUNED_START), "--params", str(twin),
                               "--generations", str(generations), "--population", str(population),
                               "--out", str(work / "tune")], logs / "tune.txt")
     tuned = work / "tune" / "safe-bias-pi.toml"
@@ -160,7 +182,7 @@ def run_joint(name: str, joint: Path, work: Path, sim: bool, generations: int, p
             "peak_abs_error_after_start_deg"), "peak_temp_c": guard.get("peak_temp_c"),
             "guard_capped_s": guard.get("guard_active_s"), "over_limit": guard.get("over_limit")})
     fit = {q["key"]: q["fitted"] for q in report["parameters"]}
-    return {"joint": name, "file": joint.read_text(), "rows": rows, "walls": walls, "fit": fit,
+    return {"joint": name, "file": joint.read_text(), "rows": rows, "walls": walls, "fit": fit, "noise_v": noise_v,
             "rms_before_after": report.get("rms_deg") or report.get("rms"), "identify_exit_ok": fitted.exists()}
 
 
@@ -225,11 +247,11 @@ def main() -> int:
 
 
 def write_docs(args, results: list[dict], wall: float) -> None:
-    sys.path.insert(0, str(ROOT))
     from smajoint_mj.io.results_page import code, table, write_page
 
     plant = "simulation" if args.sim else "the emulated board (the firmware in simavr, the joint simulated)"
-    command = "python scripts/design_workflow.py" + (" --sim" if args.sim else "") + f" --docs {args.docs}"
+    command = ("python scripts/design_workflow.py" + (" --sim" if args.sim else "") + (" --resume" if args.resume else "")
+               + f" --docs {args.docs}")
     sections = [
         f"Each joint below differs from Table 2; it runs on {plant}. The sequence is the one of "
         "[the design workflow](../design-workflow.md): a 60 s `excite` log and a 30 s held-out one, "
@@ -243,8 +265,12 @@ def write_docs(args, results: list[dict], wall: float) -> None:
     for r in results:
         rows = [(x["case"], fmt(x["rmse_deg"]), fmt(x["peak_after_start_deg"]), fmt(x["peak_temp_c"], ".1f"),
                  fmt(x["guard_capped_s"])) for x in r["rows"]]
-        walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["walls"].items() if not k.startswith("run"))
+        walls = ", ".join(f"{k} {v:.0f} s" for k, v in r["walls"].items() if not k.startswith("run")) or "-"
+        if args.resume:
+            walls += " (the logs and the fit kept from an earlier run of this script: --resume)"
+        fit = ", ".join(f"{k} {v:.4g}" for k, v in r["fit"].items())
         sections += [f"## {r['joint']}", code(r["file"]),
+                     f"Fitted by `identify`: {fit}; the twin's sensor noise {1000 * r['noise_v']:.2f} mV RMS.",
                      table(("case", "RMSE, deg", "peak, deg", "T peak, C", "guard, s"), rows),
                      f"Wall time: {walls}."]
     write_page(args.docs, "Designing on the fitted twin", command, *sections)
