@@ -135,7 +135,7 @@ def cmd_shadow(args) -> int:
 
     from smajoint_mj.core.files import write_text_atomic
     from smajoint_mj.core.sensor import one_count_deg
-    from smajoint_mj.core.shadow import DRIFT, THRESHOLD, ResidualMonitor
+    from smajoint_mj.core.shadow import ResidualMonitor, detector_settings
     from smajoint_mj.io.output import json_safe, write_csv
     from smajoint_mj.studies.identify.logs import LogError, read_log
     from smajoint_mj.studies.identify.replay import replay_chunk
@@ -151,22 +151,21 @@ def cmd_shadow(args) -> int:
     predicted = replay_chunk([fitted], log)[0]  # the identification's replay: the log's duties, open loop
     monitor = ResidualMonitor(level, one_count_deg(fitted.sensor), fitted.control.period_s)
     residual = log.theta_deg - predicted
-    cusum = np.empty(len(log))
+    cusum, gain_cusum = np.empty(len(log)), np.empty(len(log))
     alarms = []
     for k in range(len(log)):
         alarm = monitor.update(float(log.time_s[k]), float(residual[k]), float(predicted[k]))
-        cusum[k] = monitor.statistic
+        cusum[k], gain_cusum[k] = monitor.statistic, monitor.gain_statistic
         if alarm is not None:
             alarms.append(alarm)
             print(alarm.line())
     out.mkdir(parents=True, exist_ok=True)
     write_csv({"time_s": log.time_s, "theta_deg": log.theta_deg, "theta_shadow_deg": predicted,
-               "residual_deg": residual, "shadow_cusum": cusum}, out / "shadow.csv")
+               "residual_deg": residual, "shadow_cusum": cusum, "shadow_gain_cusum": gain_cusum}, out / "shadow.csv")
     rms = float(np.sqrt(np.mean(residual ** 2)))
     report = {"log": str(args.log), "fitted": str(args.params), "duties": log.source, "rows": len(log),
                 "residual_level_deg": level, "level_from": source, "residual_rms_deg": rms,
-                "statistic": "two-sided CUSUM on residual / residual_level_deg", "drift_sigma": DRIFT,
-                "threshold": THRESHOLD, "alarms": [a.to_dict() for a in alarms]}
+                **detector_settings(), "alarms": [a.to_dict() for a in alarms]}
     write_text_atomic(out / "shadow.json", json.dumps(json_safe(report), indent=2) + "\n")
     print(f"shadow of {args.log}: residual {rms:.3f} deg RMS (level {level:.3f} deg), "
           f"{len(alarms)} alarm(s); wrote {out}/")

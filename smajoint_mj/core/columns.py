@@ -74,6 +74,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("theta_shadow_deg", "deg", "θ predicted by the shadow twin (deg)", "angle/theta_shadow", BLACK),
     Column("residual_deg", "deg", "measured - shadow twin (deg)", "shadow/residual", PURPLE),
     Column("shadow_cusum", "", "shadow CUSUM (residual levels x ticks)", "shadow/cusum", GREY),
+    Column("shadow_gain_cusum", "", "shadow gain CUSUM (nats)", "shadow/gain_cusum", BLACK),
 )
 CATALOGUE: dict[str, Column] = {c.name: c for c in COLUMNS}
 if len(CATALOGUE) != len(COLUMNS):  # a name listed twice would silently hide one entry

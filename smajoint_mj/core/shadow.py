@@ -43,9 +43,19 @@ SLACK_JUMP_DEG = 8.0
 SLACK_WINDOW_S = 0.2
 STEP_TICKS = 3
 FLAT_SIGMA = 2.5
+NOMINAL_SIGMA = 2.0  # the residual's mean before an offset's step: at the nominal level, within this of zero
 FAN_SHARE = 0.25
 MIN_EXCURSION_DEG = 1.0  # ticks where the twin is this close to rest say nothing of a gain
 HISTORY_S = 10.0  # the residuals kept for the diagnosis
+# The gain test. gamma: the change of the joint's gain it is tuned to (its allowance gamma / 2 = 1 %
+# is above the gain error a twin fitted to the residual level can hide, sigma / RMS excursion:
+# 0.169 / 21 deg = 0.8 % on the 30 deg sine).
+GAIN_DESIGN = 0.02
+# The residual's slow part (the twin's model error) stays correlated for about a second (the
+# nominal sine's residual keeps an autocorrelation of 0.2 at 1 s): the test counts one
+# independent sample of level sigma per CORRELATION_S, i.e. white noise of sigma sqrt(T / period) a tick.
+CORRELATION_S = 1.0
+GAIN_THRESHOLD = 20.0  # nats: under that white model, a false alarm once in e^20 = 5e8 seconds at most
 
 CAUSES = {
     "slack": "a slack side (the bundle lost its tension: a slipped crimp)",
@@ -62,15 +72,18 @@ class Alarm:
     detected_s: float  # when the CUSUM crossed its threshold
     cause: str  # a key of CAUSES
     side: str  # "left", "right" or "" (both, or not a side's)
-    statistic: str  # "cusum+" or "cusum-"
+    statistic: str  # the sum that crossed: "cusum+", "cusum-" (the level test), "gain-", "gain+" (the gain test)
     residual_deg: float  # the mean residual over the diagnosis window
     detail: str
 
     def line(self) -> str:
         side = f" ({self.side} side)" if self.side else ""
+        test = (f"the level CUSUM on the normalised residual, {self.statistic} over h = {THRESHOLD:g}"
+                if self.statistic.startswith("cusum") else
+                f"the gain CUSUM on the residual against the twin's excursion, {self.statistic} over "
+                f"{GAIN_THRESHOLD:g} nats")
         return (f"shadow alarm at t = {self.t_s:.2f} s: {CAUSES[self.cause]}{side}; {self.detail} "
-                f"(two-sided CUSUM on the normalised residual, {self.statistic} over h = {THRESHOLD:g} "
-                f"from t = {self.onset_s:.2f} s)")
+                f"({test} from t = {self.onset_s:.2f} s)")
 
     def to_dict(self) -> dict:
         return {**asdict(self), "description": self.line()}
@@ -85,8 +98,11 @@ class ResidualMonitor:
         self.sigma = float(sigma_deg)
         self.count_deg = float(count_deg)  # one ADC count, for an offset's size
         self.period = float(period_s)
+        self.sigma_gain = self.sigma * math.sqrt(CORRELATION_S / self.period)  # the gain test's level a tick
         self.s_pos = self.s_neg = 0.0
         self._zero_pos = self._zero_neg = 0  # the last tick at which each sum was zero
+        self.g_loss = self.g_rise = 0.0  # the gain test's sums (nats)
+        self._zero_loss = self._zero_rise = 0
         self.k = 0
         self.history: deque[tuple[int, float, float, float]] = deque(maxlen=max(10, round(HISTORY_S / period_s)))
         self.detection: tuple[int, int, str] | None = None  # (tick detected, onset tick, statistic)
@@ -94,8 +110,13 @@ class ResidualMonitor:
 
     @property
     def statistic(self) -> float:
-        """max(S+, S-): what crosses the threshold."""
+        """max(S+, S-): the level test's sum, in sigma x ticks (an alarm above THRESHOLD)."""
         return max(self.s_pos, self.s_neg)
+
+    @property
+    def gain_statistic(self) -> float:
+        """max(G-, G+): the gain test's sum, in nats (an alarm above GAIN_THRESHOLD)."""
+        return max(self.g_loss, self.g_rise)
 
     def update(self, t_s: float, residual_deg: float, predicted_deg: float) -> Alarm | None:
         """One tick; returns the alarm on the tick it is raised, else None."""
@@ -111,11 +132,23 @@ class ResidualMonitor:
             self._zero_pos = k
         if self.s_neg == 0.0:
             self._zero_neg = k
+        # the gain test: the log-likelihood ratio of r = -+GAIN_DESIGN x p against r = 0
+        a, y = GAIN_DESIGN * predicted_deg / self.sigma_gain, residual_deg / self.sigma_gain
+        self.g_loss = max(0.0, self.g_loss - a * y - 0.5 * a * a)
+        self.g_rise = max(0.0, self.g_rise + a * y - 0.5 * a * a)
+        if self.g_loss == 0.0:
+            self._zero_loss = k
+        if self.g_rise == 0.0:
+            self._zero_rise = k
         if self.detection is None:
             if self.s_pos > THRESHOLD:
                 self.detection = (k, self._zero_pos + 1, "cusum+")
             elif self.s_neg > THRESHOLD:
                 self.detection = (k, self._zero_neg + 1, "cusum-")
+            elif self.g_loss > GAIN_THRESHOLD:
+                self.detection = (k, self._zero_loss + 1, "gain-")
+            elif self.g_rise > GAIN_THRESHOLD:
+                self.detection = (k, self._zero_rise + 1, "gain+")
         if self.detection is not None:
             self.alarm = self._diagnose(t_s)
             return self.alarm
@@ -148,14 +181,18 @@ class ResidualMonitor:
                              f"the residual moved {move:+.1f} deg within {SLACK_WINDOW_S:g} s")
         if t_s < onset_s + DIAGNOSIS_S:
             return None  # not yet: the pattern needs the diagnosis window
-        # an encoder offset: a step at the onset to a flat new level
+        # an encoder offset: a step at the onset to a flat new level, a constant whatever the
+        # twin's excursion (a gain loss is a share of the excursion: a step too where the fault
+        # comes as the twin holds, but one that shrinks and grows with the angle)
         pre = [h[2] for h in hist if onset - 50 <= h[0] < onset and h[0] >= first]
         base = sum(pre) / len(pre) if pre else 0.0
         head = r[:STEP_TICKS + 2]
         jump = sum(head) / len(head) - base
         spread = math.sqrt(sum((x - mean_r) ** 2 for x in r) / len(r))
-        if abs(mean_r - base) >= 0.5 * self.count_deg and abs(jump) >= 0.7 * abs(mean_r - base) \
-                and spread <= FLAT_SIGMA * self.sigma:
+        offset_fit, gain_fit = pattern_fits([x - base for x in r], [h[3] - window[0][3] for h in window])
+        if abs(base) <= NOMINAL_SIGMA * self.sigma and abs(mean_r - base) >= 0.5 * self.count_deg \
+                and abs(jump) >= 0.7 * abs(mean_r - base) and spread <= FLAT_SIGMA * self.sigma \
+                and offset_fit <= gain_fit:
             counts = (mean_r - base) / self.count_deg
             return alarm("encoder_offset", "", f"the residual stepped by {mean_r - base:+.2f} deg "
                                                f"({counts:+.1f} counts) and stayed flat")
@@ -168,5 +205,28 @@ class ResidualMonitor:
         if (excess > 0 or not moving) and share >= FAN_SHARE:
             return alarm("slower_cooling", "", f"the joint is {abs(mean_r):.2f} deg further from rest than the "
                                                f"twin ({share:.0%} of its excursion)")
-        return alarm("gain_loss", "", f"the joint falls short of the twin's excursion by {abs(mean_r):.2f} deg "
-                                      f"({share:.0%} of it)")
+        return alarm("gain_loss", "", f"the joint falls short of the twin's moves by {abs(mean_r):.2f} deg "
+                                      f"({share:.0%} of its excursion), not in one step")
+
+
+def pattern_fits(residual: list[float], moved: list[float]) -> tuple[float, float]:
+    """The RMS misfit (deg) of the two patterns a new residual can follow over a window after its
+    onset: a constant (an offset: the sensor reads the same amount more whatever the joint does)
+    and a share of the twin's move since the onset, r = g (p - p_onset) (a gain: the joint goes
+    that share less far, or further, on each move it makes; it starts at zero and grows as the
+    joint moves). Each is the least-squares fit of its one parameter."""
+    n = len(residual)
+    mean = sum(residual) / n
+    offset = sum((x - mean) ** 2 for x in residual) / n
+    mm = sum(m * m for m in moved)
+    g = sum(x * m for x, m in zip(residual, moved)) / mm if mm > 0 else 0.0
+    gain = sum((x - g * m) ** 2 for x, m in zip(residual, moved)) / n
+    return math.sqrt(offset), math.sqrt(gain)
+
+
+def detector_settings() -> dict:
+    """The two tests and their settings, as a run's summary records them."""
+    return {"statistic": "two-sided CUSUM on residual / residual_level_deg (level) and two-sided CUSUM of the "
+                         "log-likelihood ratio of residual = -+gain_design x predicted (gain)",
+            "drift_sigma": DRIFT, "threshold": THRESHOLD, "gain_design": GAIN_DESIGN,
+            "gain_correlation_s": CORRELATION_S, "gain_threshold_nats": GAIN_THRESHOLD}

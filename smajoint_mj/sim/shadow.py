@@ -10,7 +10,8 @@ previous tick's command. The twin holds it for ``control.actuation_delay_s`` lik
 The prediction is the twin's exact angle (no quantiser, no noise: the expectation of the reading).
 
 :class:`ShadowedPlant` wraps any plant: the run loop and its controller see the plant itself; the
-telemetry gains ``theta_shadow_deg``, ``residual_deg`` and ``shadow_cusum``. With ``stop=True`` an
+telemetry gains ``theta_shadow_deg``, ``residual_deg``, ``shadow_cusum`` and ``shadow_gain_cusum``
+(the two tests' sums, :mod:`smajoint_mj.core.shadow`). With ``stop=True`` an
 alarm ends the run (:class:`ShadowStop`, a RuntimeError the loop records; its ``finally`` closes the
 plant, which leaves both duties at zero).
 """
@@ -21,7 +22,7 @@ from collections.abc import Callable
 
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.core.sensor import one_count_deg
-from smajoint_mj.core.shadow import DRIFT, THRESHOLD, Alarm, ResidualMonitor
+from smajoint_mj.core.shadow import Alarm, ResidualMonitor, detector_settings
 from smajoint_mj.sim.plant import SimPlant
 
 BOARD_FLAG_FAN = 32  # hardware/protocol.py F_FAN: the sample's flags say the fan pin is on
@@ -50,8 +51,8 @@ class ShadowTwin:
         predicted = math.degrees(plant.joint.theta_rad)
         residual = theta_deg - predicted
         alarm = self.monitor.update(t, residual, predicted)
-        return {"theta_shadow_deg": predicted, "residual_deg": residual,
-                "shadow_cusum": self.monitor.statistic}, alarm
+        return {"theta_shadow_deg": predicted, "residual_deg": residual, "shadow_cusum": self.monitor.statistic,
+                "shadow_gain_cusum": self.monitor.gain_statistic}, alarm
 
 
 def applied_drive(telemetry: dict) -> tuple[float, float, bool] | None:
@@ -110,6 +111,5 @@ class ShadowedPlant:
 
     def summary(self) -> dict:
         m = self.twin.monitor
-        return {"params": self.twin.params.to_dict(), "residual_level_deg": m.sigma,
-                "statistic": "two-sided CUSUM on residual / residual_level_deg",
-                "drift_sigma": DRIFT, "threshold": THRESHOLD, "alarms": [a.to_dict() for a in self.alarms]}
+        return {"params": self.twin.params.to_dict(), "residual_level_deg": m.sigma, **detector_settings(),
+                "alarms": [a.to_dict() for a in self.alarms]}
