@@ -19,6 +19,7 @@ from smajoint_mj.core import sma
 from smajoint_mj.core.faults import FaultError, parse_option, read_schedule, schedule_from
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.core.sensor import Encoder
+from smajoint_mj.core.shadow import CORRELATION_S, GAIN_DESIGN, GAIN_THRESHOLD, THRESHOLD, ResidualMonitor
 from smajoint_mj.experiments.paper import run_experiment
 from smajoint_mj.sim.faults import FaultInjector
 from smajoint_mj.sim.plant import SimPlant
@@ -123,15 +124,20 @@ def test_each_fault_changes_the_parameter_it_names():
 
 
 # ---- the detector on simulated runs: each fault flagged within its bound, with its cause ----------
-@pytest.mark.parametrize("fault, cause, side, within_s", [
-    ("fan,at_s=20", "slower_cooling", "", 5.0),
-    ("strain,at_s=20,drop_percent=10", "gain_loss", "", 5.0),
-    ("slack,at_s=20,side=left,slack_mm=1", "slack", "left", 1.0),
-    ("slack,at_s=20,side=right,slack_mm=0.5", "slack", "right", 1.0),
-    ("encoder,at_s=20,offset_counts=3", "encoder_offset", "", 5.0),
+@pytest.mark.parametrize("experiment, fault, cause, side, within_s", [
+    ("sine", "fan,at_s=20", "slower_cooling", "", 5.0),
+    ("sine", "strain,at_s=20,drop_percent=10", "gain_loss", "", 5.0),
+    ("sine", "slack,at_s=20,side=left,slack_mm=1", "slack", "left", 1.0),
+    ("sine", "slack,at_s=20,side=right,slack_mm=0.5", "slack", "right", 1.0),
+    ("sine", "encoder,at_s=20,offset_counts=3", "encoder_offset", "", 5.0),
+    # the staircase steps down at t = 20 s: a strain drop then is a step of the residual too, but
+    # one that grows as the joint moves; an offset is there before the joint has moved
+    ("step", "strain,at_s=20,drop_percent=10", "gain_loss", "", 5.0),
+    ("step", "encoder,at_s=20,offset_counts=3", "encoder_offset", "", 5.0),
+    ("step", "encoder,at_s=20,offset_counts=-3", "encoder_offset", "", 5.0),
 ])
-def test_each_fault_is_flagged_in_time_with_its_cause(fault, cause, side, within_s):
-    run, alarms = shadow_run(fault, 26.0)
+def test_each_fault_is_flagged_in_time_with_its_cause(experiment, fault, cause, side, within_s):
+    run, alarms = shadow_run(fault, 26.0, experiment)
     assert len(alarms) == 1, alarms  # latched: one alarm
     a = alarms[0]
     assert (a.cause, a.side) == (cause, side), a.line()
@@ -140,7 +146,19 @@ def test_each_fault_is_flagged_in_time_with_its_cause(fault, cause, side, within
     # the recording carries the prediction and the residual, measured - predicted
     assert np.allclose(rec["residual_deg"], rec["theta_deg"] - rec["theta_shadow_deg"])
     if cause == "encoder_offset":  # the size is read back: 3 counts of 0.352 deg
-        assert a.residual_deg == pytest.approx(3 * 360 / 1024, abs=0.15)
+        counts = int(fault.rpartition("=")[2])
+        assert a.residual_deg == pytest.approx(counts * 360 / 1024, abs=0.15)
+
+
+def test_a_slow_strain_drift_is_flagged_as_a_gain_loss_by_the_gain_test():
+    # eps_L -10 % over 60 s from t = 20 s on the sine: the residual grows by 0.17 % of the
+    # twin's excursion a second, below the level test's 4 sigma at first
+    run, alarms = shadow_run("strain,at_s=20,drop_percent=10,over_s=60", 40.0)
+    (a,) = alarms
+    assert a.cause == "gain_loss" and a.onset_s >= 20.0, a.line()
+    drop = 10.0 * (a.t_s - 20.0) / 60.0
+    # flagged once the drop passes the gain test's allowance (GAIN_DESIGN / 2 = 1 %), before 3 %
+    assert 1.0 < drop < 3.0, a.line()
 
 
 def test_no_alarm_without_a_fault_under_sensor_noise():
@@ -150,7 +168,60 @@ def test_no_alarm_without_a_fault_under_sensor_noise():
     rec = run.recording
     rms = float(np.sqrt(np.mean(rec["residual_deg"] ** 2)))
     assert rms < 2 * LEVEL_DEG  # the fitted twin follows the joint to about the fit's own level
-    assert rec["shadow_cusum"].max() < 0.5 * 30.0  # far from the threshold
+    assert rec["shadow_cusum"].max() < 0.5 * THRESHOLD  # far from the thresholds
+    assert rec["shadow_gain_cusum"].max() < 0.5 * GAIN_THRESHOLD
+
+
+# ---- the gain test on synthetic residuals (no simulation): its stated threshold, its false alarms ----
+def feed(monitor: ResidualMonitor, t, residual, predicted):
+    for k in range(len(t)):
+        alarm = monitor.update(float(t[k]), float(residual[k]), float(predicted[k]))
+        if alarm is not None:
+            return alarm
+    return None
+
+
+def test_the_gain_test_flags_a_ramp_when_its_stated_threshold_says_and_not_white_noise():
+    period, sigma = 0.01, LEVEL_DEG
+    t = np.arange(0.0, 600.0, period)
+    p = 30.0 * np.sin(2 * math.pi * 0.5 * t)  # the twin's excursion: 30 deg at 0.5 Hz, mean p^2 = 450 deg^2
+    noise = np.random.default_rng(7).normal(0.0, sigma, len(t))
+    # white noise of the fit's level over ten minutes: no alarm, the gain sum far below its threshold
+    quiet = ResidualMonitor(sigma, 360 / 1024, period)
+    assert feed(quiet, t, noise, p) is None
+    peak = 0.0
+    quiet = ResidualMonitor(sigma, 360 / 1024, period)
+    for k in range(len(t)):
+        quiet.update(float(t[k]), float(noise[k]), float(p[k]))
+        peak = max(peak, quiet.gain_statistic)
+    assert peak < 0.5 * GAIN_THRESHOLD
+    # a gain falling by beta a second from t = 10 s: r = -g(t) p. The sum of the log-likelihood ratio
+    # grows as (GAIN_DESIGN mean(p^2) / sigma_g^2) (g - GAIN_DESIGN / 2) a tick once g passes the
+    # allowance GAIN_DESIGN / 2, with sigma_g^2 = sigma^2 CORRELATION_S / period: it reaches the
+    # threshold h a time sqrt(2 h sigma^2 CORRELATION_S / (GAIN_DESIGN mean(p^2) beta)) later
+    beta, start = 0.05 / 60.0, 10.0
+    g = beta * np.clip(t - start, 0.0, None)
+    allowance_s = start + GAIN_DESIGN / 2 / beta
+    expected_s = allowance_s + math.sqrt(2 * GAIN_THRESHOLD * sigma ** 2 * CORRELATION_S / (GAIN_DESIGN * 450.0 * beta))
+    a = feed(ResidualMonitor(sigma, 360 / 1024, period), t, noise - g * p, p)
+    assert a is not None and a.statistic == "gain-" and a.cause == "gain_loss", a
+    # the noise moves the crossing by its share of the sum: a few seconds at most here
+    assert a.detected_s == pytest.approx(expected_s, abs=0.15 * (expected_s - allowance_s)), (a.detected_s, expected_s)
+
+
+def test_a_sudden_residual_is_an_offset_if_constant_and_a_gain_if_it_follows_the_twin_s_move():
+    # the twin moves from 20 to 10 deg from t = 20 s (a staircase's step down, 0.3 s time constant)
+    period, sigma = 0.01, LEVEL_DEG
+    t = np.arange(0.0, 24.0, period)
+    p = np.where(t < 20.0, 20.0, 10.0 + 10.0 * np.exp(-np.clip(t - 20.0, 0, None) / 0.3))
+    noise = np.random.default_rng(3).normal(0.0, sigma, len(t))
+    offset = feed(ResidualMonitor(sigma, 360 / 1024, period), t, noise + np.where(t >= 20.0, 1.05, 0.0), p)
+    assert offset.cause == "encoder_offset" and offset.t_s - 20.0 < 2.0, offset.line()
+    # a gain loss of 10 %: the joint makes 10 % less of the twin's move, a residual of the same size
+    # once the move is done, but zero at its start
+    moved = np.where(t >= 20.0, p - 20.0, 0.0)
+    gain = feed(ResidualMonitor(sigma, 360 / 1024, period), t, noise - 0.1 * moved, p)
+    assert gain.cause == "gain_loss" and gain.t_s - 20.0 < 2.0, gain.line()
 
 
 # ---- on the emulated board: the real firmware in simavr, a real pty -------------------------------

@@ -43,6 +43,7 @@ SLACK_JUMP_DEG = 8.0
 SLACK_WINDOW_S = 0.2
 STEP_TICKS = 3
 FLAT_SIGMA = 2.5
+STEP_LOOKBACK_S = 0.5
 NOMINAL_SIGMA = 2.0  # the residual's mean before an offset's step: at the nominal level, within this of zero
 FAN_SHARE = 0.25
 MIN_EXCURSION_DEG = 1.0  # ticks where the twin is this close to rest say nothing of a gain
@@ -154,13 +155,30 @@ class ResidualMonitor:
             return self.alarm
         return None
 
+    def _step(self, hist: list[tuple[int, float, float, float]], onset: int) -> int:
+        """The index in ``hist`` of the sharpest step of the residual near ``onset``: where the mean of the
+        STEP_TICKS + 2 ticks after differs most from the mean of as many before, from STEP_LOOKBACK_S before
+        the onset (a CUSUM starts counting once the residual passes its drift, after the change began)
+        to STEP_TICKS after it."""
+        n = STEP_TICKS + 2
+        r = [h[2] for h in hist]
+        lookback = round(STEP_LOOKBACK_S / self.period)
+        best, where = -1.0, None
+        for i, h in enumerate(hist):
+            if onset - lookback <= h[0] <= onset + STEP_TICKS and n <= i <= len(hist) - n:
+                jump = abs(sum(r[i:i + n]) - sum(r[i - n:i])) / n
+                if jump > best:
+                    best, where = jump, i
+        if where is None:  # no room around the onset (the history's first ticks)
+            where = next((i for i, h in enumerate(hist) if h[0] >= onset), 0)
+        return where
+
     def _window(self, onset: int) -> list[tuple[int, float, float, float]]:
         return [h for h in self.history if h[0] >= onset]
 
     def _diagnose(self, t_s: float) -> Alarm | None:
         detected, onset, stat = self.detection
         hist = list(self.history)
-        first = hist[0][0]
         tick_t = {h[0]: h[1] for h in hist}
         onset_s = tick_t.get(onset, hist[0][1])
         detected_s = tick_t[detected]
@@ -181,20 +199,24 @@ class ResidualMonitor:
                              f"the residual moved {move:+.1f} deg within {SLACK_WINDOW_S:g} s")
         if t_s < onset_s + DIAGNOSIS_S:
             return None  # not yet: the pattern needs the diagnosis window
-        # an encoder offset: a step at the onset to a flat new level, a constant whatever the
-        # twin's excursion (a gain loss is a share of the excursion: a step too where the fault
-        # comes as the twin holds, but one that shrinks and grows with the angle)
-        pre = [h[2] for h in hist if onset - 50 <= h[0] < onset and h[0] >= first]
-        base = sum(pre) / len(pre) if pre else 0.0
-        head = r[:STEP_TICKS + 2]
-        jump = sum(head) / len(head) - base
-        spread = math.sqrt(sum((x - mean_r) ** 2 for x in r) / len(r))
-        offset_fit, gain_fit = pattern_fits([x - base for x in r], [h[3] - window[0][3] for h in window])
-        if abs(base) <= NOMINAL_SIGMA * self.sigma and abs(mean_r - base) >= 0.5 * self.count_deg \
-                and abs(jump) >= 0.7 * abs(mean_r - base) and spread <= FLAT_SIGMA * self.sigma \
+        # an encoder offset: the residual steps at once from the nominal level to a new one and stays
+        # there, a constant whatever the twin does (a gain loss that comes as the joint moves is a
+        # step too, but one that grows with the twin's move, over the joint's own response time)
+        split = self._step(hist, onset)
+        after = hist[split:]
+        ra = [h[2] for h in after]
+        level = sum(ra) / len(ra)
+        before = [h[2] for h in hist[max(0, split - 50):split]]
+        base = sum(before) / len(before) if before else 0.0
+        n = STEP_TICKS + 2
+        size = sum(ra[:n]) / n - (sum(before[-n:]) / len(before[-n:]) if before else 0.0)
+        spread = math.sqrt(sum((x - level) ** 2 for x in ra) / len(ra))
+        offset_fit, gain_fit = pattern_fits([x - base for x in ra], [h[3] - after[0][3] for h in after])
+        if abs(base) <= NOMINAL_SIGMA * self.sigma and abs(level - base) >= 0.5 * self.count_deg \
+                and abs(size) >= 0.7 * abs(level - base) and spread <= FLAT_SIGMA * self.sigma \
                 and offset_fit <= gain_fit:
-            counts = (mean_r - base) / self.count_deg
-            return alarm("encoder_offset", "", f"the residual stepped by {mean_r - base:+.2f} deg "
+            counts = (level - base) / self.count_deg
+            return alarm("encoder_offset", "", f"the residual stepped by {level - base:+.2f} deg "
                                                f"({counts:+.1f} counts) and stayed flat")
         # slower cooling or a gain loss: the joint beyond or short of the twin's excursion
         moving = [(x, p) for (_, _, x, p) in window if abs(p) >= MIN_EXCURSION_DEG]
