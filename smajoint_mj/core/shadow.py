@@ -4,14 +4,34 @@ The twin (:mod:`smajoint_mj.sim.shadow`) is fed the duties the joint got and pre
 the residual r = measured - predicted angle is normalised by the fit's residual level sigma (the
 RMS angle error ``identify`` reports for the fitted twin, ``identify.json``): z = r / sigma.
 
-**The statistic** is a two-sided CUSUM (Page's test) on z::
+The detector runs two tests side by side on each tick and raises one alarm, from whichever
+crosses its threshold first; both are two-sided CUSUMs (Page's test).
+
+**The level test** catches a residual that jumps (a slack side, an offset, a stopped fan)::
 
     S+ = max(0, S+ + z - k),   S- = max(0, S- - z - k),   detection when S+ or S- > h
 
 with drift k = :data:`DRIFT` (a residual within k sigma of zero, as the fit's own residuals
 are, never accumulates) and threshold h = :data:`THRESHOLD` (in sigma x ticks: a residual held
-at 6 sigma is detected after h / (6 - k) = 15 ticks). The change's onset is the last tick at
-which the detecting sum was zero.
+at 6 sigma is detected after h / (6 - k) = 15 ticks).
+
+**The gain test** catches a slow change of the joint's gain (wire fatigue: eps_L drifting down),
+a residual proportional to the twin's excursion p, r = -g p, long before it reaches k sigma.
+Its sums are the log-likelihood ratio of r = -gamma p (G-, a loss) and of r = +gamma p (G+)
+against r = 0, for Gaussian white residuals of level sigma_g a tick::
+
+    a = gamma p / sigma_g,   y = r / sigma_g
+    G- = max(0, G- - a y - a^2 / 2),   G+ = max(0, G+ + a y - a^2 / 2),   detection when G- or G+ > H
+
+gamma = :data:`GAIN_DESIGN`; a sum grows only while the gain has changed by more than gamma / 2
+(its allowance). sigma_g = sigma sqrt(:data:`CORRELATION_S` / period): the residual's slow part
+stays correlated for about a second, so the test counts one independent sample of level sigma
+per second, not one per tick. H = :data:`GAIN_THRESHOLD` nats: for such white residuals Page's
+test raises a false alarm at most once in e^H samples. A gain drifting at beta per second is
+detected about gamma / (2 beta) + sqrt(2 H sigma^2 T / (gamma mean(p^2) beta)) after it starts
+(T = CORRELATION_S).
+
+The change's onset is the last tick at which the detecting sum was zero.
 
 **The cause** is read from the residual's pattern between the onset and a diagnosis window of
 :data:`DIAGNOSIS_S` later (the alarm is raised then, except for a slack side, at once):
@@ -19,8 +39,12 @@ which the detecting sum was zero.
 - *slack side*: the residual moved by more than :data:`SLACK_JUMP_DEG` within
   :data:`SLACK_WINDOW_S` (a bundle that lost its tension lets the other side pull the joint over
   in tens of milliseconds); the left bundle pulls the angle up, so a fall is a slack left side;
-- *encoder offset*: the residual stepped to its new level within :data:`STEP_TICKS` ticks of the
-  onset and stayed flat (within :data:`FLAT_SIGMA` sigma): a shifted sensor, not a slower joint;
+- *encoder offset*: the residual stepped at once (its sharpest step, from :data:`STEP_LOOKBACK_S`
+  before the onset to :data:`STEP_TICKS` ticks after it, is most of its change) from the nominal
+  level (within :data:`NOMINAL_SIGMA` sigma of zero) to a new one and stayed flat (within
+  :data:`FLAT_SIGMA` sigma), and a constant fits it at least as well as a share of the twin's
+  move since the step (:func:`pattern_fits`): a shifted sensor reads the same amount more
+  whatever the joint does, where a gain loss that comes as the joint moves grows with the move;
 - *slower cooling (fan failure)*: the joint is further from rest than the twin (mean of
   r sign(prediction) > 0) by a large share of the twin's own excursion (>= :data:`FAN_SHARE`): a joint whose
   wires stay hot reaches its angles on much less drive than the twin needs;
