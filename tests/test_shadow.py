@@ -256,3 +256,16 @@ def test_the_shadow_stops_the_emulated_board_on_a_slack_side_and_replays_offline
         offline = np.array([float(r["theta_shadow_deg"]) for r in csv.DictReader(fh)])
     # the live twin and the replay predict the same angles (the last row's drive is not known offline)
     assert np.max(np.abs(live[:-1] - offline[:-1])) < 1e-6
+
+
+def test_a_slow_drift_at_a_hold_is_a_gain_loss_not_an_offset():
+    # the twin holds at 20 deg while the gain falls by 5 % a minute from t = 5 s: the gain test
+    # flags it long after its sum last left zero, with no residual kept from before the change,
+    # so there is no step to see (an offset needs the level it stepped from)
+    period, sigma = 0.01, LEVEL_DEG
+    t = np.arange(0.0, 120.0, period)
+    p = np.full(len(t), 20.0)
+    g = 0.05 / 60.0 * np.clip(t - 5.0, 0.0, None)
+    noise = np.random.default_rng(11).normal(0.0, sigma, len(t))
+    a = feed(ResidualMonitor(sigma, 360 / 1024, period), t, noise - g * p, p)
+    assert a is not None and a.statistic == "gain-" and a.cause == "gain_loss", a.line()

@@ -236,7 +236,8 @@ class ResidualMonitor:
         size = sum(ra[:n]) / n - (sum(before[-n:]) / len(before[-n:]) if before else 0.0)
         spread = math.sqrt(sum((x - level) ** 2 for x in ra) / len(ra))
         offset_fit, gain_fit = pattern_fits([x - base for x in ra], [h[3] - after[0][3] for h in after])
-        if abs(base) <= NOMINAL_SIGMA * self.sigma and abs(level - base) >= 0.5 * self.count_deg \
+        # (a step needs the level before it: none where the onset is as old as the history kept)
+        if len(before) >= n and abs(base) <= NOMINAL_SIGMA * self.sigma and abs(level - base) >= 0.5 * self.count_deg \
                 and abs(size) >= 0.7 * abs(level - base) and spread <= FLAT_SIGMA * self.sigma \
                 and offset_fit <= gain_fit:
             counts = (level - base) / self.count_deg
