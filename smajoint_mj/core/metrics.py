@@ -25,7 +25,7 @@ error and response time; the rest are ours):
 * **hold ripple**: the peak-to-peak angle over the last ``HOLD_WINDOW_S`` of each step; above
   ``LIMIT_CYCLE_COUNTS`` counts it is a limit cycle (``limit_cycle`` = 1).
 * **frequency response** of a stepped sine (:func:`frequency_metrics`): the closed-loop gain
-  |theta/ref| and phase at each frequency, from a least-squares fit of each segment's steady
+  ``abs(theta / ref)`` and phase at each frequency, from a least-squares fit of each segment's steady
   periods; ``bandwidth_hz`` where the gain falls 3 dB below the reference.
 * **electrical energy** (:func:`electrical_energy_j`) and the wires' peak temperature and
   stress (:func:`wire_metrics`).
@@ -289,7 +289,7 @@ def sine_component(t: np.ndarray, x: np.ndarray, freq_hz: float) -> complex:
 
 def frequency_response(t: np.ndarray, theta: np.ndarray, ref: np.ndarray,
                        segments: Sequence[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
-    """(frequency Hz, gain |theta/ref|, phase deg) of each ``(start_s, end_s, freq_hz)`` segment of a
+    """(frequency Hz, gain ``abs(theta / ref)``, phase deg) of each ``(start_s, end_s, freq_hz)`` segment of a
     stepped sine, each from the samples of ``[start_s, end_s)``: the caller leaves the transient out."""
     out = []
     for start, end, f in segments:
@@ -305,7 +305,7 @@ def frequency_response(t: np.ndarray, theta: np.ndarray, ref: np.ndarray,
 
 def bandwidth_hz(response: Sequence[tuple[float, float, float]], level_db: float = -3.0) -> float:
     """The lowest frequency at which the closed-loop gain falls below ``level_db`` of the reference
-    (-3 dB: |theta/ref| = 0.708), interpolated linearly in (log f, dB) between the two measured
+    (-3 dB: ``abs(theta / ref)`` = 0.708), interpolated linearly in (log f, dB) between the two measured
     frequencies around it. ``inf`` if the gain never falls below it in the measured range (the
     bandwidth is above it), 0 if it is below at the lowest frequency, NaN with no measurement."""
     pts = [(f, 20.0 * math.log10(g)) for f, g, _ in response if math.isfinite(g) and g > 0]
