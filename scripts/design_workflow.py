@@ -26,9 +26,9 @@ without identifying), the paper's PI, and the model-based options that are off b
 its peak true wire temperature (the emulated board's plant is a simulation: its wires' truth is
 known) and the thermal guard's share of the run.
 
-The default joints are moved away from Table 2 in the parameters a batch of wire and a build
-change (recoverable strain, convection, transformation temperatures, drive efficiency); pass
-``--joint FILE`` (repeatable) for others.
+The default joints (docs/examples/joint-*.toml) are moved away from Table 2 in the parameters a
+batch of wire and a build change (recoverable strain, convection, transformation temperatures,
+drive efficiency); pass ``--joint FILE`` (repeatable) for others.
 """
 from __future__ import annotations
 
@@ -50,33 +50,8 @@ TUNED_START = ROOT / "controllers" / "tuned" / "safe-bias-pi-sine-0.1.toml"
 TARGET_RMSE_DEG = 0.5  # 0.1 Hz RMSE on the joint, designed on its fitted twin
 WARMUP_S = 5.0
 
-# Joints that are not Table 2 (the design never sees these values; each is written to a file).
-JOINTS = {
-    "moved-a": """# eps_L -25 %, h0 x1.6, transformation temperatures +6 C, drive efficiency 0.8,
-# 2 mV RMS encoder noise (the identification docs' recovery joint)
-[wire]
-max_recoverable_strain = 0.015
-transformation_shift_c = 6.0
-[thermal]
-h0_forced_w_m2_c = 128.0
-[drive]
-efficiency = 0.8
-[sensor]
-noise_v_rms = 0.002
-""",
-    "moved-b": """# eps_L +15 %, h0 x0.7 (a weaker fan), transformation temperatures -4 C, drive efficiency 1.1,
-# 2 mV RMS encoder noise
-[wire]
-max_recoverable_strain = 0.023
-transformation_shift_c = -4.0
-[thermal]
-h0_forced_w_m2_c = 56.0
-[drive]
-efficiency = 1.1
-[sensor]
-noise_v_rms = 0.002
-""",
-}
+# Joints that are not Table 2 (the design never sees these values): docs/examples/joint-*.toml.
+JOINT_FILES = sorted((ROOT / "docs" / "examples").glob("joint-*.toml"))
 
 
 class StepFailed(RuntimeError):
@@ -220,12 +195,7 @@ def main() -> int:
                 return 2
             joints.append((j.stem, j.resolve()))
     else:
-        args.out.mkdir(parents=True, exist_ok=True)
-        for name, text in JOINTS.items():
-            path = (args.out / f"{name}.toml").resolve()
-            if not (args.resume and path.exists() and path.read_text() == text):
-                path.write_text(text)
-            joints.append((name, path))
+        joints = [(f.stem.removeprefix("joint-"), f) for f in JOINT_FILES]
     results = []
     t0 = time.perf_counter()
     try:

@@ -5,7 +5,7 @@
     python scripts/shadow_faults.py --emulate            # the fault rows also on the emulated board (simavr)
     python scripts/shadow_faults.py --docs docs/results/shadow.md
 
-The joint is the identification's recovery joint (tests/test_identify.py TRUTH: eps_L 0.015,
+The joint is the identification's recovery joint (docs/examples/joint-moved-a.toml: eps_L 0.015,
 h0 128, transformation shift +6 C, drive efficiency 0.8, 2 mV RMS encoder noise). The twin is the
 set `identify` fitted to that joint's emulated-board excite log (docs/identification.md, worked
 example: eps_L 0.01489, h0 127.8, shift 6.23 C, efficiency 0.8024), with that fit's residual level
@@ -30,8 +30,7 @@ from smajoint_mj.core.faults import schedule_from  # noqa: E402
 from smajoint_mj.core.params import JointParams  # noqa: E402
 from smajoint_mj.core.shadow import GAIN_THRESHOLD, THRESHOLD  # noqa: E402
 
-TRUTH = {"wire": {"max_recoverable_strain": 0.015, "transformation_shift_c": 6.0},
-         "thermal": {"h0_forced_w_m2_c": 128.0}, "drive": {"efficiency": 0.8}, "sensor": {"noise_v_rms": 0.002}}
+TRUTH_FILE = ROOT / "docs" / "examples" / "joint-moved-a.toml"  # the identification's recovery joint
 FITTED = {"wire": {"max_recoverable_strain": 0.01489, "transformation_shift_c": 6.23},
           "thermal": {"h0_forced_w_m2_c": 127.8}, "drive": {"efficiency": 0.8024}}
 LEVEL_DEG = 0.169  # the fit's RMS angle error on that log (docs/identification.md)
@@ -50,7 +49,7 @@ def run_one(experiment: str, fault: str | None, duration: float, emulate: bool):
     from smajoint_mj.experiments.paper import run_experiment
     from smajoint_mj.sim.shadow import ShadowedPlant, ShadowTwin
 
-    truth = JointParams().with_overrides(TRUTH)
+    truth = JointParams.from_toml(TRUTH_FILE)
     twin = ShadowTwin(JointParams().with_overrides(FITTED), LEVEL_DEG)
     schedule = schedule_from(None, [fault] if fault else [])
     freq = 0.05 if experiment == "sine" else None

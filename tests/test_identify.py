@@ -212,16 +212,14 @@ TRUTH = {"wire.max_recoverable_strain": 0.015,  # eps_L -25 %
          "thermal.h0_forced_w_m2_c": 128.0,  # h0 x1.6
          "wire.transformation_shift_c": 6.0,  # A_s, A_f, M_s, M_f +6 C
          "drive.efficiency": 0.8}  # 20 % lost in the drive
-TRUTH_TOML = """[wire]
-max_recoverable_strain = 0.015
-transformation_shift_c = 6.0
-[thermal]
-h0_forced_w_m2_c = 128.0
-[drive]
-efficiency = 0.8
-[sensor]
-noise_v_rms = 0.002
-"""
+TRUTH_TOML = (Path(__file__).resolve().parent.parent / "docs" / "examples" / "joint-moved-a.toml").read_text()
+
+
+def test_the_recovery_truth_is_the_docs_example_joint():
+    truth = JointParams.from_toml(Path(__file__).resolve().parent.parent / "docs" / "examples" / "joint-moved-a.toml")
+    for key, value in TRUTH.items():
+        section, name = key.split(".")
+        assert getattr(getattr(truth, section), name) == value, key
 
 
 def check_recovery(report: dict) -> None:

@@ -11,6 +11,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,8 +26,7 @@ from smajoint_mj.sim.faults import FaultInjector
 from smajoint_mj.sim.plant import SimPlant
 from smajoint_mj.sim.shadow import ShadowedPlant, ShadowTwin
 
-TRUTH = {"wire": {"max_recoverable_strain": 0.015, "transformation_shift_c": 6.0},
-         "thermal": {"h0_forced_w_m2_c": 128.0}, "drive": {"efficiency": 0.8}, "sensor": {"noise_v_rms": 0.002}}
+TRUTH_FILE = Path(__file__).resolve().parent.parent / "docs" / "examples" / "joint-moved-a.toml"  # the recovery joint
 FITTED_TOML = """[wire]
 max_recoverable_strain = 0.01489
 transformation_shift_c = 6.23
@@ -50,7 +50,7 @@ def fitted(tmp_path):
 
 
 def shadow_run(fault: str | None, duration: float, experiment: str = "sine"):
-    truth = JointParams().with_overrides(TRUTH)
+    truth = JointParams.from_toml(TRUTH_FILE)
     twin_params = JointParams().with_overrides({"wire": {"max_recoverable_strain": 0.01489,
                                                          "transformation_shift_c": 6.23},
                                                 "thermal": {"h0_forced_w_m2_c": 127.8},
