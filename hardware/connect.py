@@ -13,6 +13,7 @@ import math
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hardware import protocol as P
 from hardware.board import UNO, Board
@@ -20,6 +21,9 @@ from hardware.calibration import Calibration
 from hardware.serial_plant import SampleRecord, SerialPlant
 from smajoint_mj.core.faults import FaultSchedule
 from smajoint_mj.core.params import JointParams
+
+if TYPE_CHECKING:  # the controllers are imported only by a run that sends one to the board
+    from hardware.onboard import OnboardProgram
 
 
 def check_params_for_board(params: JointParams, board: Board = UNO) -> None:
@@ -45,7 +49,7 @@ def check_params_for_board(params: JointParams, board: Board = UNO) -> None:
 @contextlib.contextmanager
 def open_serial_plant(*, emulate: bool = False, port: str | None = None, params: JointParams | None = None,
                       calibration: Calibration | None = None, safety: P.SafetyConfig | None = None,
-                      onboard_pi: tuple[float, float, float] | None = None, baud: int = 115200,
+                      onboard: OnboardProgram | None = None, baud: int = 115200,
                       session_seed: int | None = None, samples_csv: Path | None = None,
                       faults: FaultSchedule | None = None, sim_joint=None, **kwargs):
     """A connected SerialPlant (closed, and the emulator stopped, on the way out).
@@ -78,7 +82,7 @@ def open_serial_plant(*, emulate: bool = False, port: str | None = None, params:
 
             clock = WallClock()
         plant = SerialPlant(port, calibration=calibration, clock=clock, baud=baud, safety=safety,
-                            onboard_pi=onboard_pi, period_s=params.control.period_s,
+                            onboard=onboard, period_s=params.control.period_s,
                             session_seed=session_seed, **kwargs)
         stack.callback(plant.close)  # runs before the emulator stops: BYE gets through
         plant.open()

@@ -69,7 +69,7 @@ def make(directory: Path, target: str = "all") -> str:
 
 
 def build_firmware(force: bool = False) -> Path:
-    sources = [FIRMWARE_DIR / "smajoint_fw.ino", FIRMWARE_DIR / "Makefile"]
+    sources = [FIRMWARE_DIR / "smajoint_fw.ino", FIRMWARE_DIR / "onboard_params.h", FIRMWARE_DIR / "Makefile"]
     if force or _stale(FIRMWARE_ELF, sources):
         if shutil.which("avr-gcc") is None:
             raise EmulatorError("avr-gcc not found: apt-get install gcc-avr avr-libc binutils-avr arduino-core-avr")

@@ -17,7 +17,9 @@ from enum import IntEnum
 # v2: host sequence numbers 0 and 0xFFFF are refused (BAD_SEQ), PI_CONFIG refuses
 # non-finite values, a decoded body of more than 32 bytes is OVERSIZE, HELLO_ACK also
 # reports the board's PWM levels and ADC bits.
-PROTO_VERSION = 2
+# v3: PARAM (one value of an on-board law), MODE 2 and 3 (signed-pi, safe-bias-pi: hardware/onboard.py),
+# PI_CONFIG refuses gains outside the registry's bounds, STATUS reports the longest control computation.
+PROTO_VERSION = 3
 HEADER = 4
 MAX_FRAME = 32  # decoded bytes including the CRC (firmware MAX_FRAME)
 # COBS adds exactly one byte to a block shorter than 254 bytes: a 32-byte body is 33 on
@@ -39,6 +41,7 @@ class MsgType(IntEnum):
     MODE = 0x06
     STATUS_REQ = 0x07
     BYE = 0x08
+    PARAM = 0x09
     # board -> host
     HELLO_ACK = 0x81
     SAMPLE = 0x82
@@ -79,9 +82,9 @@ class Flag(IntEnum):
 
 
 # Module-level names (P.SET, P.ERROR, P.F_WATCHDOG ...), the same IntEnum members.
-HELLO, SET, CONFIG, PI_CONFIG, SETPOINT, MODE, STATUS_REQ, BYE = (
+HELLO, SET, CONFIG, PI_CONFIG, SETPOINT, MODE, STATUS_REQ, BYE, PARAM = (
     MsgType.HELLO, MsgType.SET, MsgType.CONFIG, MsgType.PI_CONFIG, MsgType.SETPOINT, MsgType.MODE,
-    MsgType.STATUS_REQ, MsgType.BYE)
+    MsgType.STATUS_REQ, MsgType.BYE, MsgType.PARAM)
 HELLO_ACK, SAMPLE, ACK, CONFIG_ACK, STATUS, ERROR = (
     MsgType.HELLO_ACK, MsgType.SAMPLE, MsgType.ACK, MsgType.CONFIG_ACK, MsgType.STATUS, MsgType.ERROR)
 F_CONNECTED, F_WATCHDOG, F_TRIP_LEFT, F_TRIP_RIGHT = Flag.CONNECTED, Flag.WATCHDOG, Flag.TRIP_LEFT, Flag.TRIP_RIGHT
@@ -93,6 +96,8 @@ ERROR_NAMES = {int(e): e.name for e in ErrorCode}
 STATUS_FIELDS = (
     "rx_frames", "crc_errors", "cobs_errors", "oversize", "too_short", "bad_session",
     "wdt_trips", "fp_trips", "tick_overruns", "errors_sent",
+    "ctrl_us_max",  # the longest on-board control computation since HELLO, us
+    "ctrl_us_mean",  # their mean, us
 )
 
 
@@ -328,8 +333,13 @@ def pi_config_payload(kp: float, ki: float, kc: float, offset_counts: float, cou
     return struct.pack("<fffffb", kp, ki, kc, offset_counts, counts_per_deg, direction)
 
 
+def param_payload(index: int, value: float) -> bytes:
+    """PARAM: value ``index`` of hardware/onboard.py's table."""
+    return struct.pack("<Bf", index, value)
+
+
 def parse_status(payload: bytes) -> dict[str, int]:
-    return dict(zip(STATUS_FIELDS, struct.unpack("<10H", payload)))
+    return dict(zip(STATUS_FIELDS, struct.unpack(f"<{len(STATUS_FIELDS)}H", payload)))
 
 
 def encoded_size(payload_len: int) -> int:

@@ -19,7 +19,7 @@ import dataclasses
 import math
 import sys
 from collections.abc import Callable
-from typing import Self
+from typing import TYPE_CHECKING, Self
 
 import serial
 
@@ -30,6 +30,9 @@ from hardware.clocks import Clock, WallClock
 from hardware.session import KEEP_SAMPLES, LinkStats, ProtocolError, SampleRecord, Session
 from hardware.transport import SerialTransport
 from smajoint_mj.core.plant import Sample, duty_level
+
+if TYPE_CHECKING:  # the controllers are imported only by a run that sends one to the board
+    from hardware.onboard import OnboardProgram
 
 __all__ = ["BAUD", "LinkStats", "ProtocolError", "SampleRecord", "SerialPlant"]
 
@@ -51,7 +54,7 @@ class SerialPlant:
         clock: Clock | None = None,
         baud: int | None = None,
         safety: P.SafetyConfig | None = None,
-        onboard_pi: tuple[float, float, float] | None = None,
+        onboard: OnboardProgram | None = None,
         period_s: float = 0.01,
         timeout_s: float = 0.5,
         connect_timeout_s: float = 3.0,
@@ -66,13 +69,13 @@ class SerialPlant:
     ) -> None:
         self.clock = clock or WallClock()
         self.calibration = calibration or Calibration.from_sensor()
-        self.onboard_pi = onboard_pi  # (kp, ki, kc): the firmware runs the PI loop
+        self.onboard = onboard  # the firmware runs this law (hardware/onboard.py); the PC sends set-points
         self.period_s = period_s
         self.late_after_s = late_after_s if late_after_s is not None else 1.5 * period_s
         log = log or _stderr_log
         self.transport = SerialTransport(port, baud or board.baud, self._on_frame, self.clock.now, log)
         self.link = Session(self.transport, self.clock, board, self.calibration, safety or P.SafetyConfig(),
-                            onboard_pi, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
+                            onboard, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
                             max_reconnects=max_reconnects, ack_timeout_s=ack_timeout_s,
                             read_margin_s=read_margin_s, session_seed=session_seed, log=log,
                             keep_samples=keep_samples)
@@ -133,7 +136,7 @@ class SerialPlant:
 
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
         self._check_link()
-        if self.onboard_pi is not None:
+        if self.onboard is not None:
             self.link.send_paced(P.SETPOINT, P.setpoint_payload(self._ref_cdeg, fan))
             return
         levels = self.board.pwm_levels

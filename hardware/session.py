@@ -17,6 +17,7 @@ import random
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import serial
 
@@ -26,6 +27,9 @@ from hardware.calibration import Calibration
 from hardware.clocks import Clock
 from hardware.pacing import Command, CommandPacer
 from hardware.transport import SerialTransport, one_line
+
+if TYPE_CHECKING:  # the controllers are imported only by a run that sends one to the board
+    from hardware.onboard import OnboardProgram
 
 KEEP_SAMPLES = 6000  # 60 s at 100 Hz: what is kept in memory (every sample goes to the sink)
 
@@ -77,7 +81,7 @@ class LinkStats:
 
 class Session:
     def __init__(self, transport: SerialTransport, clock: Clock, board: Board, calibration: Calibration,
-                 safety: P.SafetyConfig, onboard_pi: tuple[float, float, float] | None,
+                 safety: P.SafetyConfig, onboard: OnboardProgram | None,
                  timeout_s: float, connect_timeout_s: float, max_reconnects: int, ack_timeout_s: float,
                  read_margin_s: float, session_seed: int | None, log: Callable[[str], None],
                  keep_samples: int = KEEP_SAMPLES) -> None:
@@ -86,7 +90,7 @@ class Session:
         self.board = board  # as configured; replaced by what HELLO_ACK reports
         self.calibration = calibration
         self.safety = safety
-        self.onboard_pi = onboard_pi
+        self.onboard = onboard  # the law the firmware runs (hardware/onboard.py), or None: the PC's
         self.timeout_s = timeout_s
         self.connect_timeout_s = connect_timeout_s
         self.max_reconnects = max_reconnects
@@ -270,18 +274,22 @@ class Session:
         self.transport.last_rx_s = self.clock.now()
         cfg = self.request(P.CONFIG, self.safety.pack(), P.CONFIG_ACK)
         self.applied_safety = P.SafetyConfig.parse(cfg.payload)
-        if self.onboard_pi is not None:
-            kp, ki, kc = self.onboard_pi
-            c = self.calibration
-            self.request(P.PI_CONFIG, P.pi_config_payload(kp, ki, kc, c.offset_counts, c.counts_per_deg,
-                                                          c.direction), P.ACK)
-            self.request(P.MODE, bytes([1]), P.ACK)
-        # The first sample of the session.
+        if self.onboard is not None:
+            prog, c = self.onboard, self.calibration
+            self.request(P.PI_CONFIG, P.pi_config_payload(prog.kp, prog.ki, prog.kc, c.offset_counts,
+                                                          c.counts_per_deg, c.direction), P.ACK)
+            for index, value in prog.values:
+                self.request(P.PARAM, P.param_payload(index, value), P.ACK)
+            self.request(P.MODE, bytes([prog.mode]), P.ACK)
+        # A sample that came after the configuration (the first of the session, unless uploading an
+        # on-board law took longer than a sample period): plant time 0 is just after it, so the
+        # host's ticks keep one phase to the board's sample clock, whatever the upload took.
+        seen = self.stats.samples
         deadline = self.clock.now() + self.timeout_s
-        while self._session_first_ms is None:
+        while self._session_first_ms is None or self.stats.samples == seen:
             if self.clock.now() > deadline:
                 self.transport.pump()  # one more look, without waiting, before the deadline counts
-            if self.clock.now() > deadline and self._session_first_ms is None:
+            if self.clock.now() > deadline and (self._session_first_ms is None or self.stats.samples == seen):
                 raise ProtocolError(f"{self.transport.port}: connected, but no sample within {self.timeout_s:g} s")
             self.advance_ms()
         self.clock.advance(self.clock.now() + self.read_margin_s, self.transport)

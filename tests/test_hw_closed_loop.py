@@ -27,7 +27,7 @@ import pytest
 from hardware.connect import open_serial_plant
 from hardware.latency import SampleToPin
 from smajoint_mj.core.params import JointParams
-from smajoint_mj.experiments.board import pi_gains, run_hil
+from smajoint_mj.experiments.board import onboard_program, run_hil
 from smajoint_mj.experiments.paper import make_controller, run_experiment
 from smajoint_mj.sim.plant import SimPlant
 
@@ -37,14 +37,15 @@ RMS_TOL_DEG = 0.05
 RMSE_TOL_DEG = 0.05
 
 
-class _OnePeriodLate:
-    """The experiment's controller fed the previous tick's reference: how the on-board PI sees it."""
+class _FirstTickAtZero:
+    """The experiment's controller, at reference 0 on its first tick: the board computed on the
+    sample of plant time 0 before the host sent any set-point."""
 
     def __init__(self, controller) -> None:
-        self.c, self.previous = controller, 0.0
+        self.c, self.first = controller, True
 
     def update(self, theta_ref_deg, theta_deg, dt):
-        ref, self.previous = self.previous, theta_ref_deg
+        ref, self.first = (0.0 if self.first else theta_ref_deg), False
         return self.c.update(ref, theta_deg, dt)
 
     def terms(self):
@@ -54,15 +55,16 @@ class _OnePeriodLate:
 def _compare(duration, onboard=False, experiment="step", freq=None, controller=None):
     """(sim, hil, RMS of the angle difference, the board's sample-to-pin delays in ms)."""
     params = JointParams()
-    if onboard:  # the firmware writes the duty in the sample's tick; the set-point arrives a sample late
-        sim_params = params.with_overrides({"control": {"actuation_delay_s": 0.0}})
-        sim_controller = _OnePeriodLate(make_controller(experiment, params=sim_params))
-    else:
-        sim_params, sim_controller = params, controller() if controller else None
+    # On the board the law's duty acts ACTUATION_DELAY_MS after its sample (the PC's latency, which the
+    # twin models) and the host sends each tick's set-point ahead (OnboardController.preview): the
+    # simulation is the same for both modes but for the board's first tick.
+    sim_params, sim_controller = params, controller() if controller else None
+    if onboard:
+        sim_controller = _FirstTickAtZero(make_controller(experiment, params=params))
     sim = run_experiment(experiment, SimPlant(sim_params), sim_params, duration=duration, freq=freq,
                          controller=sim_controller)
     probe = SampleToPin()
-    with open_serial_plant(emulate=True, params=params, onboard_pi=pi_gains(experiment) if onboard else None) as plant:
+    with open_serial_plant(emulate=True, params=params, onboard=onboard_program(experiment) if onboard else None) as plant:
         plant.clock.on_step = probe
         hil = run_hil(experiment, plant, params, duration=duration, freq=freq, onboard=onboard,
                       controller=controller() if controller and not onboard else None)
@@ -96,7 +98,9 @@ def test_onboard_pi_agrees_with_simulation():
     assert rms < RMS_TOL_DEG
     assert abs(hil.metrics["rmse_deg"] - sim.metrics["rmse_deg"]) < RMSE_TOL_DEG
     _tracks(hil, (10, 20, 30))
-    assert np.median(delays) == 0  # measured: all 224 duty changes in the sample's own millisecond
+    # every duty change ACTUATION_DELAY_MS after its sample: the twin's actuation delay
+    assert np.median(delays) == JointParams().control.actuation_delay_s * 1000
+    assert np.mean(delays == np.median(delays)) > 0.99, np.unique(delays, return_counts=True)
 
 
 def test_bias_pi_through_the_emulated_board_follows_its_simulation():

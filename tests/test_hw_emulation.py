@@ -18,7 +18,7 @@ pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 def test_handshake_reports_versions_limits_and_starts_100hz_samples():
     with bench(safety=P.SafetyConfig(watchdog_ms=300, max_duty_left=200)) as (emu, clock, plant):
         h = plant.hello
-        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 2, 10, 64)
+        assert (h.proto_version, h.fw_version, h.sample_period_ms, h.rx_buffer) == (P.PROTO_VERSION, 3, 10, 64)
         assert (h.pwm_levels, h.adc_bits) == (255, 10) and plant.window_bytes == 64 - 16
         assert plant.applied_safety.watchdog_ms == 300 and plant.applied_safety.max_duty_left == 200
         hold(plant, 0.5)
@@ -168,11 +168,12 @@ def test_onboard_pi_matches_the_python_pi_sample_by_sample():
     """The firmware's PI (float32) against controllers.pi on the same counts and references."""
     from controllers.pi import AntagonisticPI
     from hardware.connect import open_serial_plant
+    from hardware.onboard import program
     from smajoint_mj.core.params import JointParams
 
     params = JointParams()
     kp, ki = 0.3, 0.1  # the tracking gains: a large integral term exercises the anti-windup
-    with open_serial_plant(emulate=True, params=params, onboard_pi=(kp, ki, ki / kp)) as plant:
+    with open_serial_plant(emulate=True, params=params, onboard=program(AntagonisticPI(kp, ki))) as plant:
         for k in range(300):  # 3 s of a 15 deg set-point step, then -10 deg
             plant.set_reference(15.0 if k < 150 else -10.0)
             plant.write(0, 0, True)
@@ -182,9 +183,10 @@ def test_onboard_pi_matches_the_python_pi_sample_by_sample():
     py = AntagonisticPI(kp, ki)
     worst = 0
     moved = max(abs(plant.calibration.theta_deg(s.counts)) for s in samples)
-    for s in samples:
+    # the duty computed from sample k acts ACTUATION_DELAY_MS later: sample k + 1 reports it
+    for s, after in zip(samples, samples[1:]):
         theta = plant.calibration.theta_deg(s.counts)
         left, right = py.update(s.ref_cdeg / 100, theta, 0.01)
-        worst = max(worst, abs(round(left * 255) - s.duty_left), abs(round(right * 255) - s.duty_right))
+        worst = max(worst, abs(round(left * 255) - after.duty_left), abs(round(right * 255) - after.duty_right))
     assert worst <= 1, f"firmware PI differs from Python PI by {worst} duty counts"
     assert moved > 5, "the joint did not move: the comparison would be trivial"

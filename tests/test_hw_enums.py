@@ -41,7 +41,7 @@ def firmware_const(name: str) -> int:
 
 def test_message_types_match_the_firmware():
     fw = firmware_enum("T")
-    assert len(fw) == 14  # 8 host -> board, 6 board -> host
+    assert len(fw) == 15  # 9 host -> board, 6 board -> host
     assert fw == {t.name: t.value for t in P.MsgType}
 
 
@@ -56,7 +56,7 @@ def test_sample_flags_match_the_firmware():
 
 
 def test_framing_constants_and_version_match_the_firmware():
-    assert firmware_const("PROTO_VERSION") == P.PROTO_VERSION == 2
+    assert firmware_const("PROTO_VERSION") == P.PROTO_VERSION == 3
     assert firmware_const("HEADER") == P.HEADER
     assert firmware_const("MAX_FRAME") == P.MAX_FRAME
     assert firmware_const("MAX_ENCODED") == P.MAX_ENCODED == P.MAX_FRAME + 1

@@ -123,9 +123,10 @@ def test_board_payload_layouts():
     err = P.ErrorPayload.parse(bytes([8, 2, 1]))
     assert (err.code, err.dropped, err.name) == (8, 258, "BAD_SESSION")
     assert P.ErrorPayload(99, 0).name == "code 99"
-    status = P.parse_status(struct.pack("<10H", *range(1, 11)))
+    status = P.parse_status(struct.pack("<12H", *range(1, 13)))
     assert status == {"rx_frames": 1, "crc_errors": 2, "cobs_errors": 3, "oversize": 4, "too_short": 5,
-                      "bad_session": 6, "wdt_trips": 7, "fp_trips": 8, "tick_overruns": 9, "errors_sent": 10}
+                      "bad_session": 6, "wdt_trips": 7, "fp_trips": 8, "tick_overruns": 9, "errors_sent": 10,
+                      "ctrl_us_max": 11, "ctrl_us_mean": 12}
 
 
 def test_type_codes_and_flags_are_the_documents():
@@ -178,7 +179,7 @@ def test_board_payloads_are_unsigned_where_the_document_says_u8_u16():
         200, 129, 40000, 50000, 255)
     err = P.ErrorPayload.parse(bytes([200, 0x40, 0x9C]))
     assert (err.code, err.dropped) == (200, 40000)
-    assert P.parse_status(struct.pack("<10H", *([65535] * 10)))["errors_sent"] == 65535
+    assert P.parse_status(struct.pack("<12H", *([65535] * 12)))["errors_sent"] == 65535
 
 
 # --- protocol v2 (issue 13): sequence numbers, frame sizes, the HELLO_ACK of an older board ---

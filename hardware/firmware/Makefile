@@ -47,7 +47,7 @@ $(BUILD)/core.a: $(CORE_OBJ)
 
 # The sketch is plain C++: Arduino.h included explicitly, functions defined before use
 # (no prototype generation as the IDE does).
-$(BUILD)/smajoint_fw.o: smajoint_fw.ino Makefile | $(BUILD)
+$(BUILD)/smajoint_fw.o: smajoint_fw.ino onboard_params.h Makefile | $(BUILD)
 	$(CXX) $(SKETCH_FLAGS) -x c++ -include Arduino.h -c $< -o $@
 
 $(BUILD)/smajoint_fw.elf: $(BUILD)/smajoint_fw.o $(BUILD)/core.a

@@ -15,6 +15,7 @@
 #include <avr/wdt.h>
 #include <avr/interrupt.h>
 #include <string.h>
+#include "onboard_params.h"  // generated from hardware/onboard.py: PARAM indices, bounds, masks
 
 // ---- pins and timing -----------------------------------------------------------------
 static const uint8_t PIN_LEFT = 9;     // OC1A: left SMA MOSFET gate
@@ -25,11 +26,11 @@ static const uint8_t PIN_ENCODER = A0; // BRT38 0-5 V analog output
 static const uint16_t SAMPLE_PERIOD_MS = 10;
 
 // ---- protocol constants (mirror hardware/protocol.py) -----------------------------------
-static const uint8_t PROTO_VERSION = 2;
-static const uint8_t FW_VERSION = 2;
+static const uint8_t PROTO_VERSION = 3;
+static const uint8_t FW_VERSION = 3;
 enum : uint8_t {
   T_HELLO = 0x01, T_SET = 0x02, T_CONFIG = 0x03, T_PI_CONFIG = 0x04,
-  T_SETPOINT = 0x05, T_MODE = 0x06, T_STATUS_REQ = 0x07, T_BYE = 0x08,
+  T_SETPOINT = 0x05, T_MODE = 0x06, T_STATUS_REQ = 0x07, T_BYE = 0x08, T_PARAM = 0x09,
   T_HELLO_ACK = 0x81, T_SAMPLE = 0x82, T_ACK = 0x83, T_CONFIG_ACK = 0x84,
   T_STATUS = 0x85, T_ERROR = 0x8F,
 };
@@ -54,6 +55,13 @@ static const uint8_t ADC_BITS = 10;      // analogRead resolution
 static const uint16_t WATCHDOG_MIN_MS = 20, WATCHDOG_MAX_MS = 1000;
 static const uint16_t FULL_MAX_MS = 3000, COOLDOWN_MIN_MS = 500;
 static const uint8_t FP_THRESHOLD_MIN = 128;
+// The on-board law's budget: a control computation longer than this is a tick overrun
+// (half the sample period: the host's target for the worst tick).
+static const uint16_t CTRL_BUDGET_US = 5000;
+// An on-board law's duties act this many ms after their sample, every tick alike, whatever
+// the computation took: the latency the PC's duties have (control.actuation_delay_s, measured
+// in emulation), so the twin models both and the two modes differ only by where the law runs.
+static const uint8_t ACTUATION_DELAY_MS = 6;
 
 // ---- state ---------------------------------------------------------------------------
 struct Config {
@@ -68,12 +76,16 @@ static const Config DEFAULT_CONFIG = {250, {255, 255}, 242, 1000, 2000};
 struct Counters {
   uint16_t rx_frames, crc_errors, cobs_errors, oversize, too_short, bad_session;
   uint16_t wdt_trips, fp_trips, tick_overruns, errors_sent;
+  uint16_t ctrl_us_max;   // the longest on-board control computation, us (micros(): 4 us steps)
+  uint16_t ctrl_us_mean;  // their mean, us
 };
+static uint32_t ctrl_us_sum = 0, ctrl_count = 0;
 
 static Config cfg;
 static Counters cnt;
 static bool connected = false;
 static bool onboard = false;
+static uint8_t law = 0;  // MODE: 0 PC control, 1 pi, 2 signed-pi, 3 safe-bias-pi
 static uint8_t session = 0;
 static uint16_t sample_seq = 0;
 static uint16_t ack_seq = NO_SEQ;
@@ -93,6 +105,9 @@ static bool overrun = false;
 static float kp = 0, ki = 0, kc = 0, offset_counts = 512.0f, counts_per_deg = 1024.0f / 360.0f;
 static int8_t direction = 1;
 static float integ[2] = {0, 0};
+static float s_integ = 0, prev_ref = 0, prev_ref_pre = 0;  // the signed PI's integral; last references
+static uint8_t pending[2] = {0, 0};  // an on-board law's duties, until ACTUATION_DELAY_MS after their sample
+static bool pending_valid = false;
 static int16_t ref_cdeg = 0;
 
 // Pending error report (rate-limited to one ERROR frame per sample period).
@@ -172,6 +187,8 @@ static void flush_error() {
 static void zero_outputs() {
   commanded[0] = commanded[1] = 0;
   integ[0] = integ[1] = 0;
+  s_integ = 0;
+  pending_valid = false;
   fan_on = false;
 }
 
@@ -189,20 +206,353 @@ static void write_outputs() {
   digitalWrite(PIN_LED, connected ? HIGH : LOW);
 }
 
-// ---- on-board PI -----------------------------------------------------------------------
-static uint8_t pi_side(uint8_t s, float e, float dt) {
+// ---- on-board control ------------------------------------------------------------------
+// The laws of hardware/onboard.py, float32 copies of the host's controllers (the same equations
+// in the same order): MODE 1 the paper's PI per side (controllers/pi.py), 2 the signed PI,
+// 3 safe-bias-pi (controllers/cascade.py: the wire-model observer of smajoint_mj/core/sma.py,
+// the heat-law inverse, the safe bias and the window bound over the signed PI); under each, once
+// its values were sent, the thermal guard (controllers/guard.py). Values: PARAM frames, SI units.
+static const float ZERO_C_K = 273.15f, TINY = 1e-12f, DT = SAMPLE_PERIOD_MS * 0.001f;
+static const float RAD_PER_DEG = 3.14159265f / 180.0f;
+// The root of the implicit kinetics step (solve_branch): float32 cannot resolve the host's 1e-12;
+// it stops once a Newton step moves xi by less than ROOT_TOL, which leaves an error of the order
+// of its square (Newton converges quadratically); the iteration cap bounds the worst tick.
+static const uint8_t ROOT_MAX_ITER = 12;
+static const float ROOT_TOL = 1e-5f;
+static const int8_t HEATING = 1, IDLE = 0, COOLING = -1;
+static const float WINDOW_FLOOR_KPS = 20.0f;  // controllers/cascade.py WINDOW_FLOOR_KPS
+
+static float prm[N_PARAMS];
+static uint32_t prm_set = 0;
+static bool guard_on = false;
+static bool have_prev = false, have_prev_pre = false;
+static uint8_t lag_allowed = 1;  // ms the main loop may fall behind (a control computation's length)
+
+struct Wire {  // one wire's state in smajoint_mj/core/sma.py (STATE_FIELDS)
+  float temp, xi, stress, strain, xi_m, one_minus_xi_a, red_a, red_m;
+  int8_t mode;
+};
+static Wire wire[2];
+static float guard_temp[2];
+
+static float clampf(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+// Reciprocals and products of the constants, computed once at MODE (control_reset): on the AVR
+// (no FPU) a float multiplication costs ~155 cycles, a division ~500 (measured in simavr).
+static struct { float c_a, c_m, heat_cap, full_power, a_window, m_window; } inv;
+static struct {
+  float h0s[2][2], h2s[2][2];  // h0 S and h2 S, [the guard's (x its margin) or the law's][fan off, on]
+  float dt_cap;                // DT / (m c_p)
+  float bias0, bias_per_deg;   // the bias at |ref| = 0 and its rise per degree (safe_bias_pi)
+  float d_e;                   // E_M - E_A
+  float inv_cpd;               // 1 / counts_per_deg
+} cst;
+
+// h(T) S in W/K (Eq. 9: h = h0 + h2 T^2, T in degrees C), fan on or off; the guard's or the law's
+static float conductance(float temp, bool fan, bool guard) {
+  float tc = temp - ZERO_C_K;
+  return cst.h0s[guard][fan] + cst.h2s[guard][fan] * tc * tc;
+}
+
+static float power_at(float duty) {  // W in one wire (power.duty_fraction, Eq. 19)
+  float d = clampf(duty, 0, 1);
+  return prm[P_FULL_POWER] * (prm[P_PWM_POWER] > 0.5f ? d : d * d);
+}
+
+// 1 - exp(-dt h S / m c_p): the share of the way to equilibrium one period goes. The step is
+// short against the wire's time constant (Table 2: ~5 s against 10 ms), where the series is
+// exact to float32 and ~4x cheaper than expf; 1 - decay is also free of the cancellation.
+static float one_minus_decay(float hs) {
+  float x = hs * cst.dt_cap;
+  if (x < 0.01f) return x * (1 - x * (0.5f - x * (1.0f / 6)));  // next term x^3 / 24: < 4e-8 of it
+  if (x < 0.1f) return x * (1 - x * (0.5f - x * (1.0f / 6 - x * (1.0f / 24 - x * (1.0f / 120)))));
+  return 1 - expf(-x);
+}
+
+// sma.heat_step (h frozen at the start), with hs = h(T) S and omd = one_minus_decay(hs)
+static float heat_step(float temp, float duty, float hs, float omd) {
+  float p = power_at(duty);
+  if (hs <= TINY) return temp + p * cst.dt_cap;
+  float t_inf = p > 0 ? prm[P_T_AMB] + p / hs : prm[P_T_AMB];  // (no division for a wire at rest)
+  return temp + (t_inf - temp) * omd;
+}
+
+// HeatLaw.duty_to_reach: the duty that takes a wire from temp to target in one period
+static float duty_to_reach(float temp, float target, float hs, float omd) {
+  float t_inf = temp + (target - temp) / omd;
+  float x = clampf(hs * (t_inf - prm[P_T_AMB]) * inv.full_power, 0, 1);
+  return prm[P_PWM_POWER] > 0.5f ? x : sqrtf(x);
+}
+
+static float austenite_curve(float tr) {  // f_A, Eq. 8
+  float x = (tr - prm[P_AS]) * inv.a_window;
+  return x <= 0 ? 1 : (x >= 1 ? 0 : 0.5f * (1 + cosf(3.14159265f * x)));
+}
+
+static float martensite_curve(float tr) {  // g_M, Eq. 7
+  float x = (tr - prm[P_MF]) * inv.m_window;
+  return x <= 0 ? 0 : (x >= 1 ? 1 : 0.5f * (1 - cosf(3.14159265f * x)));
+}
+
+// One step's transformation branch, its residual folded into a few products: with s = x - xi,
+// Eq. 4's stress is b0 + s (b1 + s b2) (E at the mean xi is linear in s), and pi times the
+// curve's coordinate, pi (T - sigma / C - T_start) / (T_end - T_start), is k0 - sigma k1.
+struct Branch { float xi, half_anchor, b0, b1, b2, k0, k1; bool heating; };
+
+// e_xi: E(xi) (Eq. 2) at the step's start
+static Branch make_branch(bool heating, float xi, float e_xi, float anchor, float temp, float stress, float d_eps) {
+  float d_e = cst.d_e;
+  float inv_c = heating ? inv.c_a : inv.c_m, inv_w = heating ? inv.a_window : inv.m_window;
+  float start = heating ? prm[P_AS] : prm[P_MF], pi = 3.14159265f;
+  return {xi, 0.5f * anchor, stress + e_xi * d_eps, 0.5f * d_e * d_eps - e_xi * prm[P_EPS_L],
+          -0.5f * d_e * prm[P_EPS_L], pi * (temp - start) * inv_w, pi * inv_c * inv_w, heating};
+}
+
+static float branch_stress(const Branch &b, float x) {  // sma._stress_after (Eq. 4) at xi_new = x
+  float s = x - b.xi;
+  return b.b0 + s * (b.b1 + s * b.b2);
+}
+
+// sma._heating_residual / _cooling_residual: r = x - xi_M f_A(T_A) and x - (1 - (1 - xi_A) g_M(T_M)).
+static struct { float s, sig, c; bool inside; } at;  // the last residual's point, for its slope
+
+static float residual(const Branch &b, float x) {
+  float s = x - b.xi;
+  float sig = b.b0 + s * (b.b1 + s * b.b2);
+  float v = b.k0 - (sig > 0 ? sig : 0) * b.k1;
+  float c = 1;  // outside the window the curve is flat: no cosine
+  if (v >= 3.14159265f) c = -1;
+  else if (v > 0) c = cosf(v);
+  at = {s, sig, c, v > 0 && v < 3.14159265f && sig > 0};
+  if (b.heating) return x - b.half_anchor * (1 + c);
+  return x - 1 + b.half_anchor * (1 - c);
+}
+
+// dr/dx at the last residual's point: 1 - (anchor / 2) sin(v) k1 dsigma/dx, >= 1 (more transformation
+// releases stress, which moves the wire further into its window); sin from cos (v in [0, pi]);
+// 1 where the curve is flat.
+static float residual_slope(const Branch &b) {
+  if (!at.inside) return 1;
+  float sin_v = 1 - at.c * at.c > 0 ? sqrtf(1 - at.c * at.c) : 0;
+  return 1 - b.half_anchor * sin_v * b.k1 * (b.b1 + 2 * at.s * b.b2);
+}
+
+// sma._solve_heating / _solve_cooling: the same unique root in the same bracket ([0, xi] heating,
+// [xi, 1] cooling; r <= 0 at 0 and >= 0 at 1 by construction), found by Newton's method from xi,
+// kept in the bracket by false position. The host's Illinois false position needs five to ten
+// residuals over the whole bracket; Newton from the last xi needs two or three (each costs a
+// cosine, ~1,900 cycles of soft float). It stops once a step moves xi by less than ROOT_TOL.
+static float solve_branch(const Branch &b) {
+  float x = b.xi;
+  float f = residual(b, x);
+  if (b.heating ? f <= 0 : f >= 0) return b.xi;  // no transformation in this step
+  float slope = residual_slope(b);
+  // the bracket; the residual at its far end is evaluated only if a Newton step leaves it
+  float lo = b.heating ? 0 : b.xi, hi = b.heating ? b.xi : 1, f_lo = f, f_hi = f;
+  bool far_known = false;
+  for (uint8_t i = 0; i < ROOT_MAX_ITER; i++) {
+    if (f > 0) { hi = x; f_hi = f; } else if (f < 0) { lo = x; f_lo = f; } else return x;
+    float next = x - f / slope;
+    if (!(next > lo && next < hi)) {  // outside: false position on the bracket
+      if (!far_known) {
+        if (b.heating) f_lo = residual(b, lo); else f_hi = residual(b, hi);
+        far_known = true;
+        if (b.heating ? f_lo >= 0 : f_hi <= 0) return b.heating ? lo : hi;  // past the window at its end
+      }
+      next = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
+    }
+    if (fabsf(next - x) < ROOT_TOL) return next;
+    x = next;
+    f = residual(b, x);
+    slope = residual_slope(b);
+  }
+  return x;
+}
+
+// sma._step for one wire; hs, omd: its heat law at w.temp with the fan as it is
+static void wire_step(Wire &w, float strain_new, float duty, float hs, float omd) {
+  float temp_new = heat_step(w.temp, duty, hs, omd);
+  float d_eps = strain_new - w.strain;
+  float e_xi = prm[P_E_A] + w.xi * cst.d_e;
+  float stress_new = w.stress + e_xi * d_eps;  // the trial: no transformation (Eq. 4)
+  float sigma = stress_new > 0 ? stress_new : 0;
+  float xi_new = w.xi;
+  if (temp_new - sigma * inv.c_a > w.red_a) {  // heating: xi may only fall
+    if (w.mode != HEATING) {
+      float f = austenite_curve(w.red_a);
+      w.xi_m = w.xi / (f > TINY ? f : TINY);
+      w.mode = HEATING;
+    }
+    Branch b = make_branch(true, w.xi, e_xi, w.xi_m, temp_new, w.stress, d_eps);
+    xi_new = solve_branch(b);
+    stress_new = branch_stress(b, xi_new);
+  } else if (temp_new - sigma * inv.c_m < w.red_m) {  // cooling: xi may only rise
+    if (w.mode != COOLING) {
+      float g = martensite_curve(w.red_m);
+      w.one_minus_xi_a = (1 - w.xi) / (g > TINY ? g : TINY);
+      w.mode = COOLING;
+    }
+    Branch b = make_branch(false, w.xi, e_xi, w.one_minus_xi_a, temp_new, w.stress, d_eps);
+    xi_new = solve_branch(b);
+    stress_new = branch_stress(b, xi_new);
+  }
+  w.stress = stress_new;
+  sigma = w.stress > 0 ? w.stress : 0;
+  w.red_a = temp_new - sigma * inv.c_a;
+  w.red_m = temp_new - sigma * inv.c_m;
+  w.temp = temp_new; w.xi = xi_new; w.strain = strain_new;
+}
+
+static void control_reset() {  // integrators zero, observers at ambient (WireState.initial)
+  inv.c_a = 1 / prm[P_C_A]; inv.c_m = 1 / prm[P_C_M]; inv.heat_cap = 1 / prm[P_HEAT_CAP];
+  inv.full_power = 1 / prm[P_FULL_POWER];
+  inv.a_window = 1 / (prm[P_AF] - prm[P_AS]); inv.m_window = 1 / (prm[P_MS] - prm[P_MF]);
+  for (uint8_t g = 0; g < 2; g++) {
+    float scale = (g ? prm[P_GUARD_CONV_MARGIN] : 1) * prm[P_SURFACE];
+    cst.h0s[g][0] = scale * prm[P_H0_NATURAL]; cst.h2s[g][0] = scale * prm[P_H2_NATURAL];
+    cst.h0s[g][1] = scale * prm[P_H0_FORCED]; cst.h2s[g][1] = scale * prm[P_H2_FORCED];
+  }
+  cst.dt_cap = DT * inv.heat_cap;
+  cst.bias0 = prm[P_AS] - prm[P_MARGIN_K] + prm[P_PRESTRESS] * inv.c_a;  // static_model at 0, Eq. 5
+  cst.bias_per_deg = prm[P_E_M] * prm[P_STRAIN_PER_RAD] * RAD_PER_DEG * inv.c_a;
+  cst.d_e = prm[P_E_M] - prm[P_E_A];
+  cst.inv_cpd = 1 / counts_per_deg;
+  integ[0] = integ[1] = 0;
+  s_integ = 0;
+  have_prev = have_prev_pre = false;
+  for (uint8_t s = 0; s < 2; s++) {
+    float amb = prm[P_T_AMB], pre = prm[P_PRESTRESS];
+    wire[s] = {amb, 1, pre, prm[P_STRAIN0], 1, 0, amb - pre * inv.c_a, amb - pre * inv.c_m, IDLE};
+    guard_temp[s] = amb;
+  }
+}
+
+static uint8_t pi_side(uint8_t s, float e, float dt) {  // the paper's PI (Eq. 16-19)
   float u = kp * e + integ[s];
   float us = u < 0 ? 0 : (u > 1 ? 1 : u);
   integ[s] += dt * (ki * e + kc * (us - u));  // back-calculation anti-windup
   return (uint8_t)(us * 255.0f + 0.5f);
 }
 
-static void pi_step(uint16_t counts) {
-  float theta_deg = direction * (((float)counts + 0.5f) - offset_counts) / counts_per_deg;
-  float e = ref_cdeg * 0.01f - theta_deg;
-  const float dt = SAMPLE_PERIOD_MS * 0.001f;
-  commanded[0] = pi_side(0, e, dt);
-  commanded[1] = pi_side(1, -e, dt);
+static float signed_pi(float e, float ref) {  // DifferentialPI: the signed output, -1..1
+  float rate = have_prev ? (ref - prev_ref) * (1 / DT) : 0;
+  prev_ref = ref; have_prev = true;
+  float u = kp * e + s_integ + prm[P_KFF] * rate;
+  float us = clampf(u, -1, 1);
+  s_integ += DT * (ki * e + kc * (us - u));
+  return us;
+}
+
+// SafeBiasPI._duties; hs, omd: each wire's heat law (fan on, as the host's) at its estimate
+static void safe_bias_pi(float e, float ref, const float hs[2], const float omd[2], float out[2]) {
+  // A_s shifted by the stress the static model expects at the reference (ThermalCascade.static_model:
+  // prestress + E_M a, a = strain_per_rad |theta|), minus the margin: linear in |ref|
+  float bias = cst.bias0 + cst.bias_per_deg * fabsf(ref);
+  float us = signed_pi(e, ref);
+  float pi[2] = {us > 0 ? us : 0, us < 0 ? -us : 0};
+  float full = bias < prm[P_T_MAX_K] ? bias : prm[P_T_MAX_K];
+  // safe_bias: the design's hold power at `full` still holds a plant with conv_margin x the
+  // convection below it (the fixed point of its heat balance, 6 iterations as on the host)
+  float amb = prm[P_T_AMB];
+  float p_safe = prm[P_CONV_MARGIN] * conductance(full, true, false) * (full - amb);
+  // The fixed point t = amb + p_safe / (h(t) S) converges linearly by ~20x per iteration (h2 T^2
+  // is ~10 % of h): two iterations, Aitken's extrapolation and one more iteration reach what the
+  // host's six do (to ~1e-5 K) for half the divisions.
+  float t1 = amb + p_safe / conductance(full, true, false), t2 = amb + p_safe / conductance(t1, true, false);
+  float den = t2 - 2 * t1 + full;
+  float t = fabsf(den) > 1e-6f ? t2 - (t2 - t1) * (t2 - t1) / den : t2;
+  t = amb + p_safe / conductance(t, true, false);
+  float target[2];
+  target[0] = target[1] = t < full ? t : full;
+  float step = have_prev_pre ? ref - prev_ref_pre : 0;
+  prev_ref_pre = ref; have_prev_pre = true;
+  float band = prm[P_PREHEAT_DEG];
+  if (band > 0) {  // the wire the reference heads for gets the full bias near the crossing
+    if (step > 0 && ref > -band) target[0] = full;
+    if (step < 0 && ref < band) target[1] = full;
+  }
+  float rate = prm[P_WINDOW_GAIN] * fabsf(e);
+  if (rate < WINDOW_FLOOR_KPS) rate = WINDOW_FLOOR_KPS;
+  if (rate > prm[P_WINDOW_RATE_KPS]) rate = prm[P_WINDOW_RATE_KPS];
+  for (uint8_t s = 0; s < 2; s++) {
+    float temp = wire[s].temp;
+    float hold = duty_to_reach(temp, target[s], hs[s], omd[s]);
+    float d = pi[s];
+    // within 2 K of its stress-shifted A_s a wire heats at most `rate` (only a PI duty above
+    // the hold can be capped: max(min(pi, cap), hold) is the hold otherwise)
+    if (prm[P_WINDOW_RATE_KPS] > 0 && d > hold) {
+      float sig = wire[s].stress > 0 ? wire[s].stress : 0;
+      float edge = prm[P_AS] + sig * inv.c_a - 2;
+      float cap = duty_to_reach(temp, (temp > edge ? temp : edge) + rate * DT, hs[s], omd[s]);
+      if (d > cap) d = cap;
+    }
+    out[s] = d > hold ? d : hold;
+  }
+}
+
+// ThermalGuard: the largest level that keeps the pessimistic estimate at or below the limit by
+// the next tick (0 for a wire already above it); its estimate advances on what is sent.
+static uint8_t guard_cap(uint8_t s, uint8_t asked) {
+  float t = guard_temp[s], lim = prm[P_GUARD_LIMIT_K];
+  float hs = conductance(t, fan_on, true), omd = one_minus_decay(hs);
+  uint8_t sent = 0;
+  if (asked > 0 && t < lim) {  // (a wire asked for 0 gets 0 whatever its cap)
+    uint8_t cap = (uint8_t)floorf(duty_to_reach(t, lim, hs, omd) * PWM_LEVELS + 1e-4f);
+    sent = asked < cap ? asked : cap;
+  }
+  guard_temp[s] = heat_step(t, sent / (float)PWM_LEVELS, hs, omd);
+  return sent;
+}
+
+static void control_step(uint16_t counts) {
+  uint32_t t0 = micros();
+  float theta_deg = direction * (((float)counts + 0.5f) - offset_counts) * cst.inv_cpd;
+  float ref = ref_cdeg * 0.01f;
+  float e = ref - theta_deg;
+  uint8_t d[2] = {0, 0};
+  float hs_on[2], omd_on[2];  // each wire's heat law at its estimate, fan on: the law's and the observer's
+  if (law == 3) {
+    for (uint8_t s = 0; s < 2; s++) {
+      hs_on[s] = conductance(wire[s].temp, true, false);
+      omd_on[s] = one_minus_decay(hs_on[s]);
+    }
+  }
+  if (!wdt_tripped) {  // a tripped watchdog holds 0; the observers still follow the wires
+    if (law == 1) {
+      d[0] = pi_side(0, e, DT);
+      d[1] = pi_side(1, -e, DT);
+    } else {
+      float u[2];
+      if (law == 2) {
+        float us = signed_pi(e, ref);
+        u[0] = us > 0 ? us : 0; u[1] = us < 0 ? -us : 0;
+      } else {
+        safe_bias_pi(e, ref, hs_on, omd_on, u);
+      }
+      for (uint8_t s = 0; s < 2; s++) d[s] = (uint8_t)(clampf(u[s], 0, 1) * PWM_LEVELS + 0.5f);
+    }
+  }
+  if (law == 3) {  // the observer advances on the duties the law sent and the measured angle
+    float dstrain = prm[P_STRAIN_PER_RAD] * theta_deg * RAD_PER_DEG;
+    for (uint8_t s = 0; s < 2; s++) {
+      float hs = hs_on[s], omd = omd_on[s];
+      if (!fan_on) { hs = conductance(wire[s].temp, false, false); omd = one_minus_decay(hs); }
+      wire_step(wire[s], prm[P_STRAIN0] + (s == 0 ? -dstrain : dstrain), d[s] / (float)PWM_LEVELS, hs, omd);
+    }
+  }
+  if (guard_on) {
+    d[0] = guard_cap(0, d[0]);
+    d[1] = guard_cap(1, d[1]);
+  }
+  pending[0] = d[0]; pending[1] = d[1];  // they act at ACTUATION_DELAY_MS (safety_tick)
+  pending_valid = true;
+  uint32_t us = micros() - t0;
+  if (us > cnt.ctrl_us_max) cnt.ctrl_us_max = us > 0xFFFF ? 0xFFFF : (uint16_t)us;
+  ctrl_us_sum += us; ctrl_count++;
+  cnt.ctrl_us_mean = ctrl_us_sum / ctrl_count;
+  if (us > CTRL_BUDGET_US) { overrun = true; cnt.tick_overruns++; }
+  // the ticks that came in meanwhile are caught up by loop(): within the budget, not an overrun
+  lag_allowed = 1 + (us > CTRL_BUDGET_US ? 0 : (us + 999) / 1000);
 }
 
 // ---- the 1 ms tick -----------------------------------------------------------------------
@@ -212,6 +562,12 @@ static void safety_tick() {
     cnt.wdt_trips++;
     commanded[0] = commanded[1] = 0;
     integ[0] = integ[1] = 0;
+    s_integ = 0;
+    pending_valid = false;
+  }
+  if (pending_valid && t_ms % SAMPLE_PERIOD_MS == ACTUATION_DELAY_MS) {
+    pending_valid = false;
+    if (onboard) { commanded[0] = pending[0]; commanded[1] = pending[1]; }
   }
   for (uint8_t s = 0; s < 2; s++) {
     if (tripped[s]) {
@@ -232,9 +588,10 @@ static void safety_tick() {
   }
 }
 
+// The SAMPLE goes out first, with the duties applied at its instant: an on-board law's
+// computation (milliseconds of soft float) then never delays what the host sees.
 static void sample_tick() {
   uint16_t counts = analogRead(PIN_ENCODER);
-  if (onboard && !wdt_tripped) pi_step(counts);
   write_outputs();
   uint8_t flags = F_CONNECTED;
   if (wdt_tripped) flags |= F_WATCHDOG;
@@ -252,6 +609,7 @@ static void sample_tick() {
   put16(p + 9, ack_seq);
   put16(p + 11, (uint16_t)ref_cdeg);
   send_frame(T_SAMPLE, session, sample_seq++, p, 13);
+  if (onboard) control_step(counts);
 }
 
 static void tick() {
@@ -275,9 +633,11 @@ static void send_config_ack(uint16_t seq) {
 }
 
 static void start_session(uint8_t sess, uint16_t seq) {
-  connected = true; session = sess; onboard = false;
+  connected = true; session = sess; onboard = false; law = 0; guard_on = false;
+  prm_set = 0;  // a new session sends its on-board values again
   cfg = DEFAULT_CONFIG;
   memset(&cnt, 0, sizeof cnt);
+  ctrl_us_sum = ctrl_count = 0;
   zero_outputs();
   wdt_tripped = false; tripped[0] = tripped[1] = false; fp_budget[0] = fp_budget[1] = 0;
   sample_seq = 0; t_ms = 0; last_cmd_ms = 0; ack_seq = seq; ref_cdeg = 0;
@@ -314,8 +674,8 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
   if (!connected) { report_error(E_NOT_CONNECTED, sess, seq); return; }
   if (sess != session) { cnt.bad_session++; report_error(E_BAD_SESSION, sess, seq); return; }
 
-  static const uint8_t expect[] = {0, 1, 3, 9, 21, 3, 1, 0, 0};  // payload length by type
-  if (type < T_SET || type > T_BYE) { report_error(E_UNKNOWN_TYPE, sess, seq); return; }
+  static const uint8_t expect[] = {0, 1, 3, 9, 21, 3, 1, 0, 0, 5};  // payload length by type
+  if (type < T_SET || type > T_PARAM) { report_error(E_UNKNOWN_TYPE, sess, seq); return; }
   if (plen != expect[type]) { report_error(E_BAD_LENGTH, sess, seq); return; }
 
   // A valid frame of this session: it feeds the command watchdog.
@@ -347,35 +707,63 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
       // NaN or infinite gains would drive the PI's output (and the wires) to nonsense.
       bool finite = true;
       for (uint8_t i = 0; i < 5; i++) finite = finite && isfinite(getf(p + 4 * i));
-      if (!finite || !(cpd > 0) || (dir != 1 && dir != -1)) { report_error(E_BAD_VALUE, sess, seq); return; }
+      // the gains within the registry's bounds (onboard_params.h); a NaN fails every comparison
+      bool in_range = getf(p) >= 0 && getf(p) <= KP_MAX && getf(p + 4) >= 0 && getf(p + 4) <= KI_MAX &&
+                      getf(p + 8) >= 0 && getf(p + 8) <= KC_MAX;
+      if (!finite || !in_range || !(cpd > 0) || (dir != 1 && dir != -1)) {
+        report_error(E_BAD_VALUE, sess, seq); return;
+      }
       kp = getf(p); ki = getf(p + 4); kc = getf(p + 8); offset_counts = getf(p + 12);
       counts_per_deg = cpd; direction = dir;
+      cst.inv_cpd = 1 / cpd;
       integ[0] = integ[1] = 0;
+      s_integ = 0;
+      uint8_t a = type;
+      send_frame(T_ACK, session, seq, &a, 1);
+      break;
+    }
+    case T_PARAM: {
+      // one value of an on-board law, checked against its bounds; only while the PC controls
+      if (onboard) { report_error(E_WRONG_MODE, sess, seq); return; }
+      uint8_t i = p[0];
+      float v = getf(p + 1);
+      if (i >= N_PARAMS || !isfinite(v) || v < pgm_read_float(&PARAM_BOUNDS[i][0]) ||
+          v > pgm_read_float(&PARAM_BOUNDS[i][1])) {
+        report_error(E_BAD_VALUE, sess, seq); return;
+      }
+      prm[i] = v;
+      prm_set |= 1UL << i;
       uint8_t a = type;
       send_frame(T_ACK, session, seq, &a, 1);
       break;
     }
     case T_MODE: {
-      if (p[0] > 1) { report_error(E_BAD_VALUE, sess, seq); return; }
-      onboard = p[0] == 1;
+      // a law runs only once every value it needs was sent in this session
+      if (p[0] > 3 || (prm_set & REQUIRED_MASK[p[0]]) != REQUIRED_MASK[p[0]]) {
+        report_error(E_BAD_VALUE, sess, seq); return;
+      }
+      law = p[0];
+      onboard = law != 0;
+      guard_on = onboard && (prm_set & GUARD_MASK) == GUARD_MASK;
       zero_outputs();  // a mode change never carries a duty over
+      control_reset();
       ref_cdeg = 0;
       uint8_t a = type;
       send_frame(T_ACK, session, seq, &a, 1);
       break;
     }
     case T_STATUS_REQ: {
-      uint8_t q[20];
+      uint8_t q[24];
       const uint16_t *v = (const uint16_t *)&cnt;
-      for (uint8_t i = 0; i < 10; i++) put16(q + 2 * i, v[i]);
-      send_frame(T_STATUS, session, seq, q, 20);
+      for (uint8_t i = 0; i < 12; i++) put16(q + 2 * i, v[i]);
+      send_frame(T_STATUS, session, seq, q, 24);
       break;
     }
     case T_BYE: {
       uint8_t a = type;
       send_frame(T_ACK, session, seq, &a, 1);
       zero_outputs();
-      connected = false; onboard = false; session = 0;
+      connected = false; onboard = false; law = 0; guard_on = false; session = 0;
       break;
     }
   }
@@ -428,6 +816,7 @@ void loop() {
   poll_serial();
   uint32_t now;
   cli(); now = isr_ticks; sei();
-  if (now - done_ticks > 1) { overrun = true; cnt.tick_overruns++; }
+  if (now - done_ticks > lag_allowed) { overrun = true; cnt.tick_overruns++; }
+  lag_allowed = 1;
   while (done_ticks != now) { done_ticks++; tick(); }
 }

@@ -75,7 +75,8 @@ def register(subparsers) -> None:
     add_common(p)
     add_run_options(p)
     p.add_argument("--onboard", action="store_true",
-                   help="the firmware runs the PI loop; the PC sends set-points and logs")
+                   help="the firmware runs the controller (the experiment's PI, or --controller pi, signed-pi "
+                        "or safe-bias-pi) and the thermal guard; the PC sends set-points and logs")
     p.add_argument("--watchdog-ms", type=int, default=250, help="firmware command watchdog (20..1000 ms)")
     p.add_argument("--max-full-power-s", type=number("--max-full-power-s", hi=3.0),
                    help="continuous full power per side before the firmware trips it (default 1 s; "
@@ -162,7 +163,7 @@ def _link_line(plant) -> str:
 def cmd_hil(args) -> int:
     from hardware import protocol as P
     from hardware.connect import write_samples
-    from smajoint_mj.experiments.board import pi_gains, run_hil, safety_for
+    from smajoint_mj.experiments.board import onboard_program, run_hil, safety_for
     from smajoint_mj.experiments.spec import RunOptions
     from smajoint_mj.io.output import RowStreamer, new_run_dir, write_run
 
@@ -178,11 +179,8 @@ def cmd_hil(args) -> int:
     resolved = exp.resolve(RunOptions(freq_hz=opts["freq"], seed=opts["seed"]))
     freq, seed = resolved.freq_hz, resolved.seed
     controller = None if mech else controller_from_args(args, args.experiment, params)
-    if controller is not None and args.onboard:
-        _fail("--onboard runs the firmware's PI; it does not take --controller")
     warmup = warmup_arg(args, args.experiment)
-    # the board's own PI computes its duties on the board: the host has none to cap
-    guard = mech.guard if mech else (False if args.onboard else guard_from_args(args, params))
+    guard = mech.guard if mech else guard_from_args(args, params)
     safety = P.SafetyConfig(watchdog_ms=args.watchdog_ms)
     safety = safety_for(args.experiment, safety)
     if mech:
@@ -190,10 +188,13 @@ def cmd_hil(args) -> int:
     if args.max_full_power_s is not None:
         import dataclasses
         safety = dataclasses.replace(safety, max_full_ms=round(args.max_full_power_s * 1000))
-    try:
-        onboard_pi = pi_gains(args.experiment) if args.onboard else None
-    except ValueError as err:
-        _fail(str(err))
+    onboard = None
+    if args.onboard:  # the board runs the controller and the guard: the host has nothing to cap
+        try:
+            onboard = onboard_program(args.experiment, controller, guard, getattr(args, "controller", None))
+        except ValueError as err:
+            _fail(str(err))
+        guard = False
     name = exp.label(resolved) if mech is None else f"{mech.label}-{exp.label(resolved)}"
     check_run_length(args.experiment, params, args.duration, freq, seed, warmup)
     calibration = _calibration(args)
@@ -206,7 +207,7 @@ def cmd_hil(args) -> int:
     # samples_csv: the plant streams every sample there as it comes (memory stays flat; hw branch)
     page, commands = serve.operator_page(args, args.experiment, f"hil {name}")
     try:
-        ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard_pi=onboard_pi,
+        ctx, board = _open(args, params, calibration=calibration, safety=safety, onboard=onboard,
                            samples_csv=out / "samples.csv", sim_joint=mech.board_joint() if mech else None)
     except BaseException:
         if page is not None:
@@ -217,7 +218,8 @@ def cmd_hil(args) -> int:
     stream = RowStreamer(out / f"{args.experiment}.partial.csv")
     try:
         where = "emulated UNO (simavr, lockstep)" if args.emulate else args.port
-        print(f"hil {name} on {where}, control {'on the board' if args.onboard else 'on the PC'}", flush=True)
+        control = f"on the board ({onboard.law}{', guard' if onboard.guard else ''})" if onboard else "on the PC"
+        print(f"hil {name} on {where}, control {control}", flush=True)
         run = run_with_progress(args.experiment, plant, params, duration=args.duration, freq=freq, seed=seed,
                                 label=f"hil {name}", sink=sink, stream=stream, controller=controller,
                                 runner=mech.runner if mech else functools.partial(run_hil, onboard=args.onboard),

@@ -2,7 +2,8 @@
 
 ``run_hil`` runs an experiment of :mod:`smajoint_mj.experiments.paper` on a
 :class:`~hardware.serial_plant.SerialPlant` (from :func:`hardware.connect.open_serial_plant`),
-PC-side or with the PI on the board; ``safety_for`` and ``pi_gains`` read the experiment's entry.
+PC-side or with the controller on the board (:mod:`hardware.onboard`); ``safety_for`` and
+``onboard_program`` read the experiment's entry.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import dataclasses
 from hardware import protocol as P
 from hardware.connect import hil_summary
 from hardware.serial_plant import SerialPlant
+from hardware.session import ProtocolError
 from smajoint_mj.core.params import JointParams
 from smajoint_mj.experiments.paper import EXPERIMENTS, make_controller, run_experiment
 
@@ -26,15 +28,26 @@ def safety_for(experiment: str, base: P.SafetyConfig | None = None) -> P.SafetyC
     return base
 
 
-class OnboardPI:
-    """Stands in for the controller when the board runs the PI: forwards the reference,
+class OnboardController:
+    """Stands in for the controller when the board runs it: forwards the reference,
     reports the duties the board applied (so the run loop logs them), computes nothing."""
 
     def __init__(self, plant: SerialPlant) -> None:
         self.plant = plant
+        self.status: dict | str | None = None  # the board's counters at the end of the run
+
+    def finish(self) -> None:
+        """The run is complete: read the board's counters (its longest control computation among them)."""
+        try:
+            self.status = self.plant.status()
+        except (ProtocolError, OSError) as err:
+            self.status = f"not read: {err}"
+
+    def preview(self, ref_next_deg: float) -> None:
+        """The reference of the next tick: the set-point the board's next sample computes with."""
+        self.plant.set_reference(ref_next_deg)
 
     def update(self, theta_ref_deg: float, theta_deg: float, dt: float) -> tuple[float, float]:
-        self.plant.set_reference(theta_ref_deg)
         s = self.plant.last_sample
         return (s.duty_left / 255.0, s.duty_right / 255.0) if s else (0.0, 0.0)
 
@@ -45,13 +58,17 @@ class OnboardPI:
         pass
 
 
-def pi_gains(experiment: str) -> tuple[float, float, float]:
-    """(kp, ki, kc) of the experiment's PC-side controller, for the on-board PI."""
-    exp = EXPERIMENTS[experiment]
-    if exp.controller != "pi":
-        raise ValueError(f"--onboard needs an experiment whose controller is the PI, not '{experiment}'")
-    c = make_controller(experiment)
-    return c.left.kp, c.left.ki, c.left.kc
+def onboard_program(experiment: str, controller=None, guard=None, name: str | None = None):
+    """What the board runs for ``--onboard`` (:func:`hardware.onboard.program`): ``controller`` (a
+    host controller object: ``--controller``), or the experiment's own PI with its gains; under
+    ``guard`` (a ThermalGuard, or None/False). A controller the board cannot run: ValueError."""
+    from hardware.onboard import program
+
+    if controller is None:
+        if not EXPERIMENTS[experiment].closed_loop:
+            raise ValueError(f"--onboard needs a closed-loop experiment, not '{experiment}' (an open-loop program)")
+        controller = make_controller(experiment)
+    return program(controller, guard, name)
 
 
 def run_hil(experiment: str, plant: SerialPlant, params: JointParams, duration: float | None = None,
@@ -60,12 +77,18 @@ def run_hil(experiment: str, plant: SerialPlant, params: JointParams, duration: 
 
     ``kwargs`` go to ``smajoint_mj.experiments.paper.run_experiment`` (e.g. its progress callback).
     """
-    controller = OnboardPI(plant) if onboard else controller
-    if onboard:  # the board computes the duties: there is nothing on the host for the guard to cap
+    board_law = OnboardController(plant) if onboard else None
+    controller = board_law or controller
+    if onboard:  # the board computes the duties (and runs the guard): there is nothing on the host to cap
         kwargs["guard"] = False
     run = run_experiment(experiment, plant, params, duration=duration, freq=freq, controller=controller,
                          **kwargs)
     run.meta["hil"] = hil_summary(plant, onboard)
+    if board_law is not None and plant.onboard is not None:
+        prog = plant.onboard
+        run.meta["hil"]["onboard"] = {"law": prog.law, "guard": prog.guard, "status": board_law.status}
+        if prog.guard and isinstance(run.meta.get("guard"), dict):
+            run.meta["guard"].update(on_board=True, limit_c=prog.guard_limit_c, conv_margin=prog.guard_conv_margin)
     return run
 
 

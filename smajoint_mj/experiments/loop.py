@@ -127,6 +127,12 @@ def run_loop(
 
     ``commands`` (optional, :class:`~smajoint_mj.experiments.operator.OperatorCommands`) are the
     operator's: applied once per tick, right after the wait (a stop ends the run as Ctrl-C does).
+
+    A controller with a ``preview(ref_next)`` method is told the reference of the next tick before
+    each ``update``: a controller on the board (:class:`~smajoint_mj.experiments.board.OnboardController`)
+    sends it as the set-point the board's next sample uses, so the board's law sees the reference of
+    its own instant, as the PC's law does. One with a ``finish()`` method is told when the run is
+    complete, before the plant closes.
     """
     n_warm = round(warmup_s / period_s) if warmup_s > 0 else 0
     if n_warm and times is not None:
@@ -136,6 +142,7 @@ def run_loop(
     rec = Recording(planned_ticks=n_ticks)
     if commands is not None:
         reference = commands.reference(reference)  # the operator's set-point, once given
+    preview = getattr(controller, "preview", None)
     try:
         signals.moment("run")  # the plant is built, the first tick is next
         for k in range(n_ticks):
@@ -148,6 +155,9 @@ def run_loop(
             theta = sample.theta_rad
             theta_deg = np.degrees(theta) if isinstance(theta, np.ndarray) else math.degrees(theta)
             ref = reference(t if t > 0.0 else 0.0)
+            if preview is not None:
+                t_next = t + period_s if times is None or k + 1 >= len(times) else float(times[k + 1]) - t_plant + t
+                preview(reference(t_next if t_next > 0.0 else 0.0))
             duty_left, duty_right = controller.update(ref, theta_deg, period_s)
             fan_on = fan_command(controller, fan)
             if guard is not None:
@@ -164,6 +174,9 @@ def run_loop(
             rows.add(t, row)
             if on_tick is not None:
                 on_tick(k, row)
+        finish = getattr(controller, "finish", None)
+        if finish is not None:  # the run is complete: a controller on the board reads its counters
+            finish()
     except KeyboardInterrupt as err:
         if not keep_partial:
             raise

@@ -377,7 +377,10 @@ def run_notes(meta: dict) -> list[str]:
                      "(metrics over t >= 0)")
     g = meta.get("guard")
     if g is not None:
-        if not g["on"]:
+        if g.get("on_board"):
+            lines.append(f"thermal guard: on the board (limit {g['limit_c']:g} C, convection margin "
+                         f"{g['conv_margin']:g}); the board does not report its cuts")
+        elif not g["on"]:
             lines.append(f"thermal guard: off (--no-guard); limit {g['limit_c']:g} C")
         elif g.get("guard_active_s", 0.0) > 0:
             lines.append(f"thermal guard: capped the duty for {g['guard_active_s']:.2f} s, first at t = "
