@@ -18,7 +18,8 @@ from enum import IntEnum
 # non-finite values, a decoded body of more than 32 bytes is OVERSIZE, HELLO_ACK also
 # reports the board's PWM levels and ADC bits.
 # v3: PARAM (one value of an on-board law), MODE 2 and 3 (signed-pi, safe-bias-pi: hardware/onboard.py),
-# PI_CONFIG refuses gains outside the registry's bounds, STATUS reports the longest control computation.
+# PI_CONFIG refuses gains outside the registry's bounds, STATUS reports the longest control computation,
+# SETPOINT carries the reference as f32 degrees (SAMPLE still echoes it in 0.01 deg).
 PROTO_VERSION = 3
 HEADER = 4
 MAX_FRAME = 32  # decoded bytes including the CRC (firmware MAX_FRAME)
@@ -324,8 +325,10 @@ def set_payload(duty_left: int, duty_right: int, fan: bool) -> bytes:
     return struct.pack("<BBB", duty_left, duty_right, 1 if fan else 0)
 
 
-def setpoint_payload(ref_cdeg: int, fan: bool) -> bytes:
-    return struct.pack("<hB", ref_cdeg, 1 if fan else 0)
+def setpoint_payload(ref_deg: float, fan: bool) -> bytes:
+    """SETPOINT: the on-board law's reference, degrees (f32: v2 sent 0.01 deg, and that rounding alone
+    moved a closed loop as far as the board's float32 does), and the fan."""
+    return struct.pack("<fB", ref_deg, 1 if fan else 0)
 
 
 def pi_config_payload(kp: float, ki: float, kc: float, offset_counts: float, counts_per_deg: float,

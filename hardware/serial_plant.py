@@ -80,7 +80,7 @@ class SerialPlant:
                             read_margin_s=read_margin_s, session_seed=session_seed, log=log,
                             keep_samples=keep_samples)
         self._last_read_seq: int | None = None
-        self._ref_cdeg = 0
+        self._ref_deg = 0.0
         self._opened = False
         self._closed = False
 
@@ -137,7 +137,7 @@ class SerialPlant:
     def write(self, duty_left: float, duty_right: float, fan: bool) -> None:
         self._check_link()
         if self.onboard is not None:
-            self.link.send_paced(P.SETPOINT, P.setpoint_payload(self._ref_cdeg, fan))
+            self.link.send_paced(P.SETPOINT, P.setpoint_payload(self._ref_deg, fan))
             return
         levels = self.board.pwm_levels
         self.link.send_paced(P.SET, P.set_payload(duty_level(duty_left, levels), duty_level(duty_right, levels),
@@ -145,7 +145,7 @@ class SerialPlant:
 
     def set_reference(self, theta_ref_deg: float) -> None:
         """On-board mode: the set-point the firmware's PI follows (sent with the next write)."""
-        self._ref_cdeg = max(-32768, min(32767, round(theta_ref_deg * 100)))
+        self._ref_deg = float(theta_ref_deg)
 
     def set_load(self, pulse) -> None:
         """A load disturbance (:class:`~smajoint_mj.core.plant.LoadPulse`, in this plant's time) on the

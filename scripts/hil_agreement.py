@@ -10,6 +10,15 @@ firmware's ADC sample to the instant the new duty is on the PWM pin (``control.a
     python scripts/hil_agreement.py                      # every row, sine 0.1 Hz and the staircase
     python scripts/hil_agreement.py --rows bias-pi --runs sine-0.1 --duration 6 --json
     python scripts/hil_agreement.py --delay-ms 0   # the simulation without the board's latency
+    python scripts/hil_agreement.py --onboard --docs docs/results/onboard.md   # the laws on the board
+
+``--onboard``: the rows whose controller the firmware runs (``hardware/onboard.py``: pi, signed-pi,
+safe-bias-pi) run on the board (``hil --onboard --controller``, the thermal guard on the board too),
+against the twin running the same controller and guard (at reference 0 on its first tick, as the
+board: ``FirstTickAtZero``). Reported besides: the first tick at which the two angles differ, the
+board's control computation (longest and mean, from STATUS; simavr counts the AVR's cycles, so
+these do not depend on the machine), and the floor of the comparison: the twin against itself with
+the reference rounded to the 0.01 deg the SETPOINT frame carries.
 
 The last pin change of a run is the BYE's zero duty, which comes at no fixed time after a sample
 (0 ms in the reports: ``min``).
@@ -31,25 +40,62 @@ from smajoint_mj.studies.compare import default_entries, make  # noqa: E402
 RUNS = {"sine-0.1": ("sine", 0.1), "sine-0.05": ("sine", 0.05), "step": ("step", None)}
 
 
-def run_pair(entry, experiment: str, freq, duration, params: JointParams) -> dict:
+class _Rounded:
+    """A controller fed its reference rounded to 0.01 deg (what a SETPOINT frame carries)."""
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+
+    def update(self, theta_ref_deg, theta_deg, dt):
+        return self.controller.update(round(theta_ref_deg * 100) / 100, theta_deg, dt)
+
+    def terms(self) -> dict:
+        return self.controller.terms()
+
+
+def _differ(a, b) -> tuple[float, float, int]:
+    n = min(len(a), len(b))
+    d = a[:n] - b[:n]
+    apart = np.abs(d) > 1e-9
+    return float(np.sqrt(np.mean(d ** 2))), float(np.max(np.abs(d))), int(np.argmax(apart)) if apart.any() else n
+
+
+def run_pair(entry, experiment: str, freq, duration, params: JointParams, onboard: bool = False) -> dict:
     from hardware.connect import open_serial_plant
     from hardware.latency import SampleToPin
-    from smajoint_mj.experiments.board import run_hil
-    from smajoint_mj.experiments.paper import run_experiment
+    from smajoint_mj.experiments.board import FirstTickAtZero, onboard_program, run_hil
+    from smajoint_mj.experiments.paper import make_guard, run_experiment
     from smajoint_mj.sim.plant import SimPlant
 
+    sim_controller = make(entry, experiment, freq, params)
     sim = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
-                         controller=make(entry, experiment, freq, params))
+                         controller=FirstTickAtZero(sim_controller) if onboard else sim_controller)
+    floor = None
+    if onboard:  # the twin against itself with the set-point's rounding: how far apart nothing but that moves it
+        rounded = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
+                                 controller=FirstTickAtZero(_Rounded(make(entry, experiment, freq, params))))
+        floor = _differ(sim.recording["theta_deg"], rounded.recording["theta_deg"])
+    program = onboard_program(experiment, make(entry, experiment, freq, params), make_guard(params)) \
+        if onboard else None
     probe = SampleToPin()
-    with open_serial_plant(emulate=True, params=params) as plant:
+    with open_serial_plant(emulate=True, params=params, onboard=program) as plant:
         plant.clock.on_step = probe
-        hil = run_hil(experiment, plant, params, duration=duration, freq=freq,
-                      controller=make(entry, experiment, freq, params))
+        hil = run_hil(experiment, plant, params, duration=duration, freq=freq, onboard=onboard,
+                      controller=None if onboard else make(entry, experiment, freq, params))
     delays = probe.delays_ms()
     a, b = sim.recording["theta_deg"], hil.recording["theta_deg"]
     n = min(len(a), len(b))
     d = a[:n] - b[:n]
-    return {
+    extra = {}
+    if onboard:
+        status = hil.meta["hil"]["onboard"]["status"]
+        extra = {"first_apart_tick": _differ(a, b)[2], "floor_rms_deg": floor[0], "floor_first_apart_tick": floor[2],
+                 "rmse_after_start_sim_deg": sim.metrics.get("rmse_after_start_deg"),
+                 "rmse_after_start_hil_deg": hil.metrics.get("rmse_after_start_deg"),
+                 "ctrl_us_max": status.get("ctrl_us_max") if isinstance(status, dict) else None,
+                 "ctrl_us_mean": status.get("ctrl_us_mean") if isinstance(status, dict) else None,
+                 "law": hil.meta["hil"]["onboard"]["law"]}
+    return {**extra, 
         "rms_diff_deg": float(np.sqrt(np.mean(d ** 2))), "max_diff_deg": float(np.max(np.abs(d))),
         "rmse_sim_deg": sim.metrics["rmse_deg"], "rmse_hil_deg": hil.metrics["rmse_deg"],
         "ticks": n, "link": hil.meta["hil"]["link"], "hil_error": hil.recording.error,
@@ -71,19 +117,32 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="s (default: each run's own)")
     ap.add_argument("--delay-ms", type=float, default=None,
                     help="control.actuation_delay_s of the simulated run, ms (default: the parameter's 6 ms)")
+    ap.add_argument("--onboard", action="store_true",
+                    help="the rows the firmware can run, on the board (hil --onboard --controller)")
+    ap.add_argument("--docs", type=Path, default=None, help="with --onboard: write the results page here")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     params = JointParams()
     if args.delay_ms is not None:
         params = params.with_overrides({"control": {"actuation_delay_s": args.delay_ms * 1e-3}})
     entries = {e.label: e for e in default_entries()}
+    rows = args.rows.split(",") if args.rows else list(entries)
+    if args.onboard:
+        from hardware.onboard import MODES
+
+        rows = [r for r in rows if entries[r].controller in MODES]
     out = {}
-    for row in args.rows.split(",") if args.rows else list(entries):
+    for row in rows:
         for run in args.runs.split(","):
             exp, freq = RUNS[run]
-            r = run_pair(entries[row], exp, freq, args.duration, params)
+            r = run_pair(entries[row], exp, freq, args.duration, params, onboard=args.onboard)
             out[f"{row} {run}"] = r
-            if not args.json:
+            if args.onboard and not args.json:
+                print(f"{row:10s} {run:9s} on the board ({r['law']}): RMS diff {r['rms_diff_deg']:.3f} deg "
+                      f"(floor {r['floor_rms_deg']:.3f}), apart from tick {r['first_apart_tick']}; RMSE after start "
+                      f"twin {r['rmse_after_start_sim_deg']:.3f} board {r['rmse_after_start_hil_deg']:.3f}; "
+                      f"control {r['ctrl_us_mean']} us mean, {r['ctrl_us_max']} us longest", flush=True)
+            elif not args.json:
                 ad = r["actuation_delay_ms"]
                 print(f"{row:9s} {run:9s} RMS diff {r['rms_diff_deg']:.3f} deg, max {r['max_diff_deg']:.2f}; "
                       f"RMSE sim {r['rmse_sim_deg']:.3f} hil {r['rmse_hil_deg']:.3f}; sample->pin "
@@ -91,7 +150,37 @@ def main(argv=None) -> int:
                       + (f"; HIL STOPPED EARLY: {r['hil_error']}" if r["hil_error"] else ""), flush=True)
     if args.json:
         print(json.dumps(out, indent=1))
+    if args.docs is not None and args.onboard:
+        args.docs.write_text(onboard_page(out, argv))
+        print(f"wrote {args.docs}")
     return 0
+
+
+def onboard_page(out: dict, argv) -> str:
+    from hardware.emulator import FIRMWARE_DIR, make as run_make
+    from hardware.onboard import ACTUATION_DELAY_MS, CTRL_BUDGET_US
+
+    size = run_make(FIRMWARE_DIR, "size").strip().splitlines()
+    size = [line.strip() for line in size if line.startswith(("Program:", "Data:"))]
+    cmd = "python scripts/hil_agreement.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = ["# The controllers on the board", "", f"Written by `{cmd}`.", "",
+             "Each row: the controller on the emulated UNO (the real firmware in simavr, "
+             "`hil --emulate --onboard --controller`), the thermal guard on the board too, against the same "
+             "controller and guard on the twin. *Apart from tick*: the first tick at which the two angles "
+             "differ. *Floor*: the twin against itself with the reference rounded to the 0.01 deg a SETPOINT "
+             "frame carries (the smallest perturbation the link makes). Control computation: the board's own "
+             "count (STATUS `ctrl_us_max`, `ctrl_us_mean`; simavr counts the AVR's cycles, 16 per us, so it "
+             f"does not depend on the machine); its budget is {CTRL_BUDGET_US} us (half the 10 ms period), "
+             f"and the duties act {ACTUATION_DELAY_MS} ms after their sample whatever it took.", "",
+             "| row | run | law | RMS diff (deg) | floor (deg) | apart from tick | RMSE after start, twin / board "
+             "(deg) | control mean / longest (us) |", "|---|---|---|---|---|---|---|---|"]
+    for key, r in out.items():
+        row, run = key.split(" ")
+        lines.append(f"| {row} | {run} | {r['law']} | {r['rms_diff_deg']:.3f} | {r['floor_rms_deg']:.3f} | "
+                     f"{r['first_apart_tick']} of {r['ticks']} | {r['rmse_after_start_sim_deg']:.3f} / "
+                     f"{r['rmse_after_start_hil_deg']:.3f} | {r['ctrl_us_mean']} / {r['ctrl_us_max']} |")
+    lines += ["", "Firmware (`smajoint firmware build`): " + "; ".join(size) + ".", ""]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

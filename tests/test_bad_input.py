@@ -185,6 +185,7 @@ CASES: list[tuple[str, list[str]]] = [
     ("hil-rrd-proc", EMU + ["step", "--rrd", "/proc/x.rrd"]),
     ("hil-connect-word", EMU + ["step", "--connect", "nope"]),
     ("hil-onboard-open-loop", EMU + ["open-loop", "--onboard"]),
+    ("hil-onboard-cascade", EMU + ["sine", "--onboard", "--controller", "cascade"]),
     ("hil-timestep-tiny", EMU + ["step", "--set", "sim.timestep_s=1e-12"]),
     ("hil-duration-huge", EMU + ["step", "--duration", "1e300"]),
     ("hil-params-fifo", EMU + ["step", "--params", "{d}/fifo"]),

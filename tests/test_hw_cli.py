@@ -14,6 +14,7 @@ def smajoint(*args, timeout=120):
     (["hil", "step"], "one of the arguments --port --emulate is required"),
     (["hil", "--emulate", "step", "--freq", "0.1"], "--freq does not apply to the step experiment"),
     (["hil", "--emulate", "open-loop", "--onboard"], "--onboard needs a closed-loop experiment"),
+    (["hil", "--emulate", "sine", "--onboard", "--controller", "cascade"], "'cascade' runs on the PC only"),
     (["hil", "--emulate", "step", "--watchdog-ms", "5000"], "--watchdog-ms must be in 20..1000"),
     (["hil", "--port", "/dev/nonexistent-uno", "step"], "cannot open /dev/nonexistent-uno"),
     # the model can have a 12-bit ADC, the UNO cannot (it read -90 deg at rest and exited 0)

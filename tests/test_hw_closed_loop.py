@@ -27,7 +27,7 @@ import pytest
 from hardware.connect import open_serial_plant
 from hardware.latency import SampleToPin
 from smajoint_mj.core.params import JointParams
-from smajoint_mj.experiments.board import onboard_program, run_hil
+from smajoint_mj.experiments.board import FirstTickAtZero, onboard_program, run_hil
 from smajoint_mj.experiments.paper import make_controller, run_experiment
 from smajoint_mj.sim.plant import SimPlant
 
@@ -35,21 +35,6 @@ pytestmark = pytest.mark.avr  # the real firmware in simavr (tests/conftest.py)
 
 RMS_TOL_DEG = 0.05
 RMSE_TOL_DEG = 0.05
-
-
-class _FirstTickAtZero:
-    """The experiment's controller, at reference 0 on its first tick: the board computed on the
-    sample of plant time 0 before the host sent any set-point."""
-
-    def __init__(self, controller) -> None:
-        self.c, self.first = controller, True
-
-    def update(self, theta_ref_deg, theta_deg, dt):
-        ref, self.first = (0.0 if self.first else theta_ref_deg), False
-        return self.c.update(ref, theta_deg, dt)
-
-    def terms(self):
-        return self.c.terms()
 
 
 def _compare(duration, onboard=False, experiment="step", freq=None, controller=None):
@@ -60,7 +45,7 @@ def _compare(duration, onboard=False, experiment="step", freq=None, controller=N
     # simulation is the same for both modes but for the board's first tick.
     sim_params, sim_controller = params, controller() if controller else None
     if onboard:
-        sim_controller = _FirstTickAtZero(make_controller(experiment, params=params))
+        sim_controller = FirstTickAtZero(make_controller(experiment, params=params))
     sim = run_experiment(experiment, SimPlant(sim_params), sim_params, duration=duration, freq=freq,
                          controller=sim_controller)
     probe = SampleToPin()

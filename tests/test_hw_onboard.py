@@ -31,6 +31,14 @@ def test_the_firmware_header_is_the_generated_table():
     assert text == onboard.c_header(), "regenerate: python -m hardware.onboard > hardware/firmware/onboard_params.h"
 
 
+def test_the_boards_timing_is_the_twins():
+    from test_hw_enums import firmware_const
+
+    assert firmware_const("ACTUATION_DELAY_MS") == onboard.ACTUATION_DELAY_MS
+    assert firmware_const("CTRL_BUDGET_US") == onboard.CTRL_BUDGET_US
+    assert onboard.ACTUATION_DELAY_MS == round(JointParams().control.actuation_delay_s * 1000)
+
+
 def test_the_three_laws_share_the_gain_bounds_the_board_checks():
     """PI_CONFIG's kP, kI, kC are checked against one set of bounds (KP_MAX ...): the registry's
     bounds of the three on-board laws must be that one set."""
@@ -101,13 +109,19 @@ def _board_run(prog, reference, seconds, params=None):
     return samples, status, cal
 
 
-def _replay(samples, cal, law, guard=None):
+def _replay(samples, cal, law, guard=None, reference=None):
     """The host law's duty levels on the board's own samples, and the board's: the duty computed from
-    sample k acts ACTUATION_DELAY_MS later, so sample k + 1 reports it."""
+    sample k acts ACTUATION_DELAY_MS later, so sample k + 1 reports it. The board's reference at
+    sample k is ``reference(k * 0.01)`` (0 at the first: before any set-point), which the sample
+    echoes to 0.01 deg."""
     host = []
-    for s in samples:
+    for k, s in enumerate(samples):
         theta = cal.theta_deg(s.counts)
-        left, right = law.update(s.ref_cdeg / 100, theta, 0.01)
+        ref = 0.0 if k == 0 or reference is None else reference(k * 0.01)
+        if reference is None:
+            ref = s.ref_cdeg / 100
+        assert abs(ref - s.ref_cdeg / 100) <= 0.005 + 1e-9, (k, ref, s.ref_cdeg)  # the samples' alignment
+        left, right = law.update(ref, theta, 0.01)
         if guard is not None:
             left, right = guard.limit(left, right, theta, bool(s.flags & P.F_FAN), 0.01)
         host.append((round(left * 255), round(right * 255)))
@@ -127,16 +141,14 @@ def test_each_law_on_the_board_is_the_host_law_sample_by_sample(name):
     samples, status, cal = _board_run(onboard.program(make_controller(name, gains, p), ThermalGuard(p)),
                                       _sine_then_steps, 12.0)
     assert len(samples) > 1150
-    host, board = _replay(samples, cal, make_controller(name, gains, p), ThermalGuard(p))
+    host, board = _replay(samples, cal, make_controller(name, gains, p), ThermalGuard(p), _sine_then_steps)
     diff = np.abs(host - board)
     exact = float(np.mean(np.all(diff == 0, axis=1)))
     print(f"{name}: {exact:.2%} of {len(diff)} ticks to the level, worst {diff.max()} level(s); "
           f"longest control computation {status['ctrl_us_max']} us")
-    # float32 on the board against float64 on the host: to the level but for the odd tick where the
-    # hold duty, which amplifies its target's difference by 1 / (1 - decay) ~ 480 (one period of a
-    # 4.8 s time constant), lands a few levels off during the first warm-up
-    within_one = float(np.mean(np.all(diff <= 1, axis=1)))
-    assert exact > 0.95 and within_one > 0.995 and diff.max() <= 5
+    # float32 on the board against float64 on the host: the odd tick one level off (the hold duty
+    # amplifies a difference of its target by 1 / (1 - decay) ~ 480, one period of a 4.8 s time constant)
+    assert exact > 0.97 and diff.max() <= 1
     assert board[:, 0].max() > 100 and board[:, 1].max() > 100  # both wires worked: not a trivial run
     angles = np.array([cal.theta_deg(s.counts) for s in samples])
     assert angles.max() > 12 and angles.min() < -8
@@ -221,17 +233,15 @@ def test_safe_bias_pi_on_the_board_tracks_like_the_twin():
     phase, as they do on the PC alone when the reference is merely rounded to the set-point's 0.01 deg
     (docs/results/onboard.md has both numbers). So: the tracking metrics agree, the traces within
     the limit cycle's own scale."""
-    from test_hw_closed_loop import _FirstTickAtZero
-
     from hardware.connect import open_serial_plant
-    from smajoint_mj.experiments.board import onboard_program, run_hil
+    from smajoint_mj.experiments.board import FirstTickAtZero, onboard_program, run_hil
     from smajoint_mj.experiments.paper import make_guard, run_experiment
     from smajoint_mj.sim.plant import SimPlant
 
     p = JointParams()
     gains = load_controller_file(TUNED / "safe-bias-pi-sine-0.1.toml")[1]
     sim = run_experiment("sine", SimPlant(p), p, duration=15, freq=0.1, guard=make_guard(p),
-                         controller=_FirstTickAtZero(make_controller("safe-bias-pi", gains, p)))
+                         controller=FirstTickAtZero(make_controller("safe-bias-pi", gains, p)))
     prog = onboard_program("sine", make_controller("safe-bias-pi", gains, p), make_guard(p))
     with open_serial_plant(emulate=True, params=p, onboard=prog) as plant:
         hil = run_hil("sine", plant, p, duration=15, freq=0.1, onboard=True)

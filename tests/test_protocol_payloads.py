@@ -99,8 +99,8 @@ def test_parser_counts_each_fault_and_the_bytes_it_drops():
 
 def test_host_payload_layouts():
     assert P.set_payload(200, 7, True) == bytes([200, 7, 1]) and P.set_payload(0, 255, False) == bytes([0, 255, 0])
-    assert P.setpoint_payload(-1500, True) == struct.pack("<h", -1500) + b"\x01"
-    assert P.setpoint_payload(300, False) == bytes([0x2C, 0x01, 0x00])
+    assert P.setpoint_payload(-15.0, True) == struct.pack("<f", -15.0) + b"\x01"
+    assert P.setpoint_payload(3.0, False) == bytes([0x00, 0x00, 0x40, 0x40, 0x00])
     pi = P.pi_config_payload(0.125, 0.0004, 0.0032, 512.5, 2.8444, -1)
     assert len(pi) == 21 and struct.unpack("<fffffb", pi) == pytest.approx((0.125, 0.0004, 0.0032, 512.5, 2.8444, -1))
     cfg = P.SafetyConfig()

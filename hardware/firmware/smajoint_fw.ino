@@ -108,7 +108,7 @@ static float integ[2] = {0, 0};
 static float s_integ = 0, prev_ref = 0, prev_ref_pre = 0;  // the signed PI's integral; last references
 static uint8_t pending[2] = {0, 0};  // an on-board law's duties, until ACTUATION_DELAY_MS after their sample
 static bool pending_valid = false;
-static int16_t ref_cdeg = 0;
+static float ref_deg = 0;  // the on-board set-point (SETPOINT), degrees
 
 // Pending error report (rate-limited to one ERROR frame per sample period).
 static bool err_pending = false;
@@ -507,7 +507,7 @@ static uint8_t guard_cap(uint8_t s, uint8_t asked) {
 static void control_step(uint16_t counts) {
   uint32_t t0 = micros();
   float theta_deg = direction * (((float)counts + 0.5f) - offset_counts) * cst.inv_cpd;
-  float ref = ref_cdeg * 0.01f;
+  float ref = ref_deg;
   float e = ref - theta_deg;
   uint8_t d[2] = {0, 0};
   float hs_on[2], omd_on[2];  // each wire's heat law at its estimate, fan on: the law's and the observer's
@@ -607,7 +607,7 @@ static void sample_tick() {
   put16(p + 4, counts);
   p[6] = applied[0]; p[7] = applied[1]; p[8] = flags;
   put16(p + 9, ack_seq);
-  put16(p + 11, (uint16_t)ref_cdeg);
+  put16(p + 11, (uint16_t)(int16_t)lroundf(clampf(ref_deg * 100, -32768, 32767)));  // echoed in 0.01 deg
   send_frame(T_SAMPLE, session, sample_seq++, p, 13);
   if (onboard) control_step(counts);
 }
@@ -640,7 +640,7 @@ static void start_session(uint8_t sess, uint16_t seq) {
   ctrl_us_sum = ctrl_count = 0;
   zero_outputs();
   wdt_tripped = false; tripped[0] = tripped[1] = false; fp_budget[0] = fp_budget[1] = 0;
-  sample_seq = 0; t_ms = 0; last_cmd_ms = 0; ack_seq = seq; ref_cdeg = 0;
+  sample_seq = 0; t_ms = 0; last_cmd_ms = 0; ack_seq = seq; ref_deg = 0;
   err_pending = false; err_dropped = 0;
   uint8_t p[9];
   p[0] = PROTO_VERSION; p[1] = FW_VERSION; put16(p + 2, SAMPLE_PERIOD_MS);
@@ -674,7 +674,7 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
   if (!connected) { report_error(E_NOT_CONNECTED, sess, seq); return; }
   if (sess != session) { cnt.bad_session++; report_error(E_BAD_SESSION, sess, seq); return; }
 
-  static const uint8_t expect[] = {0, 1, 3, 9, 21, 3, 1, 0, 0, 5};  // payload length by type
+  static const uint8_t expect[] = {0, 1, 3, 9, 21, 5, 1, 0, 0, 5};  // payload length by type
   if (type < T_SET || type > T_PARAM) { report_error(E_UNKNOWN_TYPE, sess, seq); return; }
   if (plen != expect[type]) { report_error(E_BAD_LENGTH, sess, seq); return; }
 
@@ -689,7 +689,8 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
       break;
     case T_SETPOINT:
       if (!onboard) { report_error(E_WRONG_MODE, sess, seq); return; }
-      ref_cdeg = (int16_t)get16(p); fan_on = p[2] & 1;
+      if (!isfinite(getf(p))) { report_error(E_BAD_VALUE, sess, seq); return; }
+      ref_deg = getf(p); fan_on = p[4] & 1;
       break;
     case T_CONFIG: {
       uint16_t w = get16(p), full = get16(p + 5), cool = get16(p + 7);
@@ -747,7 +748,7 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
       guard_on = onboard && (prm_set & GUARD_MASK) == GUARD_MASK;
       zero_outputs();  // a mode change never carries a duty over
       control_reset();
-      ref_cdeg = 0;
+      ref_deg = 0;
       uint8_t a = type;
       send_frame(T_ACK, session, seq, &a, 1);
       break;

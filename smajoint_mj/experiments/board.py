@@ -58,6 +58,26 @@ class OnboardController:
         pass
 
 
+class FirstTickAtZero:
+    """``controller`` at reference 0 on its first tick, as a law on the board runs: the board computes
+    on the sample of plant time 0 before the host has sent any set-point (from the second tick on it
+    has the tick's own, :meth:`OnboardController.preview`). With it, the twin runs what the board runs."""
+
+    def __init__(self, controller) -> None:
+        self.controller, self.first = controller, True
+
+    def update(self, theta_ref_deg, theta_deg, dt):
+        ref, self.first = (0.0 if self.first else theta_ref_deg), False
+        return self.controller.update(ref, theta_deg, dt)
+
+    def terms(self) -> dict:
+        return self.controller.terms()
+
+    def reset(self) -> None:
+        self.first = True
+        self.controller.reset()
+
+
 def onboard_program(experiment: str, controller=None, guard=None, name: str | None = None):
     """What the board runs for ``--onboard`` (:func:`hardware.onboard.program`): ``controller`` (a
     host controller object: ``--controller``), or the experiment's own PI with its gains; under
