@@ -39,7 +39,6 @@ from controllers.pi import AntagonisticPI, DifferentialPI
 from controllers.registry import CONTROLLERS
 from smajoint_mj.core.params import ZERO_C_K, ControlParams
 
-
 # The firmware's timing of an on-board law (smajoint_fw.ino; tests/test_hw_onboard.py holds them equal):
 # its duties act ACTUATION_DELAY_MS after their sample, every tick alike (the PC's latency, which the
 # twin models as control.actuation_delay_s); a computation longer than CTRL_BUDGET_US (half the

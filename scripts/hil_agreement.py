@@ -18,7 +18,7 @@ against the twin running the same controller and guard (at reference 0 on its fi
 board: ``FirstTickAtZero``). Reported besides: the first tick at which the two angles differ, the
 board's control computation (longest and mean, from STATUS; simavr counts the AVR's cycles, so
 these do not depend on the machine), and the floor of the comparison: the twin against itself with
-the reference rounded to the 0.01 deg the SETPOINT frame carries.
+the reference rounded to float32, the board's precision (a change of ~1e-7 of it).
 
 The last pin change of a run is the BYE's zero duty, which comes at no fixed time after a sample
 (0 ms in the reports: ``min``).
@@ -41,13 +41,13 @@ RUNS = {"sine-0.1": ("sine", 0.1), "sine-0.05": ("sine", 0.05), "step": ("step",
 
 
 class _Rounded:
-    """A controller fed its reference rounded to 0.01 deg (what a SETPOINT frame carries)."""
+    """A controller fed its reference rounded to float32 (what a SETPOINT frame carries)."""
 
     def __init__(self, controller) -> None:
         self.controller = controller
 
     def update(self, theta_ref_deg, theta_deg, dt):
-        return self.controller.update(round(theta_ref_deg * 100) / 100, theta_deg, dt)
+        return self.controller.update(float(np.float32(theta_ref_deg)), theta_deg, dt)
 
     def terms(self) -> dict:
         return self.controller.terms()
@@ -71,7 +71,7 @@ def run_pair(entry, experiment: str, freq, duration, params: JointParams, onboar
     sim = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
                          controller=FirstTickAtZero(sim_controller) if onboard else sim_controller)
     floor = None
-    if onboard:  # the twin against itself with the set-point's rounding: how far apart nothing but that moves it
+    if onboard:  # the twin against itself with the set-point's float32 rounding: how far apart that alone moves it
         rounded = run_experiment(experiment, SimPlant(params), params, duration=duration, freq=freq,
                                  controller=FirstTickAtZero(_Rounded(make(entry, experiment, freq, params))))
         floor = _differ(sim.recording["theta_deg"], rounded.recording["theta_deg"])
@@ -95,7 +95,7 @@ def run_pair(entry, experiment: str, freq, duration, params: JointParams, onboar
                  "ctrl_us_max": status.get("ctrl_us_max") if isinstance(status, dict) else None,
                  "ctrl_us_mean": status.get("ctrl_us_mean") if isinstance(status, dict) else None,
                  "law": hil.meta["hil"]["onboard"]["law"]}
-    return {**extra, 
+    return {**extra,
         "rms_diff_deg": float(np.sqrt(np.mean(d ** 2))), "max_diff_deg": float(np.max(np.abs(d))),
         "rmse_sim_deg": sim.metrics["rmse_deg"], "rmse_hil_deg": hil.metrics["rmse_deg"],
         "ticks": n, "link": hil.meta["hil"]["link"], "hil_error": hil.recording.error,
@@ -157,7 +157,8 @@ def main(argv=None) -> int:
 
 
 def onboard_page(out: dict, argv) -> str:
-    from hardware.emulator import FIRMWARE_DIR, make as run_make
+    from hardware.emulator import FIRMWARE_DIR
+    from hardware.emulator import make as run_make
     from hardware.onboard import ACTUATION_DELAY_MS, CTRL_BUDGET_US
 
     size = run_make(FIRMWARE_DIR, "size").strip().splitlines()
@@ -167,8 +168,9 @@ def onboard_page(out: dict, argv) -> str:
              "Each row: the controller on the emulated UNO (the real firmware in simavr, "
              "`hil --emulate --onboard --controller`), the thermal guard on the board too, against the same "
              "controller and guard on the twin. *Apart from tick*: the first tick at which the two angles "
-             "differ. *Floor*: the twin against itself with the reference rounded to the 0.01 deg a SETPOINT "
-             "frame carries (the smallest perturbation the link makes). Control computation: the board's own "
+             "differ. *Floor*: the twin against itself with the reference rounded to float32, as a SETPOINT "
+             "frame carries it (a change of ~1e-7 of the reference: how far a closed loop moves for a "
+             "perturbation of the board's float precision). Control computation: the board's own "
              "count (STATUS `ctrl_us_max`, `ctrl_us_mean`; simavr counts the AVR's cycles, 16 per us, so it "
              f"does not depend on the machine); its budget is {CTRL_BUDGET_US} us (half the 10 ms period), "
              f"and the duties act {ACTUATION_DELAY_MS} ms after their sample whatever it took.", "",
