@@ -1,17 +1,14 @@
 """Controllers that run in the firmware (``hil --onboard [--controller NAME]``): what the board is sent.
 
 The UNO runs one of three laws at its 10 ms sample period, on the angle it reads itself, with
-no host in the loop (hardware/firmware/smajoint_fw.ino, "on-board control"):
+no host in the loop (hardware/firmware/smajoint_fw.ino, "on-board control"), each a float32 copy
+of the host's class:
 
-==============  ====  ==========================================================================
-law             MODE  the host object it is a float32 copy of
-==============  ====  ==========================================================================
-``pi``          1     :class:`controllers.pi.AntagonisticPI` (the paper's PI per side, Eq. 16-19)
-``signed-pi``   2     :class:`controllers.pi.DifferentialPI`
-``safe-bias-pi`` 3    :class:`controllers.cascade.SafeBiasPI`: the wire-model observer
-                      (:mod:`smajoint_mj.core.sma`, Eq. 4-9), the heat-law inverse, the safe bias
-                      and the window bound, over the signed PI
-==============  ====  ==========================================================================
+* ``pi`` (MODE 1): :class:`controllers.pi.AntagonisticPI`, the paper's PI per side (Eq. 16-19);
+* ``signed-pi`` (MODE 2): :class:`controllers.pi.DifferentialPI`;
+* ``safe-bias-pi`` (MODE 3): :class:`controllers.cascade.SafeBiasPI`: the wire-model observer
+  (:mod:`smajoint_mj.core.sma`, Eq. 4-9), the heat-law inverse, the safe bias and the window
+  bound, over the signed PI;
 
 and under any of them the thermal guard (:class:`controllers.guard.ThermalGuard`: the pessimistic
 heat law, the cap to the largest 8-bit level that stays below the limit), when the run has one.
