@@ -97,7 +97,7 @@ def cmd_identify(args) -> int:
 def write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_traces, val_wall, rms_per_log):
     import numpy as np
 
-    from smajoint_mj.studies.identify.report import params_toml, plot, print_table, write_json
+    from smajoint_mj.studies.identify.report import params_toml, plot, write_json
 
     out.mkdir(parents=True, exist_ok=True)
     rms_before = rms_per_log(result.start.residual, logs)
@@ -135,17 +135,26 @@ def write_log_report(args, out, base, fitted, fit, logs, val_logs, result, val_t
     write_json(report, out / "identify.json")
     if not args.no_figure:
         plot(panels, out / "identify.png", f"identify: {len(fit)} parameters, {status}")
+    return print_fit(result, status, out, list(zip(args.logs, rms_before, rms_after)),
+                     [(v["log"], v["rms_before_deg"], v["rms_after_deg"]) for v in validation], "deg")
+
+
+def print_fit(result, status: str, out, fitted, held, units: str, note: str = "") -> int:
+    """The end of a fit on the terminal, one printer for the joint and a mechanism: the statistics,
+    each log's RMS before and after (``fitted``, ``held``: (log, before, after)), the status line.
+    Returns the exit status: 1, with a warning, when the fit did not converge."""
+    from smajoint_mj.studies.identify.report import print_table
+
     print_table(result.stats)
     print()
-    for p, rb, ra in zip(args.logs, rms_before, rms_after):
-        print(f"fitted on {p}: RMS {rb:.3f} deg before, {ra:.3f} deg after")
-    for v in validation:
-        print(f"held out  {v['log']}: RMS {v['rms_before_deg']:.3f} deg before, {v['rms_after_deg']:.3f} deg after")
+    for p, before, after in fitted:
+        print(f"fitted on {p}: RMS {before:.3f} {units} before, {after:.3f} {units} after{note}")
+    for p, before, after in held:
+        print(f"held out  {p}: RMS {before:.3f} {units} before, {after:.3f} {units} after")
     print(f"{status}: {result.message}; {result.n_evals} Jacobians, {result.model_evals} model runs, "
           f"{result.wall_s:.1f} s; wrote {out}/")
     if not result.converged:
-        print(f"smajoint: warning: the fit did not converge; its best set and report are in {out}/",
-              file=sys.stderr)
+        print(f"smajoint: warning: the fit did not converge; its best set and report are in {out}/", file=sys.stderr)
         return 1
     return 0
 
@@ -203,7 +212,7 @@ def cmd_identify_mechanism(args) -> int:
     from smajoint_mj.studies.identify import mechanism as M
     from smajoint_mj.studies.identify.fit import run_fit, with_values
     from smajoint_mj.studies.identify.logs import LogError
-    from smajoint_mj.studies.identify.report import print_table, write_json
+    from smajoint_mj.studies.identify.report import write_json
 
     if args.targets:
         raise UserError("--targets paper: the paper's numbers are the paper joint's, not a mechanism's")
@@ -241,16 +250,6 @@ def cmd_identify_mechanism(args) -> int:
                 "validation": validation, "converged": result.converged, "message": result.message,
                 "jacobians": result.n_evals, "model_evals": result.model_evals, "wall_s": result.wall_s,
                 "units": {j.name: j.unit for j in mech.joints}, **result.stats}, out / "identify.json")
-    print_table(result.stats)
-    print()
     units = "/".join(sorted({j.unit for j in mech.joints}))
-    for p, b, a in zip(args.logs, before, after):
-        print(f"fitted on {p}: RMS {b:.3f} {units} before, {a:.3f} {units} after (every joint)")
-    for v in validation:
-        print(f"held out  {v['log']}: RMS {v['rms_before']:.3f} {units} before, {v['rms_after']:.3f} {units} after")
-    print(f"{status}: {result.message}; {result.n_evals} Jacobians, {result.model_evals} model runs, "
-          f"{result.wall_s:.1f} s; wrote {out}/")
-    if not result.converged:
-        print(f"smajoint: warning: the fit did not converge; its best set and report are in {out}/", file=sys.stderr)
-        return 1
-    return 0
+    return print_fit(result, status, out, list(zip(args.logs, before, after)),
+                     [(v["log"], v["rms_before"], v["rms_after"]) for v in validation], units, " (every joint)")
