@@ -1,4 +1,5 @@
 """The hardware subcommands: one-line errors for user mistakes, and the commands that need no board."""
+import re
 import subprocess
 import sys
 
@@ -41,6 +42,11 @@ def test_firmware_build_prints_the_size():
     proc = smajoint("firmware", "build")
     assert proc.returncode == 0, proc.stderr
     assert "Program:" in proc.stdout and "smajoint_fw.hex" in proc.stdout
+    # the firmware, its on-board laws included, fits the UNO: 32 kB flash less the 0.5 kB bootloader,
+    # and 2 kB of RAM with room for the stack (the soft-float calls nest several frames deep)
+    flash = int(re.search(r"Program:\s+(\d+) bytes", proc.stdout).group(1))
+    ram = int(re.search(r"Data:\s+(\d+) bytes", proc.stdout).group(1))
+    assert flash < 32 * 1024 - 512 and ram < 1536, (flash, ram)
 
 
 @pytest.mark.avr
