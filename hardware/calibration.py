@@ -5,7 +5,7 @@
 ``counts + 0.5`` is the centre of the count's voltage bin, so the default
 calibration (:meth:`Calibration.from_sensor`) is exactly the inverse of
 ``smajoint_mj.core.sensor.Encoder``: offset 512 counts (2.5 V at theta = 0), 1024/360
-counts per degree, direction +1. The firmware's on-board PI uses the same formula.
+counts per degree, direction +1. The firmware's on-board laws use the same formula.
 """
 from __future__ import annotations
 

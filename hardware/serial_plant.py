@@ -144,7 +144,7 @@ class SerialPlant:
                                                   fan))
 
     def set_reference(self, theta_ref_deg: float) -> None:
-        """On-board mode: the set-point the firmware's PI follows (sent with the next write)."""
+        """On-board mode: the set-point the firmware's law follows (sent with the next write)."""
         self._ref_deg = float(theta_ref_deg)
 
     def set_load(self, pulse) -> None:

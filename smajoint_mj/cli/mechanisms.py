@@ -223,7 +223,7 @@ def hil_run(args):
     if getattr(args, "serve", None) is not None:
         raise UserError("--serve does not apply to a --mechanism run (it serves the joint's own runs)")
     if args.onboard:
-        raise UserError("--onboard: the firmware's PI runs the paper joint's gains on its angle; on a mechanism "
+        raise UserError("--onboard: the firmware's laws run the paper joint (one angle, two wires); on a mechanism "
                         "the PC runs the controller")
     refuse_joint_options(args, f"hil {name}")
     mech = mechanism_from_args(args)
