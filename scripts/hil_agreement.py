@@ -84,21 +84,20 @@ def run_pair(entry, experiment: str, freq, duration, params: JointParams, onboar
                       controller=None if onboard else make(entry, experiment, freq, params))
     delays = probe.delays_ms()
     a, b = sim.recording["theta_deg"], hil.recording["theta_deg"]
-    n = min(len(a), len(b))
-    d = a[:n] - b[:n]
+    rms, largest, apart = _differ(a, b)
     extra = {}
     if onboard:
         status = hil.meta["hil"]["onboard"]["status"]
-        extra = {"first_apart_tick": _differ(a, b)[2], "floor_rms_deg": floor[0], "floor_first_apart_tick": floor[2],
+        extra = {"first_apart_tick": apart, "floor_rms_deg": floor[0], "floor_first_apart_tick": floor[2],
                  "rmse_after_start_sim_deg": sim.metrics.get("rmse_after_start_deg"),
                  "rmse_after_start_hil_deg": hil.metrics.get("rmse_after_start_deg"),
                  "ctrl_us_max": status.get("ctrl_us_max") if isinstance(status, dict) else None,
                  "ctrl_us_mean": status.get("ctrl_us_mean") if isinstance(status, dict) else None,
                  "law": hil.meta["hil"]["onboard"]["law"]}
     return {**extra,
-        "rms_diff_deg": float(np.sqrt(np.mean(d ** 2))), "max_diff_deg": float(np.max(np.abs(d))),
+        "rms_diff_deg": rms, "max_diff_deg": largest,
         "rmse_sim_deg": sim.metrics["rmse_deg"], "rmse_hil_deg": hil.metrics["rmse_deg"],
-        "ticks": n, "link": hil.meta["hil"]["link"], "hil_error": hil.recording.error,
+        "ticks": min(len(a), len(b)), "link": hil.meta["hil"]["link"], "hil_error": hil.recording.error,
         "peak_after_start_sim_deg": sim.metrics.get("peak_abs_error_after_start_deg"),
         "peak_after_start_hil_deg": hil.metrics.get("peak_abs_error_after_start_deg"),
         # ms from the ADC sample to the new duty on the pin, as the co-simulation applies it

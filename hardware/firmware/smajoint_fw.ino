@@ -84,7 +84,6 @@ static uint32_t ctrl_us_sum = 0, ctrl_count = 0;
 static Config cfg;
 static Counters cnt;
 static bool connected = false;
-static bool onboard = false;
 static uint8_t law = 0;  // MODE: 0 PC control, 1 pi, 2 signed-pi, 3 safe-bias-pi
 static uint8_t session = 0;
 static uint16_t sample_seq = 0;
@@ -567,7 +566,7 @@ static void safety_tick() {
   }
   if (pending_valid && t_ms % SAMPLE_PERIOD_MS == ACTUATION_DELAY_MS) {
     pending_valid = false;
-    if (onboard) { commanded[0] = pending[0]; commanded[1] = pending[1]; }
+    if (law) { commanded[0] = pending[0]; commanded[1] = pending[1]; }
   }
   for (uint8_t s = 0; s < 2; s++) {
     if (tripped[s]) {
@@ -597,7 +596,7 @@ static void sample_tick() {
   if (wdt_tripped) flags |= F_WATCHDOG;
   if (tripped[0]) flags |= F_TRIP_LEFT;
   if (tripped[1]) flags |= F_TRIP_RIGHT;
-  if (onboard) flags |= F_ONBOARD;
+  if (law) flags |= F_ONBOARD;
   if (fan_on) flags |= F_FAN;
   if (overrun) flags |= F_OVERRUN;
   if (clamped) flags |= F_CLAMPED;
@@ -609,7 +608,7 @@ static void sample_tick() {
   put16(p + 9, ack_seq);
   put16(p + 11, (uint16_t)(int16_t)lroundf(clampf(ref_deg * 100, -32768, 32767)));  // echoed in 0.01 deg
   send_frame(T_SAMPLE, session, sample_seq++, p, 13);
-  if (onboard) control_step(counts);
+  if (law) control_step(counts);
 }
 
 static void tick() {
@@ -633,7 +632,7 @@ static void send_config_ack(uint16_t seq) {
 }
 
 static void start_session(uint8_t sess, uint16_t seq) {
-  connected = true; session = sess; onboard = false; law = 0; guard_on = false;
+  connected = true; session = sess; law = 0; guard_on = false;
   prm_set = 0;  // a new session sends its on-board values again
   cfg = DEFAULT_CONFIG;
   memset(&cnt, 0, sizeof cnt);
@@ -684,11 +683,11 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
   ack_seq = seq;
   switch (type) {
     case T_SET:
-      if (onboard) { report_error(E_WRONG_MODE, sess, seq); return; }
+      if (law) { report_error(E_WRONG_MODE, sess, seq); return; }
       commanded[0] = p[0]; commanded[1] = p[1]; fan_on = p[2] & 1;
       break;
     case T_SETPOINT:
-      if (!onboard) { report_error(E_WRONG_MODE, sess, seq); return; }
+      if (!law) { report_error(E_WRONG_MODE, sess, seq); return; }
       if (!isfinite(getf(p))) { report_error(E_BAD_VALUE, sess, seq); return; }
       ref_deg = getf(p); fan_on = p[4] & 1;
       break;
@@ -725,7 +724,7 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
     }
     case T_PARAM: {
       // one value of an on-board law, checked against its bounds; only while the PC controls
-      if (onboard) { report_error(E_WRONG_MODE, sess, seq); return; }
+      if (law) { report_error(E_WRONG_MODE, sess, seq); return; }
       uint8_t i = p[0];
       float v = getf(p + 1);
       if (i >= N_PARAMS || !isfinite(v) || v < pgm_read_float(&PARAM_BOUNDS[i][0]) ||
@@ -744,8 +743,7 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
         report_error(E_BAD_VALUE, sess, seq); return;
       }
       law = p[0];
-      onboard = law != 0;
-      guard_on = onboard && (prm_set & GUARD_MASK) == GUARD_MASK;
+      guard_on = law != 0 && (prm_set & GUARD_MASK) == GUARD_MASK;
       zero_outputs();  // a mode change never carries a duty over
       control_reset();
       ref_deg = 0;
@@ -764,7 +762,7 @@ static void handle_frame(uint8_t *buf, uint8_t n) {
       uint8_t a = type;
       send_frame(T_ACK, session, seq, &a, 1);
       zero_outputs();
-      connected = false; onboard = false; law = 0; guard_on = false; session = 0;
+      connected = false; law = 0; guard_on = false; session = 0;
       break;
     }
   }
